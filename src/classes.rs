@@ -1,0 +1,77 @@
+//! The thesis's 43 object classes (Appendix A: a subset of COCO 2017 things and COCO-stuff), in the
+//! thesis's order. Category id `i + 1` is `CLASSES[i]`; id 0 is the detector's background.
+
+/// The 43 class names, exactly as Appendix A spells them.
+pub const CLASSES: [&str; 43] = [
+    "bottle",
+    "wine glass",
+    "cup",
+    "fork",
+    "knife",
+    "spoon",
+    "bowl",
+    "chair",
+    "couch",
+    "potted plant",
+    "bed",
+    "dining table",
+    "toilet",
+    "tv",
+    "laptop",
+    "mouse",
+    "remote",
+    "keyboard",
+    "cell phone",
+    "microwave",
+    "oven",
+    "toaster",
+    "sink",
+    "refrigerator",
+    "book",
+    "clock",
+    "vase",
+    "scissors",
+    "teddy bear",
+    "hair drier",
+    "toothbrush",
+    "cabinet",
+    "counter",
+    "cupboard",
+    "desk-stuff",
+    "door-stuff",
+    "furniture-other",
+    "mirror-stuff",
+    "shelf",
+    "stairs",
+    "table",
+    "window-blind",
+    "window-other",
+];
+
+/// COCO supercategory of each class (things after COCO 2017, stuff after COCO-stuff).
+pub fn supercategory(name: &str) -> &'static str {
+    match name {
+        "bottle" | "wine glass" | "cup" | "fork" | "knife" | "spoon" | "bowl" => "kitchen",
+        "chair" | "couch" | "potted plant" | "bed" | "dining table" | "toilet" => "furniture",
+        "tv" | "laptop" | "mouse" | "remote" | "keyboard" | "cell phone" => "electronic",
+        "microwave" | "oven" | "toaster" | "sink" | "refrigerator" => "appliance",
+        "book" | "clock" | "vase" | "scissors" | "teddy bear" | "hair drier" | "toothbrush" => {
+            "indoor"
+        }
+        "window-blind" | "window-other" => "window",
+        _ => "furniture-stuff",
+    }
+}
+
+/// The category id (1-based) of a class name.
+pub fn class_id(name: &str) -> Option<u32> {
+    CLASSES
+        .iter()
+        .position(|c| *c == name)
+        .map(|i| i as u32 + 1)
+}
+
+/// The class name of a category id (1-based).
+pub fn class_name(id: u32) -> Option<&'static str> {
+    CLASSES.get((id as usize).checked_sub(1)?).copied()
+}

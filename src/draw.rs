@@ -1,0 +1,88 @@
+//! A small raster canvas for top-down plots (floor plans, maps, routes): world metres to pixels with
+//! y up, filled rectangles, thick and dashed lines, discs.
+
+use image::{Rgb, RgbImage};
+
+/// A canvas over the world rectangle `[x0, x1] x [y0, y1]` at `scale` pixels per metre.
+pub struct Canvas {
+    pub image: RgbImage,
+    x0: f32,
+    y1: f32,
+    scale: f32,
+}
+
+impl Canvas {
+    /// A white canvas covering `bounds` (x0, y0, x1, y1) with a margin of `margin` metres.
+    pub fn new(bounds: [f32; 4], scale: f32, margin: f32) -> Self {
+        let [x0, y0, x1, y1] = bounds;
+        let w = ((x1 - x0 + 2.0 * margin) * scale).ceil().max(1.0) as u32;
+        let h = ((y1 - y0 + 2.0 * margin) * scale).ceil().max(1.0) as u32;
+        Self {
+            image: RgbImage::from_pixel(w, h, Rgb([255, 255, 255])),
+            x0: x0 - margin,
+            y1: y1 + margin,
+            scale,
+        }
+    }
+
+    /// Pixel coordinates of a world point.
+    pub fn to_px(&self, p: [f32; 2]) -> (f32, f32) {
+        ((p[0] - self.x0) * self.scale, (self.y1 - p[1]) * self.scale)
+    }
+
+    fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
+        if x >= 0 && y >= 0 && (x as u32) < self.image.width() && (y as u32) < self.image.height() {
+            self.image.put_pixel(x as u32, y as u32, Rgb(c));
+        }
+    }
+
+    /// Fills the world rectangle `[x0, y0, x1, y1]`.
+    pub fn fill_rect(&mut self, r: [f32; 4], c: [u8; 3]) {
+        let (ax, ay) = self.to_px([r[0], r[3]]);
+        let (bx, by) = self.to_px([r[2], r[1]]);
+        for y in ay.floor() as i64..=by.ceil() as i64 - 1 {
+            for x in ax.floor() as i64..=bx.ceil() as i64 - 1 {
+                self.put(x, y, c);
+            }
+        }
+    }
+
+    /// A filled disc of `radius` pixels at a world point.
+    pub fn disc(&mut self, p: [f32; 2], radius: f32, c: [u8; 3]) {
+        let (cx, cy) = self.to_px(p);
+        let r = radius.ceil() as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                if (dx * dx + dy * dy) as f32 <= radius * radius {
+                    self.put(cx as i64 + dx, cy as i64 + dy, c);
+                }
+            }
+        }
+    }
+
+    /// A line `width` pixels wide between world points; `dash` pixels on and off when given.
+    pub fn line(&mut self, a: [f32; 2], b: [f32; 2], width: f32, c: [u8; 3], dash: Option<f32>) {
+        let (ax, ay) = self.to_px(a);
+        let (bx, by) = self.to_px(b);
+        let len = ((bx - ax).powi(2) + (by - ay).powi(2)).sqrt();
+        let steps = (len * 2.0).ceil().max(1.0) as usize;
+        let r = (width / 2.0).max(0.5);
+        for i in 0..=steps {
+            let t = i as f32 / steps as f32;
+            if let Some(d) = dash
+                && ((t * len / d) as usize) % 2 == 1
+            {
+                continue;
+            }
+            let (x, y) = (ax + (bx - ax) * t, ay + (by - ay) * t);
+            let ri = r.ceil() as i64;
+            for dy in -ri..=ri {
+                for dx in -ri..=ri {
+                    if (dx * dx + dy * dy) as f32 <= r * r {
+                        self.put(x.round() as i64 + dx, y.round() as i64 + dy, c);
+                    }
+                }
+            }
+        }
+    }
+}

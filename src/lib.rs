@@ -1,0 +1,21 @@
+//! wayfinder: robotic mapping and guiding users through natural language instructions.
+//!
+//! A pure-Rust reimplementation, on the Burn deep-learning framework, of "Robotic mapping and
+//! guiding users through natural language instructions" (2019). The crate reads and writes
+//! Matterport3D's on-disk layout ([`matterport`]), cuts perspective views from skyboxes ([`views`]),
+//! generates synthetic houses in that layout ([`world`]) with COCO object ground truth ([`coco`]),
+//! and finds and matches SIFT keypoints ([`sift`]).
+
+pub mod classes;
+pub mod cli;
+pub mod coco;
+pub mod device;
+pub mod draw;
+pub mod error;
+pub mod io;
+pub mod matterport;
+pub mod sift;
+pub mod views;
+pub mod world;
+
+pub use error::{Error, Result};

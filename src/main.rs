@@ -1,0 +1,9 @@
+//! The `wayfinder` binary: parses the command line and hands it to the library.
+
+use clap::Parser;
+
+fn main() -> anyhow::Result<()> {
+    let cli = wayfinder::cli::Cli::parse();
+    wayfinder::cli::run(cli)?;
+    Ok(())
+}

@@ -1,0 +1,378 @@
+//! Keypoint detection: 3x3x3 extrema of the difference of Gaussians, sub-pixel and sub-scale
+//! refinement by the quadratic (Taylor) fit, the contrast and edge tests, and the orientation
+//! histogram with every peak above `t_ori` of the highest (after OpenCV's `findScaleSpaceExtrema`,
+//! `adjustLocalExtrema` and `calcOrientationHist`).
+
+use rayon::prelude::*;
+
+use super::{Keypoint, Plane, ScaleSpace, SiftParams};
+
+/// A discrete extremum: octave, layer (1..=n_spo), row and column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Candidate {
+    pub octave: usize,
+    pub layer: usize,
+    pub row: usize,
+    pub col: usize,
+}
+
+/// A refined extremum, its continuous position in its octave and its packed OpenCV fields.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Refined {
+    pub octave: usize,
+    pub layer: usize,
+    pub row: usize,
+    pub col: usize,
+    pub keypoint: Keypoint,
+}
+
+/// The DoG value threshold for candidates: `floor(0.5 c_dog / n_spo * 255)`.
+fn prefilter_threshold(params: &SiftParams) -> f32 {
+    (0.5 * params.c_dog / params.n_spo as f32 * 255.0).floor()
+}
+
+/// Every pixel of layers 1..=n_spo that is at least as large (or small) as its 26 neighbours and
+/// beyond the prefilter threshold.
+pub fn extrema(space: &ScaleSpace, params: &SiftParams) -> Vec<Candidate> {
+    let threshold = prefilter_threshold(params);
+    let b = params.border;
+    let mut jobs = Vec::new();
+    for (o, dogs) in space.dog.iter().enumerate() {
+        let (w, h) = (dogs[0].width, dogs[0].height);
+        if w <= 2 * b || h <= 2 * b {
+            continue;
+        }
+        for layer in 1..=params.n_spo {
+            jobs.push((o, layer, w, h));
+        }
+    }
+    jobs.par_iter()
+        .flat_map_iter(|&(o, layer, w, h)| {
+            let (prev, cur, next) = (
+                &space.dog[o][layer - 1],
+                &space.dog[o][layer],
+                &space.dog[o][layer + 1],
+            );
+            let mut out = Vec::new();
+            for r in b..h - b {
+                let row = cur.row(r);
+                for (c, &v) in row.iter().enumerate().take(w - b).skip(b) {
+                    if v.abs() <= threshold {
+                        continue;
+                    }
+                    if is_extremum(prev, cur, next, r, c, v) {
+                        out.push(Candidate {
+                            octave: o,
+                            layer,
+                            row: r,
+                            col: c,
+                        });
+                    }
+                }
+            }
+            out.into_iter()
+        })
+        .collect()
+}
+
+#[inline]
+fn is_extremum(prev: &Plane, cur: &Plane, next: &Plane, r: usize, c: usize, v: f32) -> bool {
+    let w = cur.width;
+    let idx = r * w + c;
+    let offsets = [
+        idx - w - 1,
+        idx - w,
+        idx - w + 1,
+        idx - 1,
+        idx,
+        idx + 1,
+        idx + w - 1,
+        idx + w,
+        idx + w + 1,
+    ];
+    if v > 0.0 {
+        offsets
+            .iter()
+            .all(|&i| v >= prev.data[i] && v >= next.data[i] && v >= cur.data[i])
+    } else {
+        offsets
+            .iter()
+            .all(|&i| v <= prev.data[i] && v <= next.data[i] && v <= cur.data[i])
+    }
+}
+
+/// Solves the 3x3 system `h x = b` by Gaussian elimination with partial pivoting; `None` if singular.
+fn solve3(h: [[f32; 3]; 3], b: [f32; 3]) -> Option<[f32; 3]> {
+    let mut m = [[0.0f64; 4]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            m[i][j] = h[i][j] as f64;
+        }
+        m[i][3] = b[i] as f64;
+    }
+    for col in 0..3 {
+        let pivot = (col..3).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if m[pivot][col].abs() < 1e-12 {
+            return None;
+        }
+        m.swap(col, pivot);
+        for row in col + 1..3 {
+            let f = m[row][col] / m[col][col];
+            let pivot_row = m[col];
+            for (k, v) in m[row].iter_mut().enumerate().skip(col) {
+                *v -= f * pivot_row[k];
+            }
+        }
+    }
+    let mut x = [0.0f64; 3];
+    for i in (0..3).rev() {
+        let mut s = m[i][3];
+        for k in i + 1..3 {
+            s -= m[i][k] * x[k];
+        }
+        x[i] = s / m[i][i];
+    }
+    Some([x[0] as f32, x[1] as f32, x[2] as f32])
+}
+
+/// Refines each candidate by the quadratic fit (up to `max_interp_steps` moves), then applies the
+/// contrast test (`|D(x)| n_spo >= c_dog`) and the edge test (`tr^2 r < (r + 1)^2 det`).
+pub fn refine(space: &ScaleSpace, candidates: &[Candidate], params: &SiftParams) -> Vec<Refined> {
+    candidates
+        .par_iter()
+        .filter_map(|c| refine_one(space, *c, params))
+        .collect()
+}
+
+fn refine_one(space: &ScaleSpace, cand: Candidate, params: &SiftParams) -> Option<Refined> {
+    let img_scale = 1.0 / 255.0;
+    let deriv_scale = img_scale * 0.5;
+    let second_scale = img_scale;
+    let cross_scale = img_scale * 0.25;
+    let dogs = &space.dog[cand.octave];
+    let (w, h) = (dogs[0].width as isize, dogs[0].height as isize);
+    let b = params.border as isize;
+    let (mut r, mut c, mut layer) = (cand.row as isize, cand.col as isize, cand.layer as isize);
+    let (mut xr, mut xc, mut xi) = (0.0f32, 0.0f32, 0.0f32);
+    let at = |p: &Plane, r: isize, c: isize| p.data[(r * w + c) as usize];
+    let mut converged = false;
+    for _ in 0..params.max_interp_steps {
+        let (img, prev, next) = (
+            &dogs[layer as usize],
+            &dogs[layer as usize - 1],
+            &dogs[layer as usize + 1],
+        );
+        let d = [
+            (at(img, r, c + 1) - at(img, r, c - 1)) * deriv_scale,
+            (at(img, r + 1, c) - at(img, r - 1, c)) * deriv_scale,
+            (at(next, r, c) - at(prev, r, c)) * deriv_scale,
+        ];
+        let v2 = at(img, r, c) * 2.0;
+        let dxx = (at(img, r, c + 1) + at(img, r, c - 1) - v2) * second_scale;
+        let dyy = (at(img, r + 1, c) + at(img, r - 1, c) - v2) * second_scale;
+        let dss = (at(next, r, c) + at(prev, r, c) - v2) * second_scale;
+        let dxy = (at(img, r + 1, c + 1) - at(img, r + 1, c - 1) - at(img, r - 1, c + 1)
+            + at(img, r - 1, c - 1))
+            * cross_scale;
+        let dxs = (at(next, r, c + 1) - at(next, r, c - 1) - at(prev, r, c + 1)
+            + at(prev, r, c - 1))
+            * cross_scale;
+        let dys = (at(next, r + 1, c) - at(next, r - 1, c) - at(prev, r + 1, c)
+            + at(prev, r - 1, c))
+            * cross_scale;
+        let hm = [[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]];
+        let x = solve3(hm, d)?;
+        xi = -x[2];
+        xr = -x[1];
+        xc = -x[0];
+        if xi.abs() < 0.5 && xr.abs() < 0.5 && xc.abs() < 0.5 {
+            converged = true;
+            break;
+        }
+        let big = (i32::MAX / 3) as f32;
+        if xi.abs() > big || xr.abs() > big || xc.abs() > big {
+            return None;
+        }
+        c += xc.round() as isize;
+        r += xr.round() as isize;
+        layer += xi.round() as isize;
+        if layer < 1 || layer > params.n_spo as isize || c < b || c >= w - b || r < b || r >= h - b
+        {
+            return None;
+        }
+    }
+    if !converged {
+        return None;
+    }
+    let (img, prev, next) = (
+        &dogs[layer as usize],
+        &dogs[layer as usize - 1],
+        &dogs[layer as usize + 1],
+    );
+    let d = [
+        (at(img, r, c + 1) - at(img, r, c - 1)) * deriv_scale,
+        (at(img, r + 1, c) - at(img, r - 1, c)) * deriv_scale,
+        (at(next, r, c) - at(prev, r, c)) * deriv_scale,
+    ];
+    let t = d[0] * xc + d[1] * xr + d[2] * xi;
+    let contrast = at(img, r, c) * img_scale + t * 0.5;
+    if contrast.abs() * (params.n_spo as f32) < params.c_dog {
+        return None;
+    }
+    // Edge test on the 2x2 spatial Hessian.
+    let v2 = at(img, r, c) * 2.0;
+    let dxx = (at(img, r, c + 1) + at(img, r, c - 1) - v2) * second_scale;
+    let dyy = (at(img, r + 1, c) + at(img, r - 1, c) - v2) * second_scale;
+    let dxy = (at(img, r + 1, c + 1) - at(img, r + 1, c - 1) - at(img, r - 1, c + 1)
+        + at(img, r - 1, c - 1))
+        * cross_scale;
+    let tr = dxx + dyy;
+    let det = dxx * dyy - dxy * dxy;
+    let e = params.c_edge;
+    if det <= 0.0 || tr * tr * e >= (e + 1.0) * (e + 1.0) * det {
+        return None;
+    }
+    let octave_scale = (1u32 << cand.octave) as f32;
+    // Positions and sizes in the first octave's pixels (converted to input pixels in `orientations`).
+    let packed =
+        cand.octave as i32 + ((layer as i32) << 8) + ((((xi + 0.5) * 255.0).round() as i32) << 16);
+    let keypoint = Keypoint {
+        x: (c as f32 + xc) * octave_scale,
+        y: (r as f32 + xr) * octave_scale,
+        size: params.sigma_min
+            * 2f32.powf((layer as f32 + xi) / params.n_spo as f32)
+            * octave_scale
+            * 2.0,
+        angle: -1.0,
+        response: contrast.abs(),
+        octave: packed,
+    };
+    Some(Refined {
+        octave: cand.octave,
+        layer: layer as usize,
+        row: r as usize,
+        col: c as usize,
+        keypoint,
+    })
+}
+
+/// OpenCV's `fastAtan2`: degrees in `[0, 360)`, accurate to about 0.01 degrees, from a 7th-order
+/// odd polynomial in `min(|x|, |y|) / max(|x|, |y|)`.
+#[inline]
+pub fn fast_atan2(y: f32, x: f32) -> f32 {
+    const DEG: f32 = 180.0 / std::f32::consts::PI;
+    const P1: f32 = 0.999_787_8 * DEG;
+    const P3: f32 = -0.325_808_4 * DEG;
+    const P5: f32 = 0.155_578_65 * DEG;
+    const P7: f32 = -0.044_326_556 * DEG;
+    let eps = f64::EPSILON as f32;
+    let (ax, ay) = (x.abs(), y.abs());
+    let poly = |c: f32| {
+        let c2 = c * c;
+        (((P7 * c2 + P5) * c2 + P3) * c2 + P1) * c
+    };
+    let a = if ax >= ay {
+        poly(ay / (ax + eps))
+    } else {
+        90.0 - poly(ax / (ay + eps))
+    };
+    let a = if x < 0.0 { 180.0 - a } else { a };
+    if y < 0.0 { 360.0 - a } else { a }
+}
+
+/// The smoothed `n`-bin gradient-orientation histogram of a disc around `(col, row)` of `img`.
+pub fn orientation_histogram(
+    img: &Plane,
+    col: usize,
+    row: usize,
+    radius: isize,
+    sigma: f32,
+    n: usize,
+) -> Vec<f32> {
+    let expf_scale = -1.0 / (2.0 * sigma * sigma);
+    let mut raw = vec![0.0f32; n];
+    let (w, h) = (img.width as isize, img.height as isize);
+    for i in -radius..=radius {
+        let y = row as isize + i;
+        if y <= 0 || y >= h - 1 {
+            continue;
+        }
+        for j in -radius..=radius {
+            let x = col as isize + j;
+            if x <= 0 || x >= w - 1 {
+                continue;
+            }
+            let (xu, yu) = (x as usize, y as usize);
+            let dx = img.at(xu + 1, yu) - img.at(xu - 1, yu);
+            let dy = img.at(xu, yu - 1) - img.at(xu, yu + 1);
+            let weight = (((i * i + j * j) as f32) * expf_scale).exp();
+            let ori = fast_atan2(dy, dx);
+            let mag = (dx * dx + dy * dy).sqrt();
+            let mut bin = ((n as f32 / 360.0) * ori).round() as isize;
+            if bin >= n as isize {
+                bin -= n as isize;
+            }
+            if bin < 0 {
+                bin += n as isize;
+            }
+            raw[bin as usize] += weight * mag;
+        }
+    }
+    // Circular smoothing with the (1, 4, 6, 4, 1) / 16 kernel.
+    (0..n)
+        .map(|i| {
+            let at = |k: isize| raw[(i as isize + k).rem_euclid(n as isize) as usize];
+            (at(-2) + at(2)) * (1.0 / 16.0) + (at(-1) + at(1)) * (4.0 / 16.0) + at(0) * (6.0 / 16.0)
+        })
+        .collect()
+}
+
+/// Assigns orientations: one keypoint per histogram peak above `t_ori` of the highest, its angle
+/// interpolated by a parabola; positions and sizes converted to input pixels.
+pub fn orientations(space: &ScaleSpace, refined: &[Refined], params: &SiftParams) -> Vec<Keypoint> {
+    let n = params.n_bins;
+    let to_input = 2f32.powi(space.first_octave);
+    refined
+        .par_iter()
+        .flat_map_iter(|r| {
+            let kp = r.keypoint;
+            let octave_scale = (1u32 << r.octave) as f32;
+            let scl_octv = kp.size * 0.5 / octave_scale;
+            let img = &space.gauss[r.octave][r.layer];
+            let radius = (3.0 * params.lambda_ori * scl_octv).round() as isize;
+            let hist =
+                orientation_histogram(img, r.col, r.row, radius, params.lambda_ori * scl_octv, n);
+            let max = hist.iter().cloned().fold(0.0f32, f32::max);
+            let threshold = max * params.t_ori;
+            let mut out = Vec::new();
+            for j in 0..n {
+                let l = if j > 0 { j - 1 } else { n - 1 };
+                let rr = if j < n - 1 { j + 1 } else { 0 };
+                if hist[j] > hist[l] && hist[j] > hist[rr] && hist[j] >= threshold {
+                    let mut bin = j as f32
+                        + 0.5 * (hist[l] - hist[rr]) / (hist[l] - 2.0 * hist[j] + hist[rr]);
+                    if bin < 0.0 {
+                        bin += n as f32;
+                    } else if bin >= n as f32 {
+                        bin -= n as f32;
+                    }
+                    let mut angle = 360.0 - (360.0 / n as f32) * bin;
+                    if (angle - 360.0).abs() < f32::EPSILON {
+                        angle = 0.0;
+                    }
+                    let octave =
+                        (kp.octave & !255) | ((r.octave as i32 + space.first_octave) & 255);
+                    out.push(Keypoint {
+                        x: kp.x * to_input,
+                        y: kp.y * to_input,
+                        size: kp.size * to_input,
+                        angle,
+                        octave,
+                        ..kp
+                    });
+                }
+            }
+            out.into_iter()
+        })
+        .collect()
+}

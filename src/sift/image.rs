@@ -1,0 +1,239 @@
+//! Float image planes and the filters SIFT needs, in OpenCV's exact conventions: grayscale by
+//! `cvtColor`'s fixed-point weights, 2x upsampling as `resize(INTER_LINEAR_EXACT)`, 2x downsampling as
+//! `resize(INTER_NEAREST)`, and separable Gaussian blur with `getGaussianKernel`'s kernel size
+//! (`round(8 sigma + 1) | 1`) and reflect-101 borders.
+
+/// A single-channel f32 image, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plane {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Plane {
+    pub fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
+    }
+
+    #[inline]
+    pub fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+
+    #[inline]
+    pub fn row(&self, y: usize) -> &[f32] {
+        &self.data[y * self.width..(y + 1) * self.width]
+    }
+
+    /// OpenCV's `COLOR_RGB2GRAY` on 8-bit pixels: `(4899 R + 9617 G + 1868 B + 8192) >> 14`, i.e.
+    /// `0.299 R + 0.587 G + 0.114 B` rounded.
+    pub fn from_rgb(image: &image::RgbImage) -> Self {
+        let data = image
+            .pixels()
+            .map(|p| {
+                let [r, g, b] = p.0;
+                ((4899 * r as u32 + 9617 * g as u32 + 1868 * b as u32 + 8192) >> 14) as f32
+            })
+            .collect();
+        Self {
+            width: image.width() as usize,
+            height: image.height() as usize,
+            data,
+        }
+    }
+
+    /// A grayscale 8-bit image as floats.
+    pub fn from_gray(image: &image::GrayImage) -> Self {
+        Self {
+            width: image.width() as usize,
+            height: image.height() as usize,
+            data: image.as_raw().iter().map(|&v| v as f32).collect(),
+        }
+    }
+
+    /// Twice the size by bilinear interpolation with pixel centres aligned (`INTER_LINEAR_EXACT`):
+    /// even outputs weigh their two sources 1/4 and 3/4, odd outputs 3/4 and 1/4, borders replicated.
+    pub fn upsample2(&self) -> Plane {
+        let (w, h) = (self.width, self.height);
+        // Horizontal pass into a (2w x h) buffer, then vertical into (2w x 2h).
+        let mut horiz = vec![0.0f32; 2 * w * h];
+        for y in 0..h {
+            let src = self.row(y);
+            let dst = &mut horiz[y * 2 * w..(y + 1) * 2 * w];
+            for x in 0..w {
+                let left = src[x.saturating_sub(1)];
+                let right = src[(x + 1).min(w - 1)];
+                dst[2 * x] = 0.25 * left + 0.75 * src[x];
+                dst[2 * x + 1] = 0.75 * src[x] + 0.25 * right;
+            }
+        }
+        let w2 = 2 * w;
+        let mut out = Plane::new(w2, 2 * h);
+        for y in 0..h {
+            let up = &horiz[y.saturating_sub(1) * w2..][..w2];
+            let mid = &horiz[y * w2..][..w2];
+            let down = &horiz[(y + 1).min(h - 1) * w2..][..w2];
+            let (even, odd) = out.data[2 * y * w2..(2 * y + 2) * w2].split_at_mut(w2);
+            for x in 0..w2 {
+                even[x] = 0.25 * up[x] + 0.75 * mid[x];
+                odd[x] = 0.75 * mid[x] + 0.25 * down[x];
+            }
+        }
+        out
+    }
+
+    /// Every second pixel (`INTER_NEAREST` to half size, rounding down).
+    pub fn downsample2(&self) -> Plane {
+        let (w, h) = (self.width / 2, self.height / 2);
+        let mut out = Plane::new(w, h);
+        for y in 0..h {
+            let src = self.row(2 * y);
+            for x in 0..w {
+                out.data[y * w + x] = src[2 * x];
+            }
+        }
+        out
+    }
+
+    /// `self - other`, pixel by pixel.
+    pub fn minus(&self, other: &Plane) -> Plane {
+        Plane {
+            width: self.width,
+            height: self.height,
+            data: self
+                .data
+                .iter()
+                .zip(&other.data)
+                .map(|(a, b)| a - b)
+                .collect(),
+        }
+    }
+}
+
+/// OpenCV's Gaussian kernel for a float image: `2 round(4 sigma) + 1`-ish taps (`round(8 sigma + 1) | 1`),
+/// normalised to sum 1.
+pub fn gaussian_kernel(sigma: f32) -> Vec<f32> {
+    let size = (((sigma as f64) * 8.0 + 1.0).round() as usize) | 1;
+    let half = (size / 2) as f64;
+    let s2 = -0.5 / (sigma as f64 * sigma as f64);
+    let k: Vec<f64> = (0..size)
+        .map(|i| ((i as f64 - half).powi(2) * s2).exp())
+        .collect();
+    let sum: f64 = k.iter().sum();
+    k.iter().map(|v| (v / sum) as f32).collect()
+}
+
+/// Reflect-101 index (`gfedcb|abcdefgh|gfedcba`).
+#[inline]
+fn reflect101(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    if n == 1 {
+        return 0;
+    }
+    let mut i = i;
+    while i < 0 || i >= n {
+        i = if i < 0 { -i } else { 2 * n - 2 - i };
+    }
+    i as usize
+}
+
+/// Separable Gaussian blur with reflect-101 borders.
+pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
+    let k = gaussian_kernel(sigma);
+    let r = k.len() / 2;
+    let (w, h) = (src.width, src.height);
+    // Horizontal: pad each row, then accumulate tap by tap (vectorisable axpy).
+    let mut tmp = Plane::new(w, h);
+    let mut padded = vec![0.0f32; w + 2 * r];
+    for y in 0..h {
+        let row = src.row(y);
+        for (i, p) in padded.iter_mut().enumerate() {
+            *p = row[reflect101(i as isize - r as isize, w)];
+        }
+        let out = &mut tmp.data[y * w..(y + 1) * w];
+        out.fill(0.0);
+        for (t, &kv) in k.iter().enumerate() {
+            let src = &padded[t..t + w];
+            for (o, s) in out.iter_mut().zip(src) {
+                *o += kv * s;
+            }
+        }
+    }
+    // Vertical: each output row is a weighted sum of input rows.
+    let mut out = Plane::new(w, h);
+    for y in 0..h {
+        let dst = &mut out.data[y * w..(y + 1) * w];
+        for (t, &kv) in k.iter().enumerate() {
+            let sy = reflect101(y as isize + t as isize - r as isize, h);
+            let src = tmp.row(sy);
+            for (o, s) in dst.iter_mut().zip(src) {
+                *o += kv * s;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_size_and_sum() {
+        // sigma 1.6: round(13.8) | 1 = 15 taps, symmetric, summing to 1.
+        let k = gaussian_kernel(1.6);
+        assert_eq!(k.len(), 15);
+        assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert!((k[0] - k[14]).abs() < 1e-9 && k[7] > k[6]);
+    }
+
+    #[test]
+    fn upsample_weights_by_hand() {
+        // Row [0, 4]: outputs [0, 1, 3, 4] (replicated borders, 1/4 - 3/4 weights).
+        let p = Plane {
+            width: 2,
+            height: 1,
+            data: vec![0.0, 4.0],
+        };
+        let u = p.upsample2();
+        assert_eq!((u.width, u.height), (4, 2));
+        assert_eq!(u.row(0), &[0.0, 1.0, 3.0, 4.0]);
+        assert_eq!(u.row(1), &[0.0, 1.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn blur_keeps_constants_and_spreads_a_spike() {
+        let c = Plane {
+            width: 9,
+            height: 7,
+            data: vec![5.0; 63],
+        };
+        let b = gaussian_blur(&c, 1.2);
+        assert!(b.data.iter().all(|v| (v - 5.0).abs() < 1e-5));
+        let mut s = Plane::new(21, 21);
+        s.data[10 * 21 + 10] = 1.0;
+        let b = gaussian_blur(&s, 1.0);
+        let k = gaussian_kernel(1.0);
+        // The spike becomes the outer product of the kernel with itself.
+        assert!((b.at(10, 10) - k[4] * k[4]).abs() < 1e-7);
+        assert!((b.at(12, 9) - k[6] * k[3]).abs() < 1e-7);
+        assert!((b.data.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn rgb_to_gray_as_opencv() {
+        let img = image::RgbImage::from_fn(3, 1, |x, _| match x {
+            0 => image::Rgb([255, 0, 0]),
+            1 => image::Rgb([0, 255, 0]),
+            _ => image::Rgb([10, 200, 30]),
+        });
+        let g = Plane::from_rgb(&img);
+        // (4899 * 255 + 8192) >> 14 = 76; (9617 * 255 + 8192) >> 14 = 150; 10/200/30 -> 124.
+        assert_eq!(g.data, vec![76.0, 150.0, 124.0]);
+    }
+}

@@ -1,0 +1,191 @@
+//! The binary end to end: commands, outputs and errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn wayfinder(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wayfinder"))
+        .args(args)
+        .output()
+        .expect("runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Writes a tiny world into `dir` through the CLI and returns its scan id.
+fn tiny_world(dir: &Path) -> String {
+    let out = dir.to_str().unwrap();
+    let o = wayfinder(&[
+        "world",
+        "--out",
+        out,
+        "--seed",
+        "4",
+        "--min-rooms",
+        "2",
+        "--max-rooms",
+        "3",
+        "--face-size",
+        "32",
+        "--view-size",
+        "40x30",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::read_to_string(dir.join("scans.txt"))
+        .unwrap()
+        .trim()
+        .to_string()
+}
+
+fn first_viewpoint(dir: &Path, scan: &str) -> String {
+    let vps = wayfinder::matterport::ScansDir::new(dir)
+        .viewpoints(scan)
+        .unwrap();
+    vps[0].image_id.clone()
+}
+
+#[test]
+fn world_then_views() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = tiny_world(dir.path());
+    assert_eq!(scan.len(), 11);
+    let vp = first_viewpoint(dir.path(), &scan);
+    let views = dir.path().join("cut");
+    let o = wayfinder(&[
+        "views",
+        "--scans",
+        dir.path().to_str().unwrap(),
+        "--scan",
+        &scan,
+        "--viewpoint",
+        &vp,
+        "--out",
+        views.to_str().unwrap(),
+        "--width",
+        "32",
+        "--height",
+        "24",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for i in 0..8 {
+        let img = image::open(views.join(format!("{vp}_{i}.jpg"))).unwrap();
+        assert_eq!((img.width(), img.height()), (32, 24));
+    }
+    assert_eq!(
+        std::fs::read_dir(&views).unwrap().count(),
+        8,
+        "only the views, no staging left"
+    );
+}
+
+#[test]
+fn bad_inputs_fail_with_clear_errors_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = tiny_world(dir.path());
+    let scans = dir.path().to_str().unwrap();
+    let out = dir.path().join("out");
+    let out_s = out.to_str().unwrap();
+
+    let o = wayfinder(&["views", "--scans", scans, "--scan", "nope", "--out", out_s]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("unknown scan `nope`"), "{}", stderr(&o));
+
+    let o = wayfinder(&[
+        "views",
+        "--scans",
+        scans,
+        "--scan",
+        &scan,
+        "--viewpoint",
+        "feed",
+        "--out",
+        out_s,
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("unknown viewpoint `feed`"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A missing face: the error names the file, and --out gets nothing.
+    let vps = wayfinder::matterport::ScansDir::new(dir.path())
+        .viewpoints(&scan)
+        .unwrap();
+    let last = &vps[vps.len() - 1].image_id;
+    let face = wayfinder::matterport::ScansDir::new(dir.path()).skybox_path(&scan, last, 2);
+    std::fs::remove_file(&face).unwrap();
+    let o = wayfinder(&["views", "--scans", scans, "--scan", &scan, "--out", out_s]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains(&format!("{last}_skybox2_sami.jpg")),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0);
+
+    // A corrupt face: named too, and still nothing in --out.
+    std::fs::write(&face, b"garbage").unwrap();
+    let o = wayfinder(&["views", "--scans", scans, "--scan", &scan, "--out", out_s]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("cannot decode"), "{}", stderr(&o));
+    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0);
+
+    // A connectivity file that is not JSON.
+    let conn = wayfinder::matterport::ScansDir::new(dir.path()).connectivity_path(&scan);
+    std::fs::write(&conn, b"[{").unwrap();
+    let o = wayfinder(&["views", "--scans", scans, "--scan", &scan, "--out", out_s]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("_connectivity.json") && e.contains("invalid JSON"),
+        "{e}"
+    );
+}
+
+#[test]
+fn info_checks_the_flex_device_and_rejects_missing_ndarray() {
+    let o = wayfinder(&["info"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("device flex: ok (2x2 matmul sum 134)"));
+    if !cfg!(feature = "ndarray") {
+        let o = wayfinder(&["--device", "ndarray", "info"]);
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains("ndarray"), "{}", stderr(&o));
+    }
+}
+
+#[test]
+#[ignore = "needs a Vulkan driver (CI installs lavapipe): run with --ignored"]
+fn info_runs_on_wgpu() {
+    let o = wayfinder(&["--device", "wgpu", "info"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("device wgpu: ok"));
+}
+
+#[test]
+fn bad_world_settings_are_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = wayfinder(&[
+        "world",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--houses",
+        "0",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--houses"), "{}", stderr(&o));
+    let cfg = dir.path().join("bad.json");
+    std::fs::write(&cfg, b"{\"face_size\": \"big\"}").unwrap();
+    let o = wayfinder(&[
+        "world",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("bad.json"), "{}", stderr(&o));
+}

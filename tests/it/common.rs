@@ -1,0 +1,25 @@
+//! Helpers shared by the integration tests.
+
+use std::path::{Path, PathBuf};
+
+use wayfinder::world::WorldConfig;
+
+/// A fixture file under `tests/fixtures/`.
+pub fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+/// A generator configuration small enough for tests: tiny faces and views.
+pub fn tiny_world() -> WorldConfig {
+    WorldConfig {
+        min_rooms: 3,
+        max_rooms: 4,
+        face_size: 48,
+        view_width: 64,
+        view_height: 48,
+        min_area: 4,
+        ..WorldConfig::default()
+    }
+}

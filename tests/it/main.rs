@@ -1,0 +1,9 @@
+//! wayfinder's integration tests: one test binary with a module per area.
+
+mod cli;
+mod coco;
+mod common;
+mod matterport;
+mod sift;
+mod views;
+mod world;

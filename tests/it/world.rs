@@ -1,0 +1,265 @@
+//! The synthetic world: houses, ground truth and the written Matterport layout.
+
+use std::collections::HashMap;
+
+use wayfinder::coco::{Dataset, Rle, RleCounts, Segmentation};
+use wayfinder::matterport::{self, ScansDir};
+use wayfinder::world::plan::RoomKind;
+use wayfinder::world::{self, House, WorldConfig};
+
+use crate::common::tiny_world;
+
+#[test]
+fn houses_have_rooms_of_distinct_kinds_furnished_where_they_belong() {
+    let config = WorldConfig {
+        min_rooms: 4,
+        max_rooms: 7,
+        ..tiny_world()
+    };
+    let mut seen: HashMap<RoomKind, usize> = HashMap::new();
+    let mut with: HashMap<(RoomKind, &str), usize> = HashMap::new();
+    for seed in 0..8 {
+        let house = House::generate(seed, 0, &config);
+        let n = house.plan.rooms.len();
+        assert!((4..=7).contains(&n), "seed {seed}: {n} rooms");
+        let kinds: std::collections::HashSet<_> = house.plan.rooms.iter().map(|r| r.kind).collect();
+        assert!(
+            kinds.contains(&RoomKind::LivingRoom)
+                && kinds.contains(&RoomKind::Kitchen)
+                && kinds.contains(&RoomKind::Bathroom)
+        );
+        for (i, room) in house.plan.rooms.iter().enumerate() {
+            *seen.entry(room.kind).or_default() += 1;
+            for class in [
+                "bed",
+                "toilet",
+                "refrigerator",
+                "counter",
+                "sink",
+                "couch",
+                "dining table",
+                "desk-stuff",
+            ] {
+                if house
+                    .objects
+                    .iter()
+                    .any(|o| o.room == i && o.class == class)
+                {
+                    *with.entry((room.kind, class)).or_default() += 1;
+                }
+            }
+        }
+        // Every object class is one of the thesis's 43 and stands in its room.
+        for o in &house.objects {
+            assert!(
+                wayfinder::classes::class_id(o.class).is_some(),
+                "{}",
+                o.class
+            );
+            if let Some(f) = o.footprint {
+                let room = house.plan.rooms[o.room].rect.inflate(0.2);
+                assert!(
+                    f.inside(&room) || o.class == "door-stuff",
+                    "{} outside its room",
+                    o.class
+                );
+            }
+        }
+        // No bed outside a bedroom, no toilet outside a bathroom, no fridge outside a kitchen.
+        for o in &house.objects {
+            let kind = house.plan.rooms[o.room].kind;
+            match o.class {
+                "bed" => assert_eq!(kind, RoomKind::Bedroom),
+                "toilet" => assert_eq!(kind, RoomKind::Bathroom),
+                "refrigerator" | "oven" | "counter" => assert_eq!(kind, RoomKind::Kitchen),
+                _ => {}
+            }
+        }
+    }
+    let share =
+        |kind, class| with.get(&(kind, class)).copied().unwrap_or(0) as f64 / seen[&kind] as f64;
+    assert!(
+        share(RoomKind::Bedroom, "bed") >= 0.9,
+        "beds: {}",
+        share(RoomKind::Bedroom, "bed")
+    );
+    assert!(share(RoomKind::Bathroom, "toilet") >= 0.9);
+    assert!(share(RoomKind::Bathroom, "sink") >= 0.8);
+    assert!(share(RoomKind::Kitchen, "refrigerator") >= 0.9);
+    assert!(share(RoomKind::Kitchen, "counter") >= 0.9);
+    assert!(share(RoomKind::LivingRoom, "couch") >= 0.9);
+    assert!(seen.contains_key(&RoomKind::Bedroom) && seen.contains_key(&RoomKind::Hallway));
+}
+
+#[test]
+fn ground_truth_graph_is_symmetric_connected_and_walkable() {
+    let config = tiny_world();
+    for seed in 0..4 {
+        let house = House::generate(seed, 0, &config);
+        let vps = &house.viewpoints;
+        assert!(vps.len() >= 4, "seed {seed}: {} viewpoints", vps.len());
+        let pos: Vec<[f32; 2]> = vps
+            .iter()
+            .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
+            .collect();
+        let adjacency: Vec<Vec<bool>> = vps.iter().map(|v| v.unobstructed.clone()).collect();
+        for i in 0..vps.len() {
+            assert!(!adjacency[i][i]);
+            assert!(
+                (vps[i].pose[11] - 1.5).abs() < 1e-9,
+                "camera 1.5 m above the floor"
+            );
+            for j in 0..vps.len() {
+                assert_eq!(adjacency[i][j], adjacency[j][i]);
+                if adjacency[i][j] {
+                    let d =
+                        ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
+                    assert!(d <= config.max_edge + 1e-4);
+                    assert!(world::nav::walkable(&house.obstacles, pos[i], pos[j]));
+                    assert!(vps[i].visible[j], "an unobstructed pair is visible");
+                }
+            }
+        }
+        let comp = world::nav::components(&adjacency);
+        assert!(
+            comp.iter().all(|&c| c == 0),
+            "seed {seed}: one connected component"
+        );
+        // Viewpoints stand on free floor, never inside furniture or walls.
+        for p in &pos {
+            assert!(
+                !house.obstacles.iter().any(|o| o.contains(*p)),
+                "viewpoint {p:?} inside an obstacle"
+            );
+        }
+        // A straight line through a wall is never unobstructed: check every pair across each wall.
+        for w in house.plan.walls.iter().filter(|w| w.z0 == 0.0) {
+            for i in 0..vps.len() {
+                for j in 0..vps.len() {
+                    if adjacency[i][j] {
+                        assert!(!w.rect.hits_segment(pos[i], pos[j]), "edge through a wall");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_house_and_pixels() {
+    let config = tiny_world();
+    let a = House::generate(11, 2, &config);
+    let b = House::generate(11, 2, &config);
+    assert_eq!(a.scan, b.scan);
+    assert_eq!(
+        matterport::format_connectivity(&a.viewpoints),
+        matterport::format_connectivity(&b.viewpoints)
+    );
+    let v = &a.viewpoints[0];
+    let ra = a.render_skybox(v.position(), &v.rotation(), 32);
+    let rb = b.render_skybox(v.position(), &v.rotation(), 32);
+    assert_eq!(ra.color, rb.color);
+    assert_eq!(ra.ids, rb.ids);
+    let c = House::generate(12, 2, &config);
+    assert_ne!(a.scan, c.scan);
+}
+
+#[test]
+fn looking_down_sees_the_floor_and_up_the_ceiling() {
+    let house = House::generate(3, 0, &tiny_world());
+    let v = &house.viewpoints[0];
+    let r = house.render_skybox(v.position(), &v.rotation(), 16);
+    // The centre of face 5 (down) is the floor under the camera, face 0 (up) the ceiling: no objects,
+    // and the ceiling is near white.
+    let centre = 8 * 16 + 8;
+    assert_eq!(r.ids[5][centre], 0);
+    assert_eq!(r.ids[0][centre], 0);
+    let up = r.color[0].get_pixel(8, 8).0;
+    assert!(up.iter().all(|&c| c > 150), "ceiling {up:?}");
+    // Textured surfaces: the side faces are not flat colour.
+    let face = &r.color[3];
+    let distinct: std::collections::HashSet<_> = face.pixels().map(|p| p.0).collect();
+    assert!(distinct.len() > 40, "{} colours", distinct.len());
+}
+
+#[test]
+fn written_scan_has_matterport_layout_and_coco_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_world();
+    let house = House::generate(5, 0, &config);
+    let summary = world::write_house(
+        &house,
+        dir.path(),
+        &config,
+        &indicatif::ProgressBar::hidden(),
+    )
+    .unwrap();
+    let scans = ScansDir::new(dir.path());
+    assert_eq!(scans.scans().unwrap(), vec![house.scan.clone()]);
+    let vps = scans.viewpoints(&house.scan).unwrap();
+    assert_eq!(vps.len(), house.viewpoints.len());
+    assert_eq!(summary.viewpoints, vps.len());
+    for v in &vps {
+        let sky = wayfinder::views::Skybox::load(&scans, &house.scan, &v.image_id).unwrap();
+        assert_eq!(sky.face_size(), config.face_size);
+    }
+    let coco: Dataset =
+        wayfinder::io::read_json(&dir.path().join(&house.scan).join("views_coco.json")).unwrap();
+    assert_eq!(coco.images.len(), vps.len() * 8);
+    assert_eq!(coco.categories.len(), 43);
+    assert!(
+        coco.annotations.len() > vps.len(),
+        "{} annotations",
+        coco.annotations.len()
+    );
+    let images: HashMap<u64, &wayfinder::coco::Image> =
+        coco.images.iter().map(|i| (i.id, i)).collect();
+    for img in &coco.images {
+        let path = dir
+            .path()
+            .join(&house.scan)
+            .join("views")
+            .join(&img.file_name);
+        let decoded = image::open(&path).unwrap();
+        assert_eq!(
+            (decoded.width(), decoded.height()),
+            (config.view_width, config.view_height)
+        );
+    }
+    for a in &coco.annotations {
+        let img = images[&a.image_id];
+        let Segmentation::Rle {
+            size,
+            counts: RleCounts::Compressed(s),
+        } = &a.segmentation
+        else {
+            panic!("compressed RLE expected");
+        };
+        assert_eq!(*size, [img.height, img.width]);
+        let rle = Rle::from_compressed(s, size[0], size[1]).unwrap();
+        assert_eq!(rle.area() as f64, a.area);
+        assert_eq!(rle.bbox(), a.bbox);
+        assert!(a.area >= config.min_area as f64);
+        assert!((1..=43).contains(&a.category_id));
+    }
+    // Doors and windows are seen somewhere in the house.
+    let classes: std::collections::HashSet<u32> =
+        coco.annotations.iter().map(|a| a.category_id).collect();
+    assert!(classes.contains(&wayfinder::classes::class_id("door-stuff").unwrap()));
+    assert!(dir.path().join(&house.scan).join("floorplan.png").is_file());
+    // Nothing staged is left behind.
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n.to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn shipped_config_is_the_default() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/world.json");
+    let config: WorldConfig = wayfinder::io::read_json(&path).unwrap();
+    assert_eq!(config, WorldConfig::default());
+    assert!(config.validate().is_ok());
+}
