@@ -38,6 +38,9 @@ pub enum Command {
     Sift(SiftArgs),
     /// Count the SIFT matches of two images that pass Lowe's ratio test.
     SiftMatch(SiftMatchArgs),
+    /// Benchmarks (speed is measured here, never in tests).
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Check the compute device with a small tensor computation.
     Info,
 }
@@ -140,6 +143,23 @@ pub struct SiftMatchArgs {
     pub json: bool,
 }
 
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// SIFT detect + describe of A, and ratio matching of A's descriptors against B's.
+    Sift(BenchSiftArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchSiftArgs {
+    /// The image to detect and describe.
+    pub a: PathBuf,
+    /// A second image to match against.
+    pub b: PathBuf,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 10)]
+    pub repeat: usize,
+}
+
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
     let (w, h) = s
         .split_once('x')
@@ -177,6 +197,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Views(args) => views_cmd(&args),
         Command::Sift(args) => sift_cmd(&args),
         Command::SiftMatch(args) => sift_match_cmd(&args),
+        Command::Bench(BenchCommand::Sift(args)) => bench_sift(&args),
         Command::Info => {
             let sum = crate::device::check_device(cli.device)?;
             println!("device {}: ok (2x2 matmul sum {sum})", cli.device.name());
@@ -373,5 +394,44 @@ fn sift_match_cmd(args: &SiftMatchArgs) -> Result<()> {
     } else {
         println!("{}", matches.len());
     }
+    Ok(())
+}
+
+/// The median of `repeat` timings of `f`, in milliseconds (one warm-up run first).
+fn median_ms<T>(repeat: usize, mut f: impl FnMut() -> T) -> f64 {
+    std::hint::black_box(f());
+    let mut times: Vec<f64> = (0..repeat.max(1))
+        .map(|_| {
+            let start = std::time::Instant::now();
+            std::hint::black_box(f());
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+fn bench_sift(args: &BenchSiftArgs) -> Result<()> {
+    let params = crate::sift::SiftParams::default();
+    let pa = crate::sift::load_plane(&args.a)?;
+    let pb = crate::sift::load_plane(&args.b)?;
+    let (ka, da) = crate::sift::detect_and_compute(&pa, &params)?;
+    let (_, db) = crate::sift::detect_and_compute(&pb, &params)?;
+    let detect = median_ms(args.repeat, || {
+        crate::sift::detect_and_compute(&pa, &params)
+    });
+    let good = crate::sift::matching::ratio_matches(&da, &db, 0.7).len();
+    let matching = median_ms(args.repeat, || {
+        crate::sift::matching::ratio_matches(&da, &db, 0.7)
+    });
+    println!(
+        "wayfinder threads={} {}x{} keypoints={} detect+describe_ms={detect:.1} match_ms={matching:.1} ({}x{} descriptors, {good} good)",
+        rayon::current_num_threads(),
+        pa.width,
+        pa.height,
+        ka.len(),
+        da.len(),
+        db.len()
+    );
     Ok(())
 }

@@ -5,8 +5,7 @@
 
 use rayon::prelude::*;
 
-use super::detect::fast_atan2;
-use super::{Descriptor, Keypoint, Plane, ScaleSpace, SiftParams};
+use super::{Descriptor, Keypoint, Plane, ScaleSpace, SiftParams, simd};
 
 /// Descriptors of `keypoints` (in input pixels, OpenCV's packed octaves) from the scale space.
 pub fn describe(
@@ -35,8 +34,13 @@ pub fn describe(
         .collect()
 }
 
-/// One descriptor at `(x, y)` of `img`, orientation `ori` (degrees), scale `scl`.
-pub fn descriptor(
+super::simd::multiversion!(
+    /// One descriptor at `(x, y)` of `img`, orientation `ori` (degrees), scale `scl`.
+    pub fn descriptor(img: &Plane, x: f32, y: f32, ori: f32, scl: f32, params: &SiftParams) -> Descriptor => descriptor_body
+);
+
+#[inline(always)]
+fn descriptor_body(
     img: &Plane,
     x: f32,
     y: f32,
@@ -55,16 +59,27 @@ pub fn descriptor(
     let radius = ((hist_width * std::f32::consts::SQRT_2 * (d as f32 + 1.0) * 0.5).round())
         .min(diag) as isize;
     let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
-    let stride_o = n + 2;
-    let stride_c = (d + 2) * stride_o;
-    let mut hist = vec![0.0f32; (d + 2) * (d + 2) * (n + 2)];
     let (w, h) = (img.width as isize, img.height as isize);
     let half = d as f32 / 2.0 - 0.5;
+
+    // Gather the samples inside the rotated window (gradients, bins, Gaussian exponents).
+    let cap = ((2 * radius + 1) * (2 * radius + 1)) as usize;
+    let mut buf = vec![0.0f32; 5 * cap];
+    let (gx, rest) = buf.split_at_mut(cap);
+    let (gy, rest) = rest.split_at_mut(cap);
+    let (ex, rest) = rest.split_at_mut(cap);
+    let (rb, cb) = rest.split_at_mut(cap);
+    let mut len = 0;
     for i in -radius..=radius {
         let r = py + i;
         if r <= 0 || r >= h - 1 {
             continue;
         }
+        let (up, mid, down) = (
+            img.row(r as usize - 1),
+            img.row(r as usize),
+            img.row(r as usize + 1),
+        );
         for j in -radius..=radius {
             let c = px + j;
             if c <= 0 || c >= w - 1 {
@@ -77,48 +92,65 @@ pub fn descriptor(
             if rbin <= -1.0 || rbin >= d as f32 || cbin <= -1.0 || cbin >= d as f32 {
                 continue;
             }
-            let (cu, ru) = (c as usize, r as usize);
-            let dx = img.at(cu + 1, ru) - img.at(cu - 1, ru);
-            let dy = img.at(cu, ru - 1) - img.at(cu, ru + 1);
-            let weight = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
-            let mag = (dx * dx + dy * dy).sqrt() * weight;
-            let obin = (fast_atan2(dy, dx) - ori) * bins_per_deg;
-            let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
-            let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
-            let mut o0 = o0 as isize;
-            if o0 < 0 {
-                o0 += n as isize;
-            }
-            if o0 >= n as isize {
-                o0 -= n as isize;
-            }
-            // Trilinear spreading over the 8 neighbouring bins.
-            let v_r1 = mag * fr;
-            let v_r0 = mag - v_r1;
-            let v_rc11 = v_r1 * fc;
-            let v_rc10 = v_r1 - v_rc11;
-            let v_rc01 = v_r0 * fc;
-            let v_rc00 = v_r0 - v_rc01;
-            let v_rco111 = v_rc11 * fo;
-            let v_rco110 = v_rc11 - v_rco111;
-            let v_rco101 = v_rc10 * fo;
-            let v_rco100 = v_rc10 - v_rco101;
-            let v_rco011 = v_rc01 * fo;
-            let v_rco010 = v_rc01 - v_rco011;
-            let v_rco001 = v_rc00 * fo;
-            let v_rco000 = v_rc00 - v_rco001;
-            let idx = ((r0 as isize + 1) as usize * (d + 2) + (c0 as isize + 1) as usize)
-                * stride_o
-                + o0 as usize;
-            hist[idx] += v_rco000;
-            hist[idx + 1] += v_rco001;
-            hist[idx + stride_o] += v_rco010;
-            hist[idx + stride_o + 1] += v_rco011;
-            hist[idx + stride_c] += v_rco100;
-            hist[idx + stride_c + 1] += v_rco101;
-            hist[idx + stride_c + stride_o] += v_rco110;
-            hist[idx + stride_c + stride_o + 1] += v_rco111;
+            let cu = c as usize;
+            gx[len] = mid[cu + 1] - mid[cu - 1];
+            gy[len] = up[cu] - down[cu];
+            ex[len] = (c_rot * c_rot + r_rot * r_rot) * exp_scale;
+            rb[len] = rbin;
+            cb[len] = cbin;
+            len += 1;
         }
+    }
+    // Weights, magnitudes and orientation bins, vectorised: ex becomes the weighted magnitude and
+    // gx the orientation bin.
+    simd::weigh_gradients(
+        &mut gx[..len],
+        &gy[..len],
+        &mut ex[..len],
+        ori,
+        bins_per_deg,
+    );
+    let (mag, ob, rb, cb) = (&ex[..len], &gx[..len], &rb[..len], &cb[..len]);
+
+    let stride_o = n + 2;
+    let stride_c = (d + 2) * stride_o;
+    let mut hist = vec![0.0f32; (d + 2) * (d + 2) * (n + 2)];
+    for k in 0..len {
+        let (rbin, cbin, obin, mag) = (rb[k], cb[k], ob[k], mag[k]);
+        let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
+        let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
+        let mut o0 = o0 as isize;
+        if o0 < 0 {
+            o0 += n as isize;
+        }
+        if o0 >= n as isize {
+            o0 -= n as isize;
+        }
+        // Trilinear spreading over the 8 neighbouring bins.
+        let v_r1 = mag * fr;
+        let v_r0 = mag - v_r1;
+        let v_rc11 = v_r1 * fc;
+        let v_rc10 = v_r1 - v_rc11;
+        let v_rc01 = v_r0 * fc;
+        let v_rc00 = v_r0 - v_rc01;
+        let v_rco111 = v_rc11 * fo;
+        let v_rco110 = v_rc11 - v_rco111;
+        let v_rco101 = v_rc10 * fo;
+        let v_rco100 = v_rc10 - v_rco101;
+        let v_rco011 = v_rc01 * fo;
+        let v_rco010 = v_rc01 - v_rco011;
+        let v_rco001 = v_rc00 * fo;
+        let v_rco000 = v_rc00 - v_rco001;
+        let idx = ((r0 as isize + 1) as usize * (d + 2) + (c0 as isize + 1) as usize) * stride_o
+            + o0 as usize;
+        hist[idx] += v_rco000;
+        hist[idx + 1] += v_rco001;
+        hist[idx + stride_o] += v_rco010;
+        hist[idx + stride_o + 1] += v_rco011;
+        hist[idx + stride_c] += v_rco100;
+        hist[idx + stride_c + 1] += v_rco101;
+        hist[idx + stride_c + stride_o] += v_rco110;
+        hist[idx + stride_c + stride_o + 1] += v_rco111;
     }
     // Wrap the orientation bins and copy the inner cells out.
     let mut raw = vec![0.0f32; d * d * n];
@@ -127,9 +159,7 @@ pub fn descriptor(
             let idx = ((i + 1) * (d + 2) + (j + 1)) * stride_o;
             hist[idx] += hist[idx + n];
             hist[idx + 1] += hist[idx + n + 1];
-            for k in 0..n {
-                raw[(i * d + j) * n + k] = hist[idx + k];
-            }
+            raw[(i * d + j) * n..(i * d + j + 1) * n].copy_from_slice(&hist[idx..idx + n]);
         }
     }
     quantise(&mut raw, params.descr_clip)

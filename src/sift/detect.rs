@@ -5,7 +5,7 @@
 
 use rayon::prelude::*;
 
-use super::{Keypoint, Plane, ScaleSpace, SiftParams};
+use super::{Keypoint, Plane, ScaleSpace, SiftParams, simd};
 
 /// A discrete extremum: octave, layer (1..=n_spo), row and column.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,13 +54,11 @@ pub fn extrema(space: &ScaleSpace, params: &SiftParams) -> Vec<Candidate> {
                 &space.dog[o][layer + 1],
             );
             let mut out = Vec::new();
+            let mut flags = vec![0u8; w];
             for r in b..h - b {
-                let row = cur.row(r);
-                for (c, &v) in row.iter().enumerate().take(w - b).skip(b) {
-                    if v.abs() <= threshold {
-                        continue;
-                    }
-                    if is_extremum(prev, cur, next, r, c, v) {
+                scan_row(prev, cur, next, r, b, threshold, &mut flags);
+                for (c, &f) in flags.iter().enumerate().take(w - b).skip(b) {
+                    if f != 0 {
                         out.push(Candidate {
                             octave: o,
                             layer,
@@ -75,29 +73,57 @@ pub fn extrema(space: &ScaleSpace, params: &SiftParams) -> Vec<Candidate> {
         .collect()
 }
 
-#[inline]
-fn is_extremum(prev: &Plane, cur: &Plane, next: &Plane, r: usize, c: usize, v: f32) -> bool {
+super::simd::multiversion!(
+    /// Flags (`flags[c] != 0`) the pixels of row `r` of `cur`, between the borders, that are beyond
+    /// `threshold` and at least as large (or as small) as all 26 neighbours in `prev`, `cur`, `next`.
+    fn scan_row(prev: &Plane, cur: &Plane, next: &Plane, r: usize, border: usize, threshold: f32, flags: &mut [u8]) => scan_row_body
+);
+
+#[inline(always)]
+fn scan_row_body(
+    prev: &Plane,
+    cur: &Plane,
+    next: &Plane,
+    r: usize,
+    border: usize,
+    threshold: f32,
+    flags: &mut [u8],
+) {
     let w = cur.width;
-    let idx = r * w + c;
-    let offsets = [
-        idx - w - 1,
-        idx - w,
-        idx - w + 1,
-        idx - 1,
-        idx,
-        idx + 1,
-        idx + w - 1,
-        idx + w,
-        idx + w + 1,
-    ];
-    if v > 0.0 {
-        offsets
-            .iter()
-            .all(|&i| v >= prev.data[i] && v >= next.data[i] && v >= cur.data[i])
-    } else {
-        offsets
-            .iter()
-            .all(|&i| v <= prev.data[i] && v <= next.data[i] && v <= cur.data[i])
+    let len = w - 2 * border;
+    let centre = &cur.row(r)[border..border + len];
+    // 32-bit flags, the width of the f32 comparisons, so each pass stays in vector registers.
+    let mut is_max = vec![0u32; len];
+    let mut is_min = vec![0u32; len];
+    for ((mx, mn), &v) in is_max.iter_mut().zip(is_min.iter_mut()).zip(centre) {
+        *mx = (v > threshold) as u32;
+        *mn = (v < -threshold) as u32;
+    }
+    // One vectorised pass per neighbour: 9 in the layers above and below, 8 in this one.
+    for (plane, skip_centre) in [(prev, false), (cur, true), (next, false)] {
+        for dr in [r - 1, r, r + 1] {
+            let row = plane.row(dr);
+            for dc in 0..3 {
+                if skip_centre && dr == r && dc == 1 {
+                    continue;
+                }
+                let nb = &row[border + dc - 1..border + dc - 1 + len];
+                for (((mx, mn), &v), &q) in
+                    is_max.iter_mut().zip(is_min.iter_mut()).zip(centre).zip(nb)
+                {
+                    *mx &= (v >= q) as u32;
+                    *mn &= (v <= q) as u32;
+                }
+            }
+        }
+    }
+    flags.fill(0);
+    for ((f, &mx), &mn) in flags[border..border + len]
+        .iter_mut()
+        .zip(&is_max)
+        .zip(&is_min)
+    {
+        *f = (mx | mn) as u8;
     }
 }
 
@@ -256,32 +282,13 @@ fn refine_one(space: &ScaleSpace, cand: Candidate, params: &SiftParams) -> Optio
     })
 }
 
-/// OpenCV's `fastAtan2`: degrees in `[0, 360)`, accurate to about 0.01 degrees, from a 7th-order
-/// odd polynomial in `min(|x|, |y|) / max(|x|, |y|)`.
-#[inline]
-pub fn fast_atan2(y: f32, x: f32) -> f32 {
-    const DEG: f32 = 180.0 / std::f32::consts::PI;
-    const P1: f32 = 0.999_787_8 * DEG;
-    const P3: f32 = -0.325_808_4 * DEG;
-    const P5: f32 = 0.155_578_65 * DEG;
-    const P7: f32 = -0.044_326_556 * DEG;
-    let eps = f64::EPSILON as f32;
-    let (ax, ay) = (x.abs(), y.abs());
-    let poly = |c: f32| {
-        let c2 = c * c;
-        (((P7 * c2 + P5) * c2 + P3) * c2 + P1) * c
-    };
-    let a = if ax >= ay {
-        poly(ay / (ax + eps))
-    } else {
-        90.0 - poly(ax / (ay + eps))
-    };
-    let a = if x < 0.0 { 180.0 - a } else { a };
-    if y < 0.0 { 360.0 - a } else { a }
-}
+super::simd::multiversion!(
+    /// The smoothed `n`-bin gradient-orientation histogram of a disc around `(col, row)` of `img`.
+    pub fn orientation_histogram(img: &Plane, col: usize, row: usize, radius: isize, sigma: f32, n: usize) -> Vec<f32> => orientation_histogram_body
+);
 
-/// The smoothed `n`-bin gradient-orientation histogram of a disc around `(col, row)` of `img`.
-pub fn orientation_histogram(
+#[inline(always)]
+fn orientation_histogram_body(
     img: &Plane,
     col: usize,
     row: usize,
@@ -290,33 +297,46 @@ pub fn orientation_histogram(
     n: usize,
 ) -> Vec<f32> {
     let expf_scale = -1.0 / (2.0 * sigma * sigma);
-    let mut raw = vec![0.0f32; n];
     let (w, h) = (img.width as isize, img.height as isize);
+    let cap = ((2 * radius + 1) * (2 * radius + 1)) as usize;
+    let (mut gx, mut gy, mut ex) = (
+        Vec::with_capacity(cap),
+        Vec::with_capacity(cap),
+        Vec::with_capacity(cap),
+    );
     for i in -radius..=radius {
         let y = row as isize + i;
         if y <= 0 || y >= h - 1 {
             continue;
         }
+        let (up, mid, down) = (
+            img.row(y as usize - 1),
+            img.row(y as usize),
+            img.row(y as usize + 1),
+        );
         for j in -radius..=radius {
             let x = col as isize + j;
             if x <= 0 || x >= w - 1 {
                 continue;
             }
-            let (xu, yu) = (x as usize, y as usize);
-            let dx = img.at(xu + 1, yu) - img.at(xu - 1, yu);
-            let dy = img.at(xu, yu - 1) - img.at(xu, yu + 1);
-            let weight = (((i * i + j * j) as f32) * expf_scale).exp();
-            let ori = fast_atan2(dy, dx);
-            let mag = (dx * dx + dy * dy).sqrt();
-            let mut bin = ((n as f32 / 360.0) * ori).round() as isize;
-            if bin >= n as isize {
-                bin -= n as isize;
-            }
-            if bin < 0 {
-                bin += n as isize;
-            }
-            raw[bin as usize] += weight * mag;
+            let xu = x as usize;
+            gx.push(mid[xu + 1] - mid[xu - 1]);
+            gy.push(up[xu] - down[xu]);
+            ex.push(((i * i + j * j) as f32) * expf_scale);
         }
+    }
+    // ex becomes the weighted magnitude and gx the orientation in degrees.
+    simd::weigh_gradients(&mut gx, &gy, &mut ex, 0.0, 1.0);
+    let mut raw = vec![0.0f32; n];
+    for (&wt, &o) in ex.iter().zip(&gx) {
+        let mut bin = ((n as f32 / 360.0) * o).round_ties_even() as isize;
+        if bin >= n as isize {
+            bin -= n as isize;
+        }
+        if bin < 0 {
+            bin += n as isize;
+        }
+        raw[bin as usize] += wt;
     }
     // Circular smoothing with the (1, 4, 6, 4, 1) / 16 kernel.
     (0..n)

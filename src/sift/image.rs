@@ -142,8 +142,13 @@ fn reflect101(i: isize, n: usize) -> usize {
     i as usize
 }
 
-/// Separable Gaussian blur with reflect-101 borders.
-pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
+crate::sift::simd::multiversion!(
+    /// Separable Gaussian blur with reflect-101 borders.
+    pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane => gaussian_blur_body
+);
+
+#[inline(always)]
+fn gaussian_blur_body(src: &Plane, sigma: f32) -> Plane {
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;
     let (w, h) = (src.width, src.height);

@@ -14,6 +14,7 @@ pub mod descriptor;
 pub mod detect;
 pub mod image;
 pub mod matching;
+mod simd;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
