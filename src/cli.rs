@@ -34,6 +34,10 @@ pub enum Command {
     World(WorldArgs),
     /// Cut perspective views from a scan's skybox faces.
     Views(ViewsArgs),
+    /// Map a scan: a reachability graph from its images, in Matterport's connectivity format.
+    Map(MapArgs),
+    /// Score a predicted graph against the ground truth.
+    EvalMap(EvalMapArgs),
     /// Detect SIFT keypoints and descriptors in an image.
     Sift(SiftArgs),
     /// Count the SIFT matches of two images that pass Lowe's ratio test.
@@ -120,6 +124,62 @@ pub struct ViewsArgs {
     pub elevation: f64,
 }
 
+/// Where the mapper takes each view's objects from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObjectSource {
+    /// The scan's COCO annotations of its views (`{scan}/views_coco.json`): the oracle.
+    Annotations,
+}
+
+#[derive(Debug, Args)]
+pub struct MapArgs {
+    /// Scans folder (Matterport layout).
+    #[arg(long)]
+    pub scans: PathBuf,
+    /// Scan id.
+    #[arg(long)]
+    pub scan: String,
+    /// Object source (the Mask R-CNN detector joins when it is trained).
+    #[arg(long, value_enum, default_value_t = ObjectSource::Annotations)]
+    pub objects: ObjectSource,
+    /// Mapper settings (JSON, see configs/mapper.json).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output connectivity JSON.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also draw the map: predicted edges green where the scan's own graph has them, red where not,
+    /// missing true edges dashed.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Recompute the SIFT features instead of reading the cache.
+    #[arg(long)]
+    pub no_cache: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalMapArgs {
+    /// The predicted connectivity JSON.
+    #[arg(long, required_unless_present = "distance_rule")]
+    pub pred: Option<PathBuf>,
+    /// The ground-truth connectivity JSON (with --distance-rule: a file, or a folder of them).
+    #[arg(long)]
+    pub truth: PathBuf,
+    /// Instead of --pred, score the distance rule alone (thesis condition 1) at this distance (m),
+    /// computed from the truth's poses.
+    #[arg(long, conflicts_with = "pred")]
+    pub distance_rule: Option<f64>,
+    /// Random start/goal pairs for the traversability measure (the thesis: 30).
+    #[arg(long, default_value_t = 30)]
+    pub paths: usize,
+    /// Seed of those pairs.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the scores as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
 #[derive(Debug, Args)]
 pub struct SiftArgs {
     /// The image.
@@ -147,6 +207,18 @@ pub struct SiftMatchArgs {
 pub enum BenchCommand {
     /// SIFT detect + describe of A, and ratio matching of A's descriptors against B's.
     Sift(BenchSiftArgs),
+    /// Mapping time per viewpoint of a scan, split into views, objects, SIFT and matching.
+    Map(BenchMapArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchMapArgs {
+    /// Scans folder (Matterport layout).
+    #[arg(long)]
+    pub scans: PathBuf,
+    /// Scan id (its views' annotations are the object source).
+    #[arg(long)]
+    pub scan: String,
 }
 
 #[derive(Debug, Args)]
@@ -195,9 +267,12 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo(args) => demo(&args),
         Command::World(args) => world_cmd(&args),
         Command::Views(args) => views_cmd(&args),
+        Command::Map(args) => map_cmd(&args),
+        Command::EvalMap(args) => eval_map_cmd(&args),
         Command::Sift(args) => sift_cmd(&args),
         Command::SiftMatch(args) => sift_match_cmd(&args),
         Command::Bench(BenchCommand::Sift(args)) => bench_sift(&args),
+        Command::Bench(BenchCommand::Map(args)) => bench_map(&args),
         Command::Info => {
             let sum = crate::device::check_device(cli.device)?;
             println!("device {}: ok (2x2 matmul sum {sum})", cli.device.name());
@@ -432,6 +507,259 @@ fn bench_sift(args: &BenchSiftArgs) -> Result<()> {
         ka.len(),
         da.len(),
         db.len()
+    );
+    Ok(())
+}
+
+fn map_cmd(args: &MapArgs) -> Result<()> {
+    use crate::mapper::{self, MapperConfig};
+    let config: MapperConfig = match &args.config {
+        Some(p) => crate::io::read_json(p)?,
+        None => MapperConfig::default(),
+    };
+    let scans = ScansDir::new(&args.scans);
+    let viewpoints = scans.viewpoints(&args.scan)?;
+    if viewpoints.is_empty() {
+        return Err(Error::format(
+            scans.connectivity_path(&args.scan),
+            "the scan has no viewpoints",
+        ));
+    }
+    let included: Vec<&matterport::Viewpoint> = viewpoints.iter().filter(|v| v.included).collect();
+    views::check_skyboxes(&scans, &args.scan, &included)?;
+    let objects = match args.objects {
+        ObjectSource::Annotations => {
+            let path = args.scans.join(&args.scan).join("views_coco.json");
+            if !path.is_file() {
+                return Err(Error::Missing {
+                    path,
+                    what: "the scan's view annotations (--objects annotations)".into(),
+                });
+            }
+            mapper::features::objects_from_annotations(&path)?
+        }
+    };
+    let cache = (!args.no_cache).then(|| args.scans.join(&args.scan).join("mapper_cache"));
+    let bar = progress(viewpoints.len() as u64, "features");
+    let features = mapper::features::compute(
+        &scans,
+        &args.scan,
+        &viewpoints,
+        &objects,
+        &config,
+        cache.as_deref(),
+        &bar,
+    )?;
+    bar.finish_and_clear();
+    let decisions = mapper::decide(&viewpoints, &features, &config);
+    let graph = mapper::to_connectivity(&viewpoints, &decisions);
+    matterport::write_connectivity(&args.out, &graph)?;
+    let edges = decisions.iter().filter(|d| d.navigable).count();
+    println!(
+        "{} viewpoints, {} candidate pairs, {edges} edges -> {}",
+        viewpoints.len(),
+        decisions.len(),
+        args.out.display()
+    );
+    if let Some(png) = &args.png {
+        crate::io::write_image(png, &map_picture(&graph, &viewpoints))?;
+        println!("map picture -> {}", png.display());
+    }
+    Ok(())
+}
+
+/// A top-down plot of a predicted graph over the truth: viewpoints, predicted edges (green when
+/// true, red when not) and missing true edges (dashed grey).
+pub fn map_picture(
+    pred: &[matterport::Viewpoint],
+    truth: &[matterport::Viewpoint],
+) -> image::RgbImage {
+    let pos: Vec<[f32; 2]> = truth
+        .iter()
+        .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
+        .collect();
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for p in &pos {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let mut canvas = crate::draw::Canvas::new([lo[0], lo[1], hi[0], hi[1]], 60.0, 1.0);
+    for i in 0..pos.len() {
+        for j in i + 1..pos.len() {
+            let (p, t) = (pred[i].unobstructed[j], truth[i].unobstructed[j]);
+            if t && !p {
+                canvas.line(pos[i], pos[j], 1.5, [150, 150, 150], Some(6.0));
+            }
+        }
+    }
+    for i in 0..pos.len() {
+        for j in i + 1..pos.len() {
+            if pred[i].unobstructed[j] {
+                let color = if truth[i].unobstructed[j] {
+                    [40, 170, 60]
+                } else {
+                    [220, 40, 40]
+                };
+                canvas.line(pos[i], pos[j], 2.5, color, None);
+            }
+        }
+    }
+    for p in &pos {
+        canvas.disc(*p, 5.0, [30, 60, 200]);
+    }
+    canvas.image
+}
+
+/// The distance rule alone on a graph's own poses: every included pair within `d` metres.
+fn distance_rule_graph(truth: &[matterport::Viewpoint], d: f64) -> Vec<matterport::Viewpoint> {
+    let xy: Vec<[f64; 2]> = truth.iter().map(|v| [v.pose[3], v.pose[7]]).collect();
+    let decisions: Vec<crate::mapper::PairDecision> = crate::mapper::candidate_pairs(&xy, d)
+        .into_iter()
+        .map(|(a, b)| crate::mapper::PairDecision {
+            a,
+            b,
+            distance: (xy[a][0] - xy[b][0]).hypot(xy[a][1] - xy[b][1]),
+            objects: [0.0; 2],
+            sift: [0; 2],
+            navigable: truth[a].included && truth[b].included,
+        })
+        .collect();
+    crate::mapper::to_connectivity(truth, &decisions)
+}
+
+fn eval_map_cmd(args: &EvalMapArgs) -> Result<()> {
+    let files: Vec<PathBuf> = if args.truth.is_dir() {
+        let mut f: Vec<PathBuf> = std::fs::read_dir(&args.truth)
+            .map_err(|e| Error::io(&args.truth, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.to_string_lossy().ends_with("_connectivity.json"))
+            .collect();
+        f.sort();
+        f
+    } else {
+        vec![args.truth.clone()]
+    };
+    if files.is_empty() {
+        return Err(Error::Missing {
+            path: args.truth.clone(),
+            what: "connectivity files".into(),
+        });
+    }
+    if files.len() > 1 && args.pred.is_some() {
+        return Err(Error::Invalid(
+            "--pred scores one graph: give --truth a file".into(),
+        ));
+    }
+    let mut total = crate::mapper::eval::MapScores::default();
+    for file in &files {
+        let truth = matterport::read_connectivity(file)?;
+        let pred = match (&args.pred, args.distance_rule) {
+            (Some(p), _) => matterport::read_connectivity(p)?,
+            (None, Some(d)) => distance_rule_graph(&truth, d),
+            (None, None) => unreachable!("clap requires one of them"),
+        };
+        crate::mapper::check_same_viewpoints(&pred, &truth, file)?;
+        total.add(&crate::mapper::eval::evaluate(
+            &pred, &truth, args.paths, args.seed,
+        ));
+    }
+    let s = total.finish();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&s).expect("serialisable")
+        );
+    } else {
+        if files.len() > 1 {
+            println!(
+                "{} graphs (edges summed; connected pairs and paths pooled)",
+                files.len()
+            );
+        }
+        println!(
+            "edges: predicted {} true {} correct {}",
+            s.predicted_edges, s.true_edges, s.correct_edges
+        );
+        println!(
+            "precision {:.3} recall {:.3} F1 {:.3}",
+            s.precision, s.recall, s.f1
+        );
+        println!("connected pairs kept {:.3}", s.connected_pairs_kept);
+        println!(
+            "paths traversable {} of {} ({} found)",
+            s.paths_traversable, s.paths, s.paths_found
+        );
+    }
+    Ok(())
+}
+
+fn bench_map(args: &BenchMapArgs) -> Result<()> {
+    use std::time::Instant;
+    let config = crate::mapper::MapperConfig::default();
+    let scans = ScansDir::new(&args.scans);
+    let viewpoints = scans.viewpoints(&args.scan)?;
+    let n = viewpoints.len().max(1) as f64;
+    let t = Instant::now();
+    let skyboxes: Vec<Skybox> = viewpoints
+        .par_iter()
+        .map(|v| Skybox::load(&scans, &args.scan, &v.image_id))
+        .collect::<Result<_>>()?;
+    let load = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let views: Vec<Vec<image::RgbImage>> = viewpoints
+        .par_iter()
+        .zip(&skyboxes)
+        .map(|(v, sky)| {
+            (0..views::VIEWS_PER_VIEWPOINT)
+                .map(|i| {
+                    sky.view(
+                        v,
+                        &ViewSpec::r2r(i).with_size(config.view_width, config.view_height),
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let cut = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let objects = crate::mapper::features::objects_from_annotations(
+        &args.scans.join(&args.scan).join("views_coco.json"),
+    )?;
+    let objects_time = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let params = crate::sift::SiftParams::default();
+    let descriptors: Vec<Vec<Vec<crate::sift::Descriptor>>> = views
+        .par_iter()
+        .map(|vs| {
+            vs.iter()
+                .map(|img| {
+                    crate::sift::detect_and_compute(&crate::sift::Plane::from_rgb(img), &params)
+                        .map(|(_, d)| d)
+                })
+                .collect::<Result<_>>()
+        })
+        .collect::<Result<_>>()?;
+    let sift_time = t.elapsed().as_secs_f64();
+    let features: Vec<crate::mapper::ViewpointFeatures> = viewpoints
+        .iter()
+        .zip(descriptors)
+        .map(|(v, ds)| crate::mapper::ViewpointFeatures::assemble(v, &objects, ds))
+        .collect();
+    let t = Instant::now();
+    let decisions = crate::mapper::decide(&viewpoints, &features, &config);
+    let matching = t.elapsed().as_secs_f64();
+    println!(
+        "{} viewpoints, {} candidate pairs, threads={}; per viewpoint: load skybox {:.1} ms, cut 8 views {:.1} ms, objects (annotations) {:.2} ms, SIFT of 8 views {:.1} ms, matching {:.1} ms",
+        viewpoints.len(),
+        decisions.len(),
+        rayon::current_num_threads(),
+        load / n * 1e3,
+        cut / n * 1e3,
+        objects_time / n * 1e3,
+        sift_time / n * 1e3,
+        matching / n * 1e3
     );
     Ok(())
 }

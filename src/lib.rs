@@ -13,6 +13,7 @@ pub mod device;
 pub mod draw;
 pub mod error;
 pub mod io;
+pub mod mapper;
 pub mod matterport;
 pub mod sift;
 pub mod views;

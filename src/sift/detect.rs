@@ -33,38 +33,39 @@ fn prefilter_threshold(params: &SiftParams) -> f32 {
 
 /// Every pixel of layers 1..=n_spo that is at least as large (or small) as its 26 neighbours and
 /// beyond the prefilter threshold.
+///
+/// "At least as large as all 26 neighbours" is "equal to the maximum of the 3x3x3 cube around it",
+/// and that maximum is the largest of three 3x3 maxima, a separable filter computed once per DoG
+/// layer: a few vector operations per pixel instead of 26 comparisons.
 pub fn extrema(space: &ScaleSpace, params: &SiftParams) -> Vec<Candidate> {
     let threshold = prefilter_threshold(params);
     let b = params.border;
-    let mut jobs = Vec::new();
-    for (o, dogs) in space.dog.iter().enumerate() {
-        let (w, h) = (dogs[0].width, dogs[0].height);
-        if w <= 2 * b || h <= 2 * b {
-            continue;
-        }
-        for layer in 1..=params.n_spo {
-            jobs.push((o, layer, w, h));
-        }
-    }
-    jobs.par_iter()
-        .flat_map_iter(|&(o, layer, w, h)| {
-            let (prev, cur, next) = (
-                &space.dog[o][layer - 1],
-                &space.dog[o][layer],
-                &space.dog[o][layer + 1],
-            );
+    let n_spo = params.n_spo;
+    space
+        .dog
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(o, dogs)| {
+            let (w, h) = (dogs[0].width, dogs[0].height);
             let mut out = Vec::new();
+            if w <= 2 * b || h <= 2 * b {
+                return out.into_iter();
+            }
+            let boxes: Vec<(Plane, Plane)> = dogs.iter().map(max_min_3x3).collect();
             let mut flags = vec![0u8; w];
-            for r in b..h - b {
-                scan_row(prev, cur, next, r, b, threshold, &mut flags);
-                for (c, &f) in flags.iter().enumerate().take(w - b).skip(b) {
-                    if f != 0 {
-                        out.push(Candidate {
-                            octave: o,
-                            layer,
-                            row: r,
-                            col: c,
-                        });
+            for layer in 1..=n_spo {
+                let cube = [&boxes[layer - 1], &boxes[layer], &boxes[layer + 1]];
+                for r in b..h - b {
+                    flag_row(&dogs[layer], cube, r, threshold, &mut flags);
+                    for (c, &f) in flags.iter().enumerate().take(w - b).skip(b) {
+                        if f != 0 {
+                            out.push(Candidate {
+                                octave: o,
+                                layer,
+                                row: r,
+                                col: c,
+                            });
+                        }
                     }
                 }
             }
@@ -74,56 +75,66 @@ pub fn extrema(space: &ScaleSpace, params: &SiftParams) -> Vec<Candidate> {
 }
 
 super::simd::multiversion!(
-    /// Flags (`flags[c] != 0`) the pixels of row `r` of `cur`, between the borders, that are beyond
-    /// `threshold` and at least as large (or as small) as all 26 neighbours in `prev`, `cur`, `next`.
-    fn scan_row(prev: &Plane, cur: &Plane, next: &Plane, r: usize, border: usize, threshold: f32, flags: &mut [u8]) => scan_row_body
+    /// The 3x3 maximum and minimum of every interior pixel (the outermost ring is left at 0).
+    fn max_min_3x3(p: &Plane) -> (Plane, Plane) => max_min_3x3_body
 );
 
 #[inline(always)]
-fn scan_row_body(
-    prev: &Plane,
-    cur: &Plane,
-    next: &Plane,
-    r: usize,
-    border: usize,
-    threshold: f32,
-    flags: &mut [u8],
-) {
-    let w = cur.width;
-    let len = w - 2 * border;
-    let centre = &cur.row(r)[border..border + len];
-    // 32-bit flags, the width of the f32 comparisons, so each pass stays in vector registers.
-    let mut is_max = vec![0u32; len];
-    let mut is_min = vec![0u32; len];
-    for ((mx, mn), &v) in is_max.iter_mut().zip(is_min.iter_mut()).zip(centre) {
-        *mx = (v > threshold) as u32;
-        *mn = (v < -threshold) as u32;
+fn max_min_3x3_body(p: &Plane) -> (Plane, Plane) {
+    let (w, h) = (p.width, p.height);
+    let (mut hmax, mut hmin) = (Plane::new(w, h), Plane::new(w, h));
+    for y in 0..h {
+        let row = p.row(y);
+        let (a, m, c) = (&row[..w - 2], &row[1..w - 1], &row[2..]);
+        let hx = &mut hmax.data[y * w + 1..(y + 1) * w - 1];
+        for (((o, &a), &m), &c) in hx.iter_mut().zip(a).zip(m).zip(c) {
+            *o = a.max(m).max(c);
+        }
+        let hn = &mut hmin.data[y * w + 1..(y + 1) * w - 1];
+        for (((o, &a), &m), &c) in hn.iter_mut().zip(a).zip(m).zip(c) {
+            *o = a.min(m).min(c);
+        }
     }
-    // One vectorised pass per neighbour: 9 in the layers above and below, 8 in this one.
-    for (plane, skip_centre) in [(prev, false), (cur, true), (next, false)] {
-        for dr in [r - 1, r, r + 1] {
-            let row = plane.row(dr);
-            for dc in 0..3 {
-                if skip_centre && dr == r && dc == 1 {
-                    continue;
-                }
-                let nb = &row[border + dc - 1..border + dc - 1 + len];
-                for (((mx, mn), &v), &q) in
-                    is_max.iter_mut().zip(is_min.iter_mut()).zip(centre).zip(nb)
-                {
-                    *mx &= (v >= q) as u32;
-                    *mn &= (v <= q) as u32;
-                }
+    let (mut vmax, mut vmin) = (Plane::new(w, h), Plane::new(w, h));
+    for y in 1..h - 1 {
+        for (src, dst, is_max) in [(&hmax, &mut vmax, true), (&hmin, &mut vmin, false)] {
+            let (a, m, c) = (src.row(y - 1), src.row(y), src.row(y + 1));
+            let out = &mut dst.data[y * w..(y + 1) * w];
+            for (((o, &a), &m), &c) in out.iter_mut().zip(a).zip(m).zip(c) {
+                *o = if is_max {
+                    a.max(m).max(c)
+                } else {
+                    a.min(m).min(c)
+                };
             }
         }
     }
-    flags.fill(0);
-    for ((f, &mx), &mn) in flags[border..border + len]
-        .iter_mut()
-        .zip(&is_max)
-        .zip(&is_min)
-    {
-        *f = (mx | mn) as u8;
+    (vmax, vmin)
+}
+
+super::simd::multiversion!(
+    /// Flags (`flags[c] != 0`) the pixels of row `r` of `cur` beyond `threshold` that equal the
+    /// maximum (or minimum) of their 3x3x3 cube, given the 3x3 maxima and minima of the three layers.
+    fn flag_row(cur: &Plane, cube: [&(Plane, Plane); 3], r: usize, threshold: f32, flags: &mut [u8]) => flag_row_body
+);
+
+#[inline(always)]
+fn flag_row_body(
+    cur: &Plane,
+    cube: [&(Plane, Plane); 3],
+    r: usize,
+    threshold: f32,
+    flags: &mut [u8],
+) {
+    let v = cur.row(r);
+    let (x0, x1, x2) = (cube[0].0.row(r), cube[1].0.row(r), cube[2].0.row(r));
+    let (n0, n1, n2) = (cube[0].1.row(r), cube[1].1.row(r), cube[2].1.row(r));
+    for (c, f) in flags.iter_mut().enumerate().take(v.len()) {
+        let mx = x0[c].max(x1[c]).max(x2[c]);
+        let mn = n0[c].min(n1[c]).min(n2[c]);
+        let is_max = v[c] > threshold && v[c] >= mx;
+        let is_min = v[c] < -threshold && v[c] <= mn;
+        *f = (is_max | is_min) as u8;
     }
 }
 

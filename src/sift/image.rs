@@ -3,6 +3,8 @@
 //! `resize(INTER_NEAREST)`, and separable Gaussian blur with `getGaussianKernel`'s kernel size
 //! (`round(8 sigma + 1) | 1`) and reflect-101 borders.
 
+use rayon::prelude::*;
+
 /// A single-channel f32 image, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plane {
@@ -142,46 +144,82 @@ fn reflect101(i: isize, n: usize) -> usize {
     i as usize
 }
 
+/// Separable Gaussian blur with reflect-101 borders, rows shared among threads.
+pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
+    let k = gaussian_kernel(sigma);
+    let (w, h) = (src.width, src.height);
+    let rows_per_task = (h / (4 * rayon::current_num_threads())).max(16);
+    let mut tmp = Plane::new(w, h);
+    tmp.data
+        .par_chunks_mut(rows_per_task * w)
+        .enumerate()
+        .for_each(|(i, out)| blur_rows_horizontal(src, &k, i * rows_per_task, out));
+    let mut out = Plane::new(w, h);
+    out.data
+        .par_chunks_mut(rows_per_task * w)
+        .enumerate()
+        .for_each(|(i, dst)| blur_rows_vertical(&tmp, &k, i * rows_per_task, dst));
+    out
+}
+
 crate::sift::simd::multiversion!(
-    /// Separable Gaussian blur with reflect-101 borders.
-    pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane => gaussian_blur_body
+    /// The horizontal pass into `out`, the rows of `src` from `y0` on. The kernel is symmetric:
+    /// `k[r] c + sum_i k[r + i] (c[-i] + c[+i])`, summed as OpenCV's symmetric row filter does.
+    fn blur_rows_horizontal(src: &Plane, k: &[f32], y0: usize, out: &mut [f32]) => blur_rows_horizontal_body
 );
 
 #[inline(always)]
-fn gaussian_blur_body(src: &Plane, sigma: f32) -> Plane {
-    let k = gaussian_kernel(sigma);
+fn blur_rows_horizontal_body(src: &Plane, k: &[f32], y0: usize, out: &mut [f32]) {
+    let w = src.width;
     let r = k.len() / 2;
-    let (w, h) = (src.width, src.height);
-    // Horizontal: pad each row, then accumulate tap by tap (vectorisable axpy).
-    let mut tmp = Plane::new(w, h);
+    let (centre, side) = (k[r], &k[r + 1..]);
     let mut padded = vec![0.0f32; w + 2 * r];
-    for y in 0..h {
-        let row = src.row(y);
-        for (i, p) in padded.iter_mut().enumerate() {
-            *p = row[reflect101(i as isize - r as isize, w)];
+    for (dy, out) in out.chunks_exact_mut(w).enumerate() {
+        let row = src.row(y0 + dy);
+        padded[r..r + w].copy_from_slice(row);
+        for i in 0..r {
+            padded[i] = row[reflect101(i as isize - r as isize, w)];
+            padded[r + w + i] = row[reflect101((w + i) as isize, w)];
         }
-        let out = &mut tmp.data[y * w..(y + 1) * w];
-        out.fill(0.0);
-        for (t, &kv) in k.iter().enumerate() {
-            let src = &padded[t..t + w];
-            for (o, s) in out.iter_mut().zip(src) {
-                *o += kv * s;
+        for (o, &c) in out.iter_mut().zip(&padded[r..r + w]) {
+            *o = centre * c;
+        }
+        for (i, &kv) in side.iter().enumerate() {
+            let (left, right) = (
+                &padded[r - i - 1..r - i - 1 + w],
+                &padded[r + i + 1..r + i + 1 + w],
+            );
+            for ((o, &a), &b) in out.iter_mut().zip(left).zip(right) {
+                *o += kv * (a + b);
             }
         }
     }
-    // Vertical: each output row is a weighted sum of input rows.
-    let mut out = Plane::new(w, h);
-    for y in 0..h {
-        let dst = &mut out.data[y * w..(y + 1) * w];
-        for (t, &kv) in k.iter().enumerate() {
-            let sy = reflect101(y as isize + t as isize - r as isize, h);
-            let src = tmp.row(sy);
-            for (o, s) in dst.iter_mut().zip(src) {
-                *o += kv * s;
+}
+
+crate::sift::simd::multiversion!(
+    /// The vertical pass into `dst`, output rows from `y0` on, summed like the horizontal one.
+    fn blur_rows_vertical(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [f32]) => blur_rows_vertical_body
+);
+
+#[inline(always)]
+fn blur_rows_vertical_body(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [f32]) {
+    let (w, h) = (tmp.width, tmp.height);
+    let r = k.len() / 2;
+    let (centre, side) = (k[r], &k[r + 1..]);
+    for (dy, dst) in dst.chunks_exact_mut(w).enumerate() {
+        let y = y0 + dy;
+        for (o, &c) in dst.iter_mut().zip(tmp.row(y)) {
+            *o = centre * c;
+        }
+        for (i, &kv) in side.iter().enumerate() {
+            let d = i as isize + 1;
+            let up = tmp.row(reflect101(y as isize - d, h));
+            let down = tmp.row(reflect101(y as isize + d, h));
+            for ((o, &a), &b) in dst.iter_mut().zip(up).zip(down) {
+                *o += kv * (a + b);
             }
         }
     }
-    out
 }
 
 #[cfg(test)]

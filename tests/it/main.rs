@@ -3,6 +3,7 @@
 mod cli;
 mod coco;
 mod common;
+mod mapper;
 mod matterport;
 mod sift;
 mod views;

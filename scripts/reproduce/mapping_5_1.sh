@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Thesis section 5.1 on generated houses: the mapper's rules against the ground truth, with the
+# objects from the views' annotations (the oracle object source).
+#   BIN=target/release/wayfinder HOUSES=5 scripts/reproduce/mapping_5_1.sh
+# Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.json, <scan>.thesis.png}.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin="${BIN:-target/release/wayfinder}"
+out="${OUT:-results/mapping}"
+houses="${HOUSES:-5}"
+mkdir -p "$out"
+if [ ! -f "$out/world/scans.txt" ]; then
+  "$bin" world --out "$out/world" --seed 100 --houses "$houses"
+fi
+rule() { # name max_distance use_objects use_sift
+  printf '{"max_distance": %s, "use_objects": %s, "use_sift": %s}\n' "$2" "$3" "$4" > "$out/$1.config.json"
+}
+rule distance 2.25 false false
+rule distance+objects 2.25 true false
+rule distance+sift 2.25 false true
+rule thesis 2.25 true true
+rule ours-3.5m+sift 3.5 false true
+rule ours-3.5m+objects+sift 3.5 true true
+rules="distance distance+objects distance+sift thesis ours-3.5m+sift ours-3.5m+objects+sift"
+for scan in $(cat "$out/world/scans.txt"); do
+  truth="$out/world/connectivity/${scan}_connectivity.json"
+  for r in $rules; do
+    png=()
+    [ "$r" = thesis ] && png=(--png "$out/$scan.thesis.png")
+    "$bin" map --scans "$out/world" --scan "$scan" --config "$out/$r.config.json" --out "$out/$scan.$r.json" "${png[@]}" >/dev/null
+    "$bin" eval-map --pred "$out/$scan.$r.json" --truth "$truth" --paths 30 --seed 0 --json > "$out/$scan.$r.scores.json"
+  done
+done
+python3 - "$out" $rules <<'PY'
+import json, sys, glob, os
+out, rules = sys.argv[1], sys.argv[2:]
+scans = open(os.path.join(out, "world/scans.txt")).read().split()
+rows = []
+for r in rules:
+    s = {k: 0 for k in ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable", "connected_pairs", "connected_pairs_both"]}
+    for scan in scans:
+        d = json.load(open(os.path.join(out, f"{scan}.{r}.scores.json")))
+        for k in s:
+            s[k] += d[k]
+    p = s["correct_edges"] / max(s["predicted_edges"], 1)
+    rc = s["correct_edges"] / max(s["true_edges"], 1)
+    f1 = 2 * p * rc / (p + rc) if p + rc else 0.0
+    rows.append((r, p, rc, f1, s["connected_pairs_both"] / max(s["connected_pairs"], 1), s["paths_traversable"], s["paths"]))
+with open(os.path.join(out, "rules.csv"), "w") as f:
+    f.write("rule,precision,recall,f1,connected_pairs_kept,paths_traversable,paths\n")
+    for r in rows:
+        f.write("%s,%.3f,%.3f,%.3f,%.3f,%d,%d\n" % r)
+lines = ["| rule | precision | recall | F1 | connected pairs kept | traversable paths |", "|---|---|---|---|---|---|"]
+for r in rows:
+    lines.append("| %s | %.3f | %.3f | %.3f | %.3f | %d of %d |" % r)
+open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
+print(f"{len(scans)} houses, objects from the annotations")
+print("\n".join(lines))
+PY

@@ -1,0 +1,224 @@
+//! Per-viewpoint features for the mapper: the objects of each of the 8 views, sorted left to right
+//! so the views read as one panorama, and each view's SIFT descriptors, cached on disk per viewpoint
+//! (keyed by the skybox files and the settings) so a rerun with other thresholds redoes nothing.
+
+use std::collections::HashMap;
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
+
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+
+use super::MapperConfig;
+use crate::coco::Dataset;
+use crate::error::{Error, IoContext, Result};
+use crate::matterport::{SKYBOX_FACES, ScansDir, Viewpoint};
+use crate::sift::{self, Descriptor, Plane, SiftParams};
+use crate::views::{Skybox, VIEWS_PER_VIEWPOINT, ViewSpec};
+
+/// One view's objects (category ids, left to right) and SIFT descriptors.
+#[derive(Clone, Debug, Default)]
+pub struct ViewFeatures {
+    pub classes: Vec<u32>,
+    /// Boxes `[x, y, w, h]` of the objects, in the same order.
+    pub boxes: Vec<[f64; 4]>,
+    pub descriptors: Vec<Descriptor>,
+}
+
+/// The 8 views of one viewpoint.
+#[derive(Clone, Debug, Default)]
+pub struct ViewpointFeatures {
+    pub views: Vec<ViewFeatures>,
+}
+
+impl ViewpointFeatures {
+    /// A viewpoint's features from its objects and its 8 views' descriptors.
+    pub fn assemble(v: &Viewpoint, objects: &ObjectMap, descriptors: Vec<Vec<Descriptor>>) -> Self {
+        let views = descriptors
+            .into_iter()
+            .enumerate()
+            .map(|(i, descriptors)| {
+                let objs = objects
+                    .get(&(v.image_id.clone(), i))
+                    .map(Vec::as_slice)
+                    .unwrap_or_default();
+                ViewFeatures {
+                    classes: objs.iter().map(|o| o.0).collect(),
+                    boxes: objs.iter().map(|o| o.1).collect(),
+                    descriptors,
+                }
+            })
+            .collect();
+        Self { views }
+    }
+}
+
+/// Objects per (viewpoint, view index): (category id, box), from a COCO file of the views.
+pub type ObjectMap = HashMap<(String, usize), Vec<(u32, [f64; 4])>>;
+
+/// Reads the objects of a scan's views from its COCO annotations (`views_coco.json`): the oracle
+/// object source. Images name their viewpoint and view index by the `viewpoint`/`heading_index`
+/// fields or by the file name `{viewpoint}_{index}.jpg`.
+pub fn objects_from_annotations(path: &Path) -> Result<ObjectMap> {
+    let coco: Dataset = crate::io::read_json(path)?;
+    let mut image_key = HashMap::new();
+    for img in &coco.images {
+        let key = match (&img.viewpoint, img.heading_index) {
+            (Some(v), Some(i)) => (v.clone(), i as usize),
+            _ => {
+                let stem = img
+                    .file_name
+                    .trim_end_matches(".jpg")
+                    .trim_end_matches(".png");
+                let (v, i) = stem.rsplit_once('_').ok_or_else(|| {
+                    Error::format(
+                        path,
+                        format!(
+                            "image {}: `{}` is not `{{viewpoint}}_{{index}}.jpg`",
+                            img.id, img.file_name
+                        ),
+                    )
+                })?;
+                let i = i.parse().map_err(|_| {
+                    Error::format(
+                        path,
+                        format!("image {}: bad view index in `{}`", img.id, img.file_name),
+                    )
+                })?;
+                (v.to_string(), i)
+            }
+        };
+        image_key.insert(img.id, key);
+    }
+    let mut objects: ObjectMap = HashMap::new();
+    for a in &coco.annotations {
+        let key = image_key.get(&a.image_id).ok_or_else(|| {
+            Error::format(
+                path,
+                format!("annotation {} names unknown image {}", a.id, a.image_id),
+            )
+        })?;
+        objects
+            .entry(key.clone())
+            .or_default()
+            .push((a.category_id, a.bbox));
+    }
+    for list in objects.values_mut() {
+        // Left to right by the box centre.
+        list.sort_by(|p, q| (p.1[0] + p.1[2] / 2.0).total_cmp(&(q.1[0] + q.1[2] / 2.0)));
+    }
+    Ok(objects)
+}
+
+/// A key for the cached SIFT of one viewpoint: the skybox files' sizes and times and the settings.
+fn cache_key(
+    scans: &ScansDir,
+    scan: &str,
+    viewpoint: &str,
+    config: &MapperConfig,
+    params: &SiftParams,
+) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (config.view_width, config.view_height).hash(&mut h);
+    serde_json::to_string(params)
+        .unwrap_or_default()
+        .hash(&mut h);
+    for k in 0..SKYBOX_FACES {
+        if let Ok(meta) = std::fs::metadata(scans.skybox_path(scan, viewpoint, k)) {
+            meta.len().hash(&mut h);
+            meta.modified().ok().hash(&mut h);
+        }
+    }
+    h.finish()
+}
+
+const MAGIC: &[u8; 4] = b"WFS1";
+
+fn read_cache(path: &Path, key: u64) -> Option<Vec<Vec<Descriptor>>> {
+    let bytes = std::fs::read(path).ok()?;
+    let (head, mut rest) = bytes.split_at_checked(12)?;
+    if &head[..4] != MAGIC || u64::from_le_bytes(head[4..12].try_into().ok()?) != key {
+        return None;
+    }
+    let mut views = Vec::with_capacity(VIEWS_PER_VIEWPOINT);
+    for _ in 0..VIEWS_PER_VIEWPOINT {
+        let (n, r) = rest.split_at_checked(4)?;
+        let n = u32::from_le_bytes(n.try_into().ok()?) as usize;
+        let (d, r) = r.split_at_checked(n * 128)?;
+        views.push(
+            d.chunks_exact(128)
+                .map(|c| c.try_into().expect("128 bytes"))
+                .collect(),
+        );
+        rest = r;
+    }
+    rest.is_empty().then_some(views)
+}
+
+fn write_cache(path: &Path, key: u64, views: &[Vec<Descriptor>]) -> Result<()> {
+    let mut bytes = MAGIC.to_vec();
+    bytes.extend_from_slice(&key.to_le_bytes());
+    for v in views {
+        bytes.extend_from_slice(&(v.len() as u32).to_le_bytes());
+        for d in v {
+            bytes.extend_from_slice(d);
+        }
+    }
+    crate::io::write_atomic(path, &bytes)
+}
+
+/// The SIFT descriptors of a viewpoint's 8 views, from the cache or computed.
+fn sift_of_viewpoint(
+    scans: &ScansDir,
+    scan: &str,
+    v: &Viewpoint,
+    config: &MapperConfig,
+    cache: Option<&Path>,
+) -> Result<Vec<Vec<Descriptor>>> {
+    let params = SiftParams::default();
+    let key = cache_key(scans, scan, &v.image_id, config, &params);
+    let cache_file: Option<PathBuf> = cache.map(|d| d.join(format!("{}.sift", v.image_id)));
+    if let Some(hit) = cache_file.as_deref().and_then(|p| read_cache(p, key)) {
+        return Ok(hit);
+    }
+    let skybox = Skybox::load(scans, scan, &v.image_id)?;
+    let views = (0..VIEWS_PER_VIEWPOINT)
+        .map(|i| {
+            let spec = ViewSpec::r2r(i).with_size(config.view_width, config.view_height);
+            let plane = Plane::from_rgb(&skybox.view(v, &spec));
+            sift::detect_and_compute(&plane, &params).map(|(_, d)| d)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if let Some(p) = &cache_file {
+        write_cache(p, key, &views)?;
+    }
+    Ok(views)
+}
+
+/// Features of every viewpoint: objects from `objects`, SIFT (when the config uses it) computed in
+/// parallel and cached under `cache`.
+pub fn compute(
+    scans: &ScansDir,
+    scan: &str,
+    viewpoints: &[Viewpoint],
+    objects: &ObjectMap,
+    config: &MapperConfig,
+    cache: Option<&Path>,
+    progress: &ProgressBar,
+) -> Result<Vec<ViewpointFeatures>> {
+    if let Some(dir) = cache {
+        std::fs::create_dir_all(dir).at(dir)?;
+    }
+    viewpoints
+        .par_iter()
+        .map(|v| {
+            let descriptors = if config.use_sift {
+                sift_of_viewpoint(scans, scan, v, config, cache)?
+            } else {
+                vec![Vec::new(); VIEWS_PER_VIEWPOINT]
+            };
+            progress.inc(1);
+            Ok(ViewpointFeatures::assemble(v, objects, descriptors))
+        })
+        .collect()
+}

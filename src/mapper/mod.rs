@@ -1,0 +1,254 @@
+//! The mapper: a reachability graph from images (thesis chapter 3, Algorithms 1 and 2).
+//!
+//! Per viewpoint, the 8 views 45 degrees apart are cut from the skybox; each view gets its objects
+//! (from an object source, sorted left to right so the 8 views read as one panorama) and its SIFT
+//! descriptors. Two viewpoints are navigable when they are at most `max_distance` apart, their views
+//! in the direction from one to the other (and back) share objects (Algorithm 1) and match by SIFT
+//! (Algorithm 2). The graph is written in Matterport's connectivity format.
+
+pub mod eval;
+pub mod features;
+
+use std::collections::HashMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::matterport::{self, Viewpoint};
+use crate::views::VIEWS_PER_VIEWPOINT;
+pub use features::{ViewFeatures, ViewpointFeatures};
+
+/// The mapper's settings (`configs/mapper.json`); the defaults are the thesis's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MapperConfig {
+    /// Condition 1: the largest 2D distance between navigable viewpoints (m).
+    pub max_distance: f64,
+    /// Condition 2 (Algorithm 1): require the object similarity.
+    pub use_objects: bool,
+    /// Object similarity needed in both directions.
+    pub object_threshold: f64,
+    /// Condition 3 (Algorithm 2): require the SIFT similarity.
+    pub use_sift: bool,
+    /// Lowe's ratio for the SIFT matches.
+    pub sift_ratio: f32,
+    /// More than this many good matches means similar.
+    pub sift_min_matches: usize,
+    /// Width and height of the views the features are computed on.
+    pub view_width: u32,
+    pub view_height: u32,
+}
+
+impl Default for MapperConfig {
+    fn default() -> Self {
+        Self {
+            max_distance: 2.25,
+            use_objects: true,
+            object_threshold: 0.5,
+            use_sift: true,
+            sift_ratio: 0.7,
+            sift_min_matches: 20,
+            view_width: 640,
+            view_height: 480,
+        }
+    }
+}
+
+/// The view index (0..8) facing `heading` (radians, 0 = +y, turning right).
+pub fn view_index(heading: f64) -> usize {
+    let step = std::f64::consts::TAU / VIEWS_PER_VIEWPOINT as f64;
+    ((heading.rem_euclid(std::f64::consts::TAU) / step).round() as usize) % VIEWS_PER_VIEWPOINT
+}
+
+/// Algorithm 1's similarity of two object lists: the size of their (multiset) intersection over the
+/// smaller list's length; 0 when either is empty.
+pub fn object_similarity(a: &[u32], b: &[u32]) -> f64 {
+    if a.is_empty() || b.is_empty() {
+        return 0.0;
+    }
+    let mut counts: HashMap<u32, usize> = HashMap::new();
+    for &c in a {
+        *counts.entry(c).or_default() += 1;
+    }
+    let mut shared = 0;
+    for &c in b {
+        if let Some(n) = counts.get_mut(&c).filter(|n| **n > 0) {
+            *n -= 1;
+            shared += 1;
+        }
+    }
+    shared as f64 / a.len().min(b.len()) as f64
+}
+
+/// Why a candidate pair was kept or not: each condition's outcome.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PairDecision {
+    pub a: usize,
+    pub b: usize,
+    pub distance: f64,
+    /// Object similarity from A towards B and from B towards A.
+    pub objects: [f64; 2],
+    /// Good SIFT matches from A towards B and from B towards A.
+    pub sift: [usize; 2],
+    pub navigable: bool,
+}
+
+/// Candidate pairs (index pairs within `max_distance`) found through a uniform grid, so the cost
+/// grows with the number of viewpoints rather than its square.
+pub fn candidate_pairs(positions: &[[f64; 2]], max_distance: f64) -> Vec<(usize, usize)> {
+    let cell = max_distance.max(1e-6);
+    let key = |p: &[f64; 2]| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
+    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for (i, p) in positions.iter().enumerate() {
+        grid.entry(key(p)).or_default().push(i);
+    }
+    let mut pairs = Vec::new();
+    for (i, p) in positions.iter().enumerate() {
+        let (cx, cy) = key(p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for &j in grid.get(&(cx + dx, cy + dy)).into_iter().flatten() {
+                    let q = positions[j];
+                    if j > i && (p[0] - q[0]).hypot(p[1] - q[1]) <= max_distance {
+                        pairs.push((i, j));
+                    }
+                }
+            }
+        }
+    }
+    pairs.sort_unstable();
+    pairs
+}
+
+/// Decides navigability for every candidate pair (thesis section 3.4.2: all three conditions).
+pub fn decide(
+    viewpoints: &[Viewpoint],
+    features: &[ViewpointFeatures],
+    config: &MapperConfig,
+) -> Vec<PairDecision> {
+    use rayon::prelude::*;
+    let pos: Vec<[f64; 3]> = viewpoints.iter().map(Viewpoint::position).collect();
+    let xy: Vec<[f64; 2]> = pos.iter().map(|p| [p[0], p[1]]).collect();
+    candidate_pairs(&xy, config.max_distance)
+        .into_par_iter()
+        .filter(|&(a, b)| viewpoints[a].included && viewpoints[b].included)
+        .map(|(a, b)| {
+            let distance = (xy[a][0] - xy[b][0]).hypot(xy[a][1] - xy[b][1]);
+            // The two directions: from A towards B, and from B towards A; in each, the views of A and
+            // of B that look that way (Algorithm 1's GETIMAGES with `angle` and `reverse-angle`).
+            let forward = matterport::heading_between(pos[a], pos[b]);
+            let dirs = [
+                view_index(forward),
+                view_index(forward + std::f64::consts::PI),
+            ];
+            let (fa, fb) = (&features[a], &features[b]);
+            let objects =
+                dirs.map(|i| object_similarity(&fa.views[i].classes, &fb.views[i].classes));
+            let sift = if config.use_sift {
+                dirs.map(|i| {
+                    crate::sift::matching::ratio_matches(
+                        &fa.views[i].descriptors,
+                        &fb.views[i].descriptors,
+                        config.sift_ratio,
+                    )
+                    .len()
+                })
+            } else {
+                [0, 0]
+            };
+            let objects_ok =
+                !config.use_objects || objects.iter().all(|&s| s >= config.object_threshold);
+            let sift_ok = !config.use_sift || sift.iter().all(|&n| n > config.sift_min_matches);
+            PairDecision {
+                a,
+                b,
+                distance,
+                objects,
+                sift,
+                navigable: distance <= config.max_distance && objects_ok && sift_ok,
+            }
+        })
+        .collect()
+}
+
+/// The predicted graph in Matterport's format: poses and `included` copied, `unobstructed` from
+/// the decisions; `visible` set to `unobstructed` (the mapper does not estimate line of sight).
+pub fn to_connectivity(viewpoints: &[Viewpoint], decisions: &[PairDecision]) -> Vec<Viewpoint> {
+    let n = viewpoints.len();
+    let mut out: Vec<Viewpoint> = viewpoints
+        .iter()
+        .map(|v| Viewpoint {
+            visible: vec![false; n],
+            unobstructed: vec![false; n],
+            ..v.clone()
+        })
+        .collect();
+    for d in decisions.iter().filter(|d| d.navigable) {
+        for (i, j) in [(d.a, d.b), (d.b, d.a)] {
+            out[i].unobstructed[j] = true;
+            out[i].visible[j] = true;
+        }
+    }
+    out
+}
+
+/// Checks that a predicted graph and a ground truth describe the same viewpoints in the same order.
+pub fn check_same_viewpoints(
+    pred: &[Viewpoint],
+    truth: &[Viewpoint],
+    truth_path: &std::path::Path,
+) -> Result<()> {
+    if pred.len() != truth.len()
+        || pred
+            .iter()
+            .zip(truth)
+            .any(|(p, t)| p.image_id != t.image_id)
+    {
+        return Err(Error::format(
+            truth_path,
+            "the predicted graph and the ground truth have different viewpoints",
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_index_rounds_to_the_nearest_heading() {
+        let deg = |d: f64| d.to_radians();
+        assert_eq!(view_index(deg(0.0)), 0);
+        assert_eq!(view_index(deg(22.0)), 0);
+        assert_eq!(view_index(deg(23.0)), 1);
+        assert_eq!(view_index(deg(90.0)), 2);
+        assert_eq!(view_index(deg(350.0)), 0);
+        assert_eq!(view_index(deg(-90.0)), 6);
+    }
+
+    #[test]
+    fn object_similarity_by_hand() {
+        // {chair, chair, table} and {chair, tv}: one shared chair over min(3, 2) = 0.5.
+        assert_eq!(object_similarity(&[8, 8, 41], &[8, 14]), 0.5);
+        assert_eq!(object_similarity(&[8, 8], &[8, 8, 8]), 1.0);
+        assert_eq!(object_similarity(&[], &[8]), 0.0);
+        assert_eq!(object_similarity(&[1, 2], &[3]), 0.0);
+    }
+
+    #[test]
+    fn grid_candidates_equal_all_pairs_within_the_distance() {
+        let pts: Vec<[f64; 2]> = (0..60)
+            .map(|i| [((i * 37) % 23) as f64 * 0.7, ((i * 11) % 17) as f64 * 0.6])
+            .collect();
+        let mut brute = Vec::new();
+        for i in 0..pts.len() {
+            for j in i + 1..pts.len() {
+                if (pts[i][0] - pts[j][0]).hypot(pts[i][1] - pts[j][1]) <= 2.25 {
+                    brute.push((i, j));
+                }
+            }
+        }
+        assert_eq!(candidate_pairs(&pts, 2.25), brute);
+    }
+}
