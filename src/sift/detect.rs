@@ -172,6 +172,33 @@ fn solve3(h: [[f32; 3]; 3], b: [f32; 3]) -> Option<[f32; 3]> {
     Some([x[0] as f32, x[1] as f32, x[2] as f32])
 }
 
+/// The gradient `(dx, dy, ds)` and Hessian of the DoG at `(r, c)` of `layer`, by central differences
+/// on values scaled to `[0, 1]` (OpenCV's `adjustLocalExtrema`).
+fn derivatives(dogs: &[Plane], layer: usize, r: isize, c: isize) -> ([f32; 3], [[f32; 3]; 3]) {
+    let img_scale = 1.0 / 255.0;
+    let (deriv, second, cross) = (img_scale * 0.5, img_scale, img_scale * 0.25);
+    let (img, prev, next) = (&dogs[layer], &dogs[layer - 1], &dogs[layer + 1]);
+    let w = img.width as isize;
+    let at = |p: &Plane, r: isize, c: isize| p.data[(r * w + c) as usize];
+    let d = [
+        (at(img, r, c + 1) - at(img, r, c - 1)) * deriv,
+        (at(img, r + 1, c) - at(img, r - 1, c)) * deriv,
+        (at(next, r, c) - at(prev, r, c)) * deriv,
+    ];
+    let v2 = at(img, r, c) * 2.0;
+    let dxx = (at(img, r, c + 1) + at(img, r, c - 1) - v2) * second;
+    let dyy = (at(img, r + 1, c) + at(img, r - 1, c) - v2) * second;
+    let dss = (at(next, r, c) + at(prev, r, c) - v2) * second;
+    let dxy = (at(img, r + 1, c + 1) - at(img, r + 1, c - 1) - at(img, r - 1, c + 1)
+        + at(img, r - 1, c - 1))
+        * cross;
+    let dxs =
+        (at(next, r, c + 1) - at(next, r, c - 1) - at(prev, r, c + 1) + at(prev, r, c - 1)) * cross;
+    let dys =
+        (at(next, r + 1, c) - at(next, r - 1, c) - at(prev, r + 1, c) + at(prev, r - 1, c)) * cross;
+    (d, [[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]])
+}
+
 /// Refines each candidate by the quadratic fit (up to `max_interp_steps` moves), then applies the
 /// contrast test (`|D(x)| n_spo >= c_dog`) and the edge test (`tr^2 r < (r + 1)^2 det`).
 pub fn refine(space: &ScaleSpace, candidates: &[Candidate], params: &SiftParams) -> Vec<Refined> {
@@ -183,41 +210,14 @@ pub fn refine(space: &ScaleSpace, candidates: &[Candidate], params: &SiftParams)
 
 fn refine_one(space: &ScaleSpace, cand: Candidate, params: &SiftParams) -> Option<Refined> {
     let img_scale = 1.0 / 255.0;
-    let deriv_scale = img_scale * 0.5;
-    let second_scale = img_scale;
-    let cross_scale = img_scale * 0.25;
     let dogs = &space.dog[cand.octave];
     let (w, h) = (dogs[0].width as isize, dogs[0].height as isize);
     let b = params.border as isize;
     let (mut r, mut c, mut layer) = (cand.row as isize, cand.col as isize, cand.layer as isize);
     let (mut xr, mut xc, mut xi) = (0.0f32, 0.0f32, 0.0f32);
-    let at = |p: &Plane, r: isize, c: isize| p.data[(r * w + c) as usize];
     let mut converged = false;
     for _ in 0..params.max_interp_steps {
-        let (img, prev, next) = (
-            &dogs[layer as usize],
-            &dogs[layer as usize - 1],
-            &dogs[layer as usize + 1],
-        );
-        let d = [
-            (at(img, r, c + 1) - at(img, r, c - 1)) * deriv_scale,
-            (at(img, r + 1, c) - at(img, r - 1, c)) * deriv_scale,
-            (at(next, r, c) - at(prev, r, c)) * deriv_scale,
-        ];
-        let v2 = at(img, r, c) * 2.0;
-        let dxx = (at(img, r, c + 1) + at(img, r, c - 1) - v2) * second_scale;
-        let dyy = (at(img, r + 1, c) + at(img, r - 1, c) - v2) * second_scale;
-        let dss = (at(next, r, c) + at(prev, r, c) - v2) * second_scale;
-        let dxy = (at(img, r + 1, c + 1) - at(img, r + 1, c - 1) - at(img, r - 1, c + 1)
-            + at(img, r - 1, c - 1))
-            * cross_scale;
-        let dxs = (at(next, r, c + 1) - at(next, r, c - 1) - at(prev, r, c + 1)
-            + at(prev, r, c - 1))
-            * cross_scale;
-        let dys = (at(next, r + 1, c) - at(next, r - 1, c) - at(prev, r + 1, c)
-            + at(prev, r - 1, c))
-            * cross_scale;
-        let hm = [[dxx, dxy, dxs], [dxy, dyy, dys], [dxs, dys, dss]];
+        let (d, hm) = derivatives(dogs, layer as usize, r, c);
         let x = solve3(hm, d)?;
         xi = -x[2];
         xr = -x[1];
@@ -241,28 +241,15 @@ fn refine_one(space: &ScaleSpace, cand: Candidate, params: &SiftParams) -> Optio
     if !converged {
         return None;
     }
-    let (img, prev, next) = (
-        &dogs[layer as usize],
-        &dogs[layer as usize - 1],
-        &dogs[layer as usize + 1],
-    );
-    let d = [
-        (at(img, r, c + 1) - at(img, r, c - 1)) * deriv_scale,
-        (at(img, r + 1, c) - at(img, r - 1, c)) * deriv_scale,
-        (at(next, r, c) - at(prev, r, c)) * deriv_scale,
-    ];
+    let (d, hm) = derivatives(dogs, layer as usize, r, c);
     let t = d[0] * xc + d[1] * xr + d[2] * xi;
-    let contrast = at(img, r, c) * img_scale + t * 0.5;
+    let value = dogs[layer as usize].data[(r * w + c) as usize];
+    let contrast = value * img_scale + t * 0.5;
     if contrast.abs() * (params.n_spo as f32) < params.c_dog {
         return None;
     }
     // Edge test on the 2x2 spatial Hessian.
-    let v2 = at(img, r, c) * 2.0;
-    let dxx = (at(img, r, c + 1) + at(img, r, c - 1) - v2) * second_scale;
-    let dyy = (at(img, r + 1, c) + at(img, r - 1, c) - v2) * second_scale;
-    let dxy = (at(img, r + 1, c + 1) - at(img, r + 1, c - 1) - at(img, r - 1, c + 1)
-        + at(img, r - 1, c - 1))
-        * cross_scale;
+    let (dxx, dyy, dxy) = (hm[0][0], hm[1][1], hm[0][1]);
     let tr = dxx + dyy;
     let det = dxx * dyy - dxy * dxy;
     let e = params.c_edge;

@@ -1,14 +1,9 @@
 //! The binary end to end: commands, outputs and errors.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn wayfinder(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wayfinder"))
-        .args(args)
-        .output()
-        .expect("runs")
-}
+use crate::common::wayfinder;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

@@ -23,3 +23,11 @@ pub fn tiny_world() -> WorldConfig {
         ..WorldConfig::default()
     }
 }
+
+/// Runs the `wayfinder` binary with `args`.
+pub fn wayfinder(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_wayfinder"))
+        .args(args)
+        .output()
+        .expect("runs")
+}

@@ -1,17 +1,11 @@
 //! The mapper on a tiny generated house, through the CLI, and its evaluation.
 
 use std::path::Path;
-use std::process::Command;
 
 use wayfinder::mapper::eval;
 use wayfinder::matterport::{self, ScansDir};
 
-fn wayfinder(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_wayfinder"))
-        .args(args)
-        .output()
-        .expect("runs")
-}
+use crate::common::wayfinder;
 
 fn tiny_house(dir: &Path) -> String {
     let o = wayfinder(&[
