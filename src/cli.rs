@@ -28,7 +28,7 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// The main job on the built-in default: generate a house and its views.
+    /// The main job on the built-in default: generate a house, map it and score the map.
     Demo(DemoArgs),
     /// Generate procedural houses written exactly as Matterport3D scans are.
     World(WorldArgs),
@@ -370,13 +370,27 @@ fn demo(args: &DemoArgs) -> Result<()> {
         "  object ground truth (COCO):        {}",
         s.dir.join("views_coco.json").display()
     );
-    println!(
-        "  navigation graph:                  {}",
-        ScansDir::new(&args.out)
-            .connectivity_path(&s.scan)
-            .display()
-    );
-    Ok(())
+    let truth = ScansDir::new(&args.out).connectivity_path(&s.scan);
+    println!("  navigation graph:                  {}", truth.display());
+    // Map it (objects from the views' annotations until the detector is trained) and score the map.
+    let map = MapArgs {
+        scans: args.out.clone(),
+        scan: s.scan.clone(),
+        objects: ObjectSource::Annotations,
+        config: None,
+        out: args.out.join(format!("{}_map.json", s.scan)),
+        png: Some(args.out.join(format!("{}_map.png", s.scan))),
+        no_cache: false,
+    };
+    map_cmd(&map)?;
+    eval_map_cmd(&EvalMapArgs {
+        pred: Some(map.out.clone()),
+        truth,
+        distance_rule: None,
+        paths: 30,
+        seed: args.seed,
+        json: false,
+    })
 }
 
 fn views_cmd(args: &ViewsArgs) -> Result<()> {
