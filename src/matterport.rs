@@ -130,8 +130,29 @@ pub fn read_connectivity(path: &Path) -> Result<Vec<Viewpoint>> {
         .collect()
 }
 
-/// Formats viewpoints exactly as the Matterport3D Simulator's files are written (compact JSON, numbers
-/// in their shortest exact decimal form without exponent), so a real file round-trips byte for byte.
+/// A number as JavaScript's `Number.prototype.toString` writes it (the simulator's files were written
+/// that way): the shortest digits that read back exactly, in fixed notation for decimal exponents
+/// -6..=20 and as `d.ddde-7` / `d.ddde+21` beyond.
+pub fn js_number(v: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    let sci = format!("{v:e}");
+    let exp: i32 = sci
+        .rsplit_once('e')
+        .and_then(|(_, e)| e.parse().ok())
+        .unwrap_or(0);
+    if (-6..=20).contains(&exp) {
+        format!("{v}")
+    } else if exp > 0 {
+        sci.replacen('e', "e+", 1)
+    } else {
+        sci
+    }
+}
+
+/// Formats viewpoints exactly as the Matterport3D Simulator's files are written (compact JSON,
+/// numbers as [`js_number`] writes them), so a real file round-trips byte for byte.
 pub fn format_connectivity(viewpoints: &[Viewpoint]) -> String {
     fn flags(out: &mut String, v: &[bool]) {
         for (i, f) in v.iter().enumerate() {
@@ -146,13 +167,13 @@ pub fn format_connectivity(viewpoints: &[Viewpoint]) -> String {
         }
         write!(out, "{{\"image_id\":\"{}\",\"pose\":[", v.image_id).unwrap();
         for (j, p) in v.pose.iter().enumerate() {
-            write!(out, "{}{}", if j > 0 { "," } else { "" }, p).unwrap();
+            write!(out, "{}{}", if j > 0 { "," } else { "" }, js_number(*p)).unwrap();
         }
         write!(out, "],\"included\":{},\"visible\":[", v.included).unwrap();
         flags(&mut out, &v.visible);
         out.push_str("],\"unobstructed\":[");
         flags(&mut out, &v.unobstructed);
-        write!(out, "],\"height\":{}}}", v.height).unwrap();
+        write!(out, "],\"height\":{}}}", js_number(v.height)).unwrap();
     }
     out.push(']');
     out

@@ -131,3 +131,15 @@ fn unknown_scan_is_an_error_listing_known_ones() {
     assert!(msg.contains("`xyz`") && msg.contains("abc, def"), "{msg}");
     assert!(ScansDir::new(dir.path()).require_scan("def").is_ok());
 }
+
+#[test]
+fn numbers_are_written_as_javascript_does() {
+    use wayfinder::matterport::js_number;
+    assert_eq!(js_number(0.0), "0");
+    assert_eq!(js_number(1.0), "1");
+    assert_eq!(js_number(-2.79247), "-2.79247");
+    assert_eq!(js_number(0.0000403454), "0.0000403454");
+    assert_eq!(js_number(-6.76606e-7), "-6.76606e-7");
+    assert_eq!(js_number(1.5e21), "1.5e+21");
+    assert_eq!(js_number(1.4191402375960298), "1.4191402375960298");
+}
