@@ -15,6 +15,7 @@ pub mod error;
 pub mod io;
 pub mod mapper;
 pub mod matterport;
+pub mod nmt;
 pub mod sift;
 pub mod views;
 pub mod world;

@@ -5,6 +5,7 @@ mod coco;
 mod common;
 mod mapper;
 mod matterport;
+mod nmt;
 mod sift;
 mod views;
 mod world;
