@@ -54,24 +54,36 @@ impl ViewSpec {
         2.0 * half.atan().to_degrees()
     }
 
-    /// The world direction (unit) that pixel `(row, col)` looks along.
-    pub fn pixel_direction(&self, row: f64, col: f64) -> [f64; 3] {
+    /// The view's forward, right and up world axes and `tan(vfov / 2)`.
+    fn basis(&self) -> ([f64; 3], [f64; 3], [f64; 3], f64) {
         let h = self.heading_deg.to_radians();
         let e = self.elevation_deg.to_radians();
-        let (w, hh) = (self.width as f64, self.height as f64);
-        let t = (self.vfov_deg.to_radians() / 2.0).tan();
-        let x = (2.0 * (col + 0.5) / w - 1.0) * t * w / hh;
-        let y = (1.0 - 2.0 * (row + 0.5) / hh) * t;
-        let f = matterport::direction(h, e);
         let (sh, ch) = h.sin_cos();
         let (se, ce) = e.sin_cos();
-        let right = [ch, -sh, 0.0];
-        let up = [-sh * se, -ch * se, ce];
-        let d = [
-            f[0] + x * right[0] + y * up[0],
-            f[1] + x * right[1] + y * up[1],
-            f[2] + x * right[2] + y * up[2],
-        ];
+        let t = (self.vfov_deg.to_radians() / 2.0).tan();
+        (
+            matterport::direction(h, e),
+            [ch, -sh, 0.0],
+            [-sh * se, -ch * se, ce],
+            t,
+        )
+    }
+
+    /// The image-plane offsets `(x, y)` of pixel `(row, col)`: the pixel looks along
+    /// `forward + x right + y up`.
+    fn offsets(&self, row: f64, col: f64, t: f64) -> (f64, f64) {
+        let (w, h) = (self.width as f64, self.height as f64);
+        (
+            (2.0 * (col + 0.5) / w - 1.0) * t * w / h,
+            (1.0 - 2.0 * (row + 0.5) / h) * t,
+        )
+    }
+
+    /// The world direction (unit) that pixel `(row, col)` looks along.
+    pub fn pixel_direction(&self, row: f64, col: f64) -> [f64; 3] {
+        let (f, right, up, t) = self.basis();
+        let (x, y) = self.offsets(row, col, t);
+        let d: [f64; 3] = std::array::from_fn(|k| f[k] + x * right[k] + y * up[k]);
         let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         [d[0] / n, d[1] / n, d[2] / n]
     }
@@ -89,6 +101,13 @@ pub struct Sample {
 /// camera-to-world rotation `r`.
 pub fn view_samples(r: &[[f64; 3]; 3], face_size: u32, spec: &ViewSpec) -> Vec<Sample> {
     let n = face_size as f64;
+    let (f, right, up, t) = spec.basis();
+    // The view's axes in camera coordinates (c = R^T d), so each pixel costs two multiply-adds; the
+    // face lookup needs no normalised direction.
+    let to_camera = |d: [f64; 3]| -> [f64; 3] {
+        std::array::from_fn(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
+    };
+    let (cf, cr, cu) = (to_camera(f), to_camera(right), to_camera(up));
     (0..spec.height as usize * spec.width as usize)
         .into_par_iter()
         .map(|i| {
@@ -96,13 +115,8 @@ pub fn view_samples(r: &[[f64; 3]; 3], face_size: u32, spec: &ViewSpec) -> Vec<S
                 (i / spec.width as usize) as f64,
                 (i % spec.width as usize) as f64,
             );
-            let d = spec.pixel_direction(row, col);
-            // Camera coordinates: c = R^T d.
-            let c = [
-                r[0][0] * d[0] + r[1][0] * d[1] + r[2][0] * d[2],
-                r[0][1] * d[0] + r[1][1] * d[1] + r[2][1] * d[2],
-                r[0][2] * d[0] + r[1][2] * d[1] + r[2][2] * d[2],
-            ];
+            let (x, y) = spec.offsets(row, col, t);
+            let c: [f64; 3] = std::array::from_fn(|k| cf[k] + x * cr[k] + y * cu[k]);
             let (face, col, row) = matterport::face_coordinates(c, n);
             Sample {
                 face: face as u8,
