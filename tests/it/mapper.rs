@@ -39,24 +39,33 @@ fn config(dir: &Path, name: &str, use_objects: bool, use_sift: bool) -> String {
     path.to_str().unwrap().to_string()
 }
 
+/// Maps `scan` of the scans folder `dir` with config `cfg` into `out` (and `png`), asserting success.
+fn map(dir: &Path, scan: &str, cfg: &str, out: &Path, png: Option<&Path>) {
+    let mut args = vec![
+        "map",
+        "--scans",
+        dir.to_str().unwrap(),
+        "--scan",
+        scan,
+        "--config",
+        cfg,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    if let Some(p) = png {
+        args.extend(["--png", p.to_str().unwrap()]);
+    }
+    let o = wayfinder(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 #[test]
 fn distance_rule_alone_links_every_pair_within_2_25_m() {
     let dir = tempfile::tempdir().unwrap();
     let scan = tiny_house(dir.path());
     let cfg = config(dir.path(), "distance.json", false, false);
     let out = dir.path().join("pred.json");
-    let o = wayfinder(&[
-        "map",
-        "--scans",
-        dir.path().to_str().unwrap(),
-        "--scan",
-        &scan,
-        "--config",
-        &cfg,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    map(dir.path(), &scan, &cfg, &out, None);
     let pred = matterport::read_connectivity(&out).unwrap();
     let truth = ScansDir::new(dir.path()).viewpoints(&scan).unwrap();
     for i in 0..truth.len() {
@@ -73,26 +82,12 @@ fn distance_rule_alone_links_every_pair_within_2_25_m() {
 fn thesis_rule_keeps_a_subset_of_the_distance_rule_and_caches_sift() {
     let dir = tempfile::tempdir().unwrap();
     let scan = tiny_house(dir.path());
-    let scans = dir.path().to_str().unwrap();
     let full = config(dir.path(), "full.json", true, true);
     let near = config(dir.path(), "near.json", false, false);
     let (a, b) = (dir.path().join("a.json"), dir.path().join("b.json"));
     let png = dir.path().join("map.png");
     for (cfg, out) in [(&full, &a), (&near, &b)] {
-        let o = wayfinder(&[
-            "map",
-            "--scans",
-            scans,
-            "--scan",
-            &scan,
-            "--config",
-            cfg,
-            "--out",
-            out.to_str().unwrap(),
-            "--png",
-            png.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        map(dir.path(), &scan, cfg, out, Some(&png));
     }
     let (pa, pb) = (
         matterport::read_connectivity(&a).unwrap(),
@@ -110,18 +105,7 @@ fn thesis_rule_keeps_a_subset_of_the_distance_rule_and_caches_sift() {
     let cache = dir.path().join(&scan).join("mapper_cache");
     assert_eq!(std::fs::read_dir(&cache).unwrap().count(), pa.len());
     let c = dir.path().join("c.json");
-    let o = wayfinder(&[
-        "map",
-        "--scans",
-        scans,
-        "--scan",
-        &scan,
-        "--config",
-        &full,
-        "--out",
-        c.to_str().unwrap(),
-    ]);
-    assert!(o.status.success());
+    map(dir.path(), &scan, &full, &c, None);
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&c).unwrap());
     assert!(image::open(&png).is_ok());
 }
