@@ -38,6 +38,8 @@ pub enum Command {
     Map(MapArgs),
     /// Score a predicted graph against the ground truth.
     EvalMap(EvalMapArgs),
+    /// Train the part-of-speech tagger (averaged perceptron) on UD English EWT.
+    TrainTagger(TrainTaggerArgs),
     /// Detect SIFT keypoints and descriptors in an image.
     Sift(SiftArgs),
     /// Count the SIFT matches of two images that pass Lowe's ratio test.
@@ -181,6 +183,22 @@ pub struct EvalMapArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct TrainTaggerArgs {
+    /// The UD English EWT folder (en_ewt-ud-{train,dev,test}.conllu).
+    #[arg(long)]
+    pub ewt: PathBuf,
+    /// Output model (JSON).
+    #[arg(long, default_value = "models/tagger.json")]
+    pub out: PathBuf,
+    /// Training passes.
+    #[arg(long, default_value_t = 8)]
+    pub iterations: usize,
+    /// Shuffling seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Args)]
 pub struct SiftArgs {
     /// The image.
     pub image: PathBuf,
@@ -269,6 +287,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Views(args) => views_cmd(&args),
         Command::Map(args) => map_cmd(&args),
         Command::EvalMap(args) => eval_map_cmd(&args),
+        Command::TrainTagger(args) => train_tagger(&args),
         Command::Sift(args) => sift_cmd(&args),
         Command::SiftMatch(args) => sift_match_cmd(&args),
         Command::Bench(BenchCommand::Sift(args)) => bench_sift(&args),
@@ -775,5 +794,24 @@ fn bench_map(args: &BenchMapArgs) -> Result<()> {
         sift_time / n * 1e3,
         matching / n * 1e3
     );
+    Ok(())
+}
+
+fn train_tagger(args: &TrainTaggerArgs) -> Result<()> {
+    use crate::nmt::tagger::{Tagger, read_conllu};
+    let train = read_conllu(&args.ewt.join("en_ewt-ud-train.conllu"))?;
+    let dev = read_conllu(&args.ewt.join("en_ewt-ud-dev.conllu"))?;
+    let test = read_conllu(&args.ewt.join("en_ewt-ud-test.conllu"))?;
+    let start = std::time::Instant::now();
+    let tagger = Tagger::train(&train, args.iterations, args.seed);
+    println!(
+        "trained on {} sentences in {:.1} s: accuracy dev {:.4}, test {:.4}",
+        train.len(),
+        start.elapsed().as_secs_f64(),
+        tagger.accuracy(&dev),
+        tagger.accuracy(&test)
+    );
+    tagger.save(&args.out)?;
+    println!("tagger -> {}", args.out.display());
     Ok(())
 }

@@ -4,4 +4,5 @@
 
 pub mod bleu;
 pub mod r2r;
+pub mod tagger;
 pub mod vocab;

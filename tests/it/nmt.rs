@@ -107,3 +107,84 @@ fn corpus_bleu_equals_nltk() {
         );
     }
 }
+
+fn words(s: &str) -> Vec<String> {
+    r2r::tokenize(s)
+}
+
+fn shipped_tagger() -> wayfinder::nmt::tagger::Tagger {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/tagger.json");
+    wayfinder::nmt::tagger::Tagger::load(&path).unwrap()
+}
+
+#[test]
+fn shipped_tagger_tags_instructions() {
+    let t = shipped_tagger();
+    let s = words("Walk past the table and stop at the door.");
+    assert_eq!(
+        t.tag(&s),
+        [
+            "VERB", "ADP", "DET", "NOUN", "CCONJ", "VERB", "ADP", "DET", "NOUN", "PUNCT"
+        ]
+    );
+    let s = words("Go up the stairs and turn left into the kitchen.");
+    let tags = t.tag(&s);
+    assert_eq!(
+        (tags[0].as_str(), tags[3].as_str(), tags[9].as_str()),
+        ("VERB", "NOUN", "NOUN"),
+        "{tags:?}"
+    );
+    // The thesis's translation source: nouns and prepositions only.
+    assert_eq!(
+        wayfinder::nmt::tagger::nouns_and_prepositions(
+            &t,
+            &words("Walk past the table and stop at the door.")
+        ),
+        ["past", "table", "at", "door"]
+    );
+}
+
+#[test]
+fn tagger_training_is_seeded_and_learns_a_toy_language() {
+    use wayfinder::nmt::tagger::{Tagger, read_conllu};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("toy.conllu");
+    let mut text = String::new();
+    for (i, (a, b)) in [
+        ("walk", "door"),
+        ("go", "table"),
+        ("walk", "chair"),
+        ("turn", "door"),
+    ]
+    .iter()
+    .cycle()
+    .take(40)
+    .enumerate()
+    {
+        text.push_str(&format!("# sent_id = {i}\n1\t{a}\t_\tVERB\t_\t_\t_\t_\t_\t_\n2\tto\t_\tADP\t_\t_\t_\t_\t_\t_\n3\tthe\t_\tDET\t_\t_\t_\t_\t_\t_\n4\t{b}\t_\tNOUN\t_\t_\t_\t_\t_\t_\n\n"));
+    }
+    std::fs::write(&path, text).unwrap();
+    let sents = read_conllu(&path).unwrap();
+    assert_eq!(sents.len(), 40);
+    let (a, b) = (Tagger::train(&sents, 4, 3), Tagger::train(&sents, 4, 3));
+    assert_eq!(
+        serde_json::to_string(&a.tag(&words("turn to the chair"))).unwrap(),
+        serde_json::to_string(&b.tag(&words("turn to the chair"))).unwrap()
+    );
+    assert_eq!(a.accuracy(&sents), 1.0);
+    std::fs::write(&path, "1\tonly\tthree\tcolumns\n").unwrap();
+    let err = read_conllu(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("toy.conllu") && err.contains("line 1"),
+        "{err}"
+    );
+}
+
+#[test]
+#[ignore = "needs ../shared/data/ud-ewt"]
+fn shipped_tagger_accuracy_on_ewt_test() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/ud-ewt");
+    let test = wayfinder::nmt::tagger::read_conllu(&root.join("en_ewt-ud-test.conllu")).unwrap();
+    let acc = shipped_tagger().accuracy(&test);
+    assert!(acc >= 0.93, "{acc}");
+}
