@@ -212,7 +212,8 @@ pub fn compute(
     viewpoints
         .par_iter()
         .map(|v| {
-            let descriptors = if config.use_sift {
+            // Excluded viewpoints take no part in the graph (the simulator's rule): no SIFT for them.
+            let descriptors = if config.use_sift && v.included {
                 sift_of_viewpoint(scans, scan, v, config, cache)?
             } else {
                 vec![Vec::new(); VIEWS_PER_VIEWPOINT]
