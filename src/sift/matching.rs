@@ -99,6 +99,16 @@ fn nearest_two(queries: &[[f32; 128]], blocks: &TrainBlocks) -> Vec<(f32, usize,
     nearest_two_portable(queries, blocks)
 }
 
+/// Up to four queries padded to four, their squared norms, and their (empty) two nearest.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn group_start(group: &[[f32; 128]]) -> ([[f32; 128]; 4], [f32; 4], [(f32, usize, f32); 4]) {
+    let mut q = [[0.0f32; 128]; 4];
+    q[..group.len()].copy_from_slice(group);
+    let qn: [f32; 4] = std::array::from_fn(|g| q[g].iter().map(|v| v * v).sum());
+    (q, qn, [(f32::MAX, 0usize, f32::MAX); 4])
+}
+
 /// Updates a query's two nearest with the eight distances `d` of train block `bi`.
 #[inline(always)]
 fn update(b: &mut (f32, usize, f32), d: &[f32; 8], bi: usize) {
@@ -120,10 +130,7 @@ fn nearest_two_avx2(queries: &[[f32; 128]], blocks: &TrainBlocks) -> Vec<(f32, u
     use std::arch::x86_64::*;
     let mut result = Vec::with_capacity(queries.len());
     for group in queries.chunks(4) {
-        let mut q = [[0.0f32; 128]; 4];
-        q[..group.len()].copy_from_slice(group);
-        let qn: [f32; 4] = std::array::from_fn(|g| q[g].iter().map(|v| v * v).sum());
-        let mut best = [(f32::MAX, 0usize, f32::MAX); 4];
+        let (q, qn, mut best) = group_start(group);
         for (bi, (block, tn)) in blocks.data.iter().zip(&blocks.norms).enumerate() {
             let mut acc = [_mm256_setzero_ps(); 4];
             for (k, row) in block.iter().enumerate() {
@@ -159,10 +166,7 @@ fn nearest_two_avx2(queries: &[[f32; 128]], blocks: &TrainBlocks) -> Vec<(f32, u
 fn nearest_two_portable(queries: &[[f32; 128]], blocks: &TrainBlocks) -> Vec<(f32, usize, f32)> {
     let mut result = Vec::with_capacity(queries.len());
     for group in queries.chunks(4) {
-        let mut q = [[0.0f32; 128]; 4];
-        q[..group.len()].copy_from_slice(group);
-        let qn: [f32; 4] = std::array::from_fn(|g| q[g].iter().map(|v| v * v).sum());
-        let mut best = [(f32::MAX, 0usize, f32::MAX); 4];
+        let (q, qn, mut best) = group_start(group);
         for (bi, (block, tn)) in blocks.data.iter().zip(&blocks.norms).enumerate() {
             let mut acc = [[0.0f32; 8]; 4];
             for k in 0..128 {
