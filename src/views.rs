@@ -205,16 +205,7 @@ impl Skybox {
     /// Loads `{viewpoint}_skybox{0..5}_sami.jpg` of a scan, naming any missing or corrupt face.
     pub fn load(scans: &ScansDir, scan: &str, viewpoint: &str) -> Result<Self> {
         let faces = (0..SKYBOX_FACES)
-            .map(|k| {
-                let path = scans.skybox_path(scan, viewpoint, k);
-                if !path.exists() {
-                    return Err(Error::Missing {
-                        path,
-                        what: format!("skybox face {k} of viewpoint {viewpoint}"),
-                    });
-                }
-                crate::io::read_rgb(&path)
-            })
+            .map(|k| crate::io::read_rgb(&face_path(scans, scan, viewpoint, k)?))
             .collect::<Result<Vec<_>>>()?;
         Self::new(faces, &scans.skybox_path(scan, viewpoint, 0))
     }
@@ -235,16 +226,27 @@ impl Skybox {
 pub fn check_skyboxes(scans: &ScansDir, scan: &str, viewpoints: &[&Viewpoint]) -> Result<()> {
     for v in viewpoints {
         for k in 0..SKYBOX_FACES {
-            let path = scans.skybox_path(scan, &v.image_id, k);
-            if !path.is_file() {
-                return Err(Error::Missing {
-                    path,
-                    what: format!("skybox face {k} of viewpoint {}", v.image_id),
-                });
-            }
+            face_path(scans, scan, &v.image_id, k)?;
         }
     }
     Ok(())
+}
+
+/// The path of skybox face `k` of a viewpoint, or an error naming it when the file is not there.
+fn face_path(
+    scans: &ScansDir,
+    scan: &str,
+    viewpoint: &str,
+    k: usize,
+) -> Result<std::path::PathBuf> {
+    let path = scans.skybox_path(scan, viewpoint, k);
+    if !path.is_file() {
+        return Err(Error::Missing {
+            path,
+            what: format!("skybox face {k} of viewpoint {viewpoint}"),
+        });
+    }
+    Ok(path)
 }
 
 /// The file name of view `index` of a viewpoint: `{viewpoint}_{index}.jpg`.

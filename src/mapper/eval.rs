@@ -8,6 +8,7 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use crate::matterport::Viewpoint;
+use crate::world::nav::component_labels;
 
 /// Edge sets as adjacency lists over included viewpoints (the simulator's rule).
 fn adjacency(vps: &[Viewpoint]) -> Vec<Vec<usize>> {
@@ -42,26 +43,6 @@ pub fn shortest_path(adj: &[Vec<usize>], s: usize, g: usize) -> Option<Vec<usize
         }
     }
     None
-}
-
-fn components(adj: &[Vec<usize>]) -> Vec<usize> {
-    let mut comp = vec![usize::MAX; adj.len()];
-    for s in 0..adj.len() {
-        if comp[s] != usize::MAX {
-            continue;
-        }
-        comp[s] = s;
-        let mut stack = vec![s];
-        while let Some(u) = stack.pop() {
-            for &v in &adj[u] {
-                if comp[v] == usize::MAX {
-                    comp[v] = s;
-                    stack.push(v);
-                }
-            }
-        }
-    }
-    comp
 }
 
 /// A predicted graph's scores against the ground truth.
@@ -127,7 +108,7 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
         })
         .sum::<usize>();
     let (true_edges, predicted_edges) = (edges(&ta), edges(&pa));
-    let (pc, tc) = (components(&pa), components(&ta));
+    let (pc, tc) = (component_labels(&pa), component_labels(&ta));
     let (mut connected, mut kept) = (0usize, 0usize);
     for i in 0..n {
         for j in i + 1..n {
