@@ -75,3 +75,39 @@ pub fn class_id(name: &str) -> Option<u32> {
 pub fn class_name(id: u32) -> Option<&'static str> {
     CLASSES.get((id as usize).checked_sub(1)?).copied()
 }
+
+/// The words an instruction uses for a class: the COCO-stuff names without their suffixes
+/// ("door-stuff" is a door, "window-other" a window) and a few plainer names ("potted plant" is a
+/// plant), as R2R's instructions say them.
+pub fn spoken_name(id: u32) -> Option<&'static str> {
+    let name = class_name(id)?;
+    Some(match name {
+        "desk-stuff" => "desk",
+        "door-stuff" => "door",
+        "furniture-other" => "furniture",
+        "mirror-stuff" => "mirror",
+        "window-blind" => "blinds",
+        "window-other" => "window",
+        "potted plant" => "plant",
+        "cell phone" => "phone",
+        "hair drier" => "hair dryer",
+        other => other,
+    })
+}
+
+#[cfg(test)]
+mod spoken_tests {
+    use super::*;
+
+    #[test]
+    fn spoken_names_drop_the_stuff_suffixes() {
+        assert_eq!(spoken_name(class_id("door-stuff").unwrap()), Some("door"));
+        assert_eq!(
+            spoken_name(class_id("window-other").unwrap()),
+            Some("window")
+        );
+        assert_eq!(spoken_name(class_id("couch").unwrap()), Some("couch"));
+        assert_eq!(spoken_name(0), None);
+        assert!((1..=43).all(|i| !spoken_name(i).unwrap().contains('-')));
+    }
+}

@@ -4,7 +4,8 @@
 //! guiding users through natural language instructions" (2019). The crate reads and writes
 //! Matterport3D's on-disk layout ([`matterport`]), cuts perspective views from skyboxes ([`views`]),
 //! generates synthetic houses in that layout ([`world`]) with COCO object ground truth ([`coco`]),
-//! and finds and matches SIFT keypoints ([`sift`]).
+//! finds and matches SIFT keypoints ([`sift`]), maps a scan ([`mapper`]) and writes instructions
+//! with a GRU encoder-decoder trained on R2R ([`nmt`]).
 
 pub mod classes;
 pub mod cli;
@@ -12,10 +13,13 @@ pub mod coco;
 pub mod device;
 pub mod draw;
 pub mod error;
+pub mod font;
+pub mod guide;
 pub mod io;
 pub mod mapper;
 pub mod matterport;
 pub mod nmt;
+pub mod plot;
 pub mod sift;
 pub mod views;
 pub mod world;

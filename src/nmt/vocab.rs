@@ -5,6 +5,12 @@ use std::collections::HashMap;
 
 /// The special tokens, in R2R's order.
 pub const SPECIALS: [&str; 3] = ["<PAD>", "<UNK>", "<EOS>"];
+/// The index of `<PAD>`.
+pub const PAD: usize = 0;
+/// The index of `<UNK>`, which every unknown word maps to.
+pub const UNK: usize = 1;
+/// The index of `<EOS>`, which ends every target (and starts the decoder).
+pub const EOS: usize = 2;
 
 /// A word list and its index.
 #[derive(Clone, Debug, PartialEq)]
@@ -59,7 +65,7 @@ impl Vocab {
 
     /// The index of a word, `<UNK>`'s for an unknown one.
     pub fn id(&self, word: &str) -> usize {
-        self.index.get(word).copied().unwrap_or(1)
+        self.index.get(word).copied().unwrap_or(UNK)
     }
 }
 

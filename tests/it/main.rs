@@ -3,9 +3,11 @@
 mod cli;
 mod coco;
 mod common;
+mod guide;
 mod mapper;
 mod matterport;
 mod nmt;
+mod seq2seq;
 mod sift;
 mod views;
 mod world;

@@ -6,6 +6,9 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
+mod guide;
+mod nmt;
+
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
 use crate::matterport::{self, ScansDir};
@@ -28,7 +31,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// The main job on the built-in default: generate a house, map it and score the map.
+    /// The main job on the built-in default: generate a house, map it, score the map and guide
+    /// through it.
     Demo(DemoArgs),
     /// Generate procedural houses written exactly as Matterport3D scans are.
     World(WorldArgs),
@@ -40,6 +44,16 @@ pub enum Command {
     EvalMap(EvalMapArgs),
     /// Train the part-of-speech tagger (averaged perceptron) on UD English EWT.
     TrainTagger(TrainTaggerArgs),
+    /// Train the instruction generator (GRU encoder-decoder) on R2R.
+    TrainNmt(nmt::TrainNmtArgs),
+    /// Write the instruction for a keyword phrase.
+    Translate(nmt::TranslateArgs),
+    /// Score an instruction model on an R2R split (BLEU-1, BLEU-4, perplexity).
+    EvalNmt(nmt::EvalNmtArgs),
+    /// Guide from a start to a goal viewpoint: path, keywords and an English instruction.
+    Guide(guide::GuideArgs),
+    /// Guide random start/goal pairs and measure the instructions and the latency.
+    EvalGuide(guide::EvalGuideArgs),
     /// Detect SIFT keypoints and descriptors in an image.
     Sift(SiftArgs),
     /// Count the SIFT matches of two images that pass Lowe's ratio test.
@@ -59,6 +73,18 @@ pub struct DemoArgs {
     /// Seed of the generated house.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Routes to guide through the mapped house.
+    #[arg(long, default_value_t = 1)]
+    pub routes: usize,
+    /// The instruction model folder.
+    #[arg(long, default_value = "models/nmt")]
+    pub nmt: PathBuf,
+    /// The house generator's settings (default: configs/world.json's values).
+    #[arg(long)]
+    pub world_config: Option<PathBuf>,
+    /// The mapper's settings (default: configs/mapper.json's values, the thesis's rule).
+    #[arg(long)]
+    pub map_config: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -227,6 +253,8 @@ pub enum BenchCommand {
     Sift(BenchSiftArgs),
     /// Mapping time per viewpoint of a scan, split into views, objects, SIFT and matching.
     Map(BenchMapArgs),
+    /// One encoder-decoder training step and one greedy decode of a random batch.
+    Nmt(nmt::BenchNmtArgs),
 }
 
 #[derive(Debug, Args)]
@@ -282,16 +310,22 @@ pub fn run(cli: Cli) -> Result<()> {
             .build_global();
     }
     match cli.command {
-        Command::Demo(args) => demo(&args),
+        Command::Demo(args) => demo(&args, cli.device),
         Command::World(args) => world_cmd(&args),
         Command::Views(args) => views_cmd(&args),
         Command::Map(args) => map_cmd(&args),
         Command::EvalMap(args) => eval_map_cmd(&args),
         Command::TrainTagger(args) => train_tagger(&args),
+        Command::TrainNmt(args) => nmt::train(&args, cli.device),
+        Command::Translate(args) => nmt::translate(&args, cli.device),
+        Command::EvalNmt(args) => nmt::eval(&args, cli.device),
+        Command::Guide(args) => guide::guide(&args, cli.device),
+        Command::EvalGuide(args) => guide::eval_guide(&args, cli.device),
         Command::Sift(args) => sift_cmd(&args),
         Command::SiftMatch(args) => sift_match_cmd(&args),
         Command::Bench(BenchCommand::Sift(args)) => bench_sift(&args),
         Command::Bench(BenchCommand::Map(args)) => bench_map(&args),
+        Command::Bench(BenchCommand::Nmt(args)) => nmt::bench(&args, cli.device),
         Command::Info => {
             let sum = crate::device::check_device(cli.device)?;
             println!("device {}: ok (2x2 matmul sum {sum})", cli.device.name());
@@ -368,8 +402,11 @@ fn world_cmd(args: &WorldArgs) -> Result<()> {
     Ok(())
 }
 
-fn demo(args: &DemoArgs) -> Result<()> {
-    let config = WorldConfig::default();
+fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
+    let config: WorldConfig = match &args.world_config {
+        Some(p) => crate::io::read_json(p)?,
+        None => WorldConfig::default(),
+    };
     let summaries = generate_world(&args.out, args.seed, 1, &config)?;
     let s = &summaries[0];
     println!("generated house {} in {}", s.scan, args.out.display());
@@ -396,7 +433,7 @@ fn demo(args: &DemoArgs) -> Result<()> {
         scans: args.out.clone(),
         scan: s.scan.clone(),
         objects: ObjectSource::Annotations,
-        config: None,
+        config: args.map_config.clone(),
         out: args.out.join(format!("{}_map.json", s.scan)),
         png: Some(args.out.join(format!("{}_map.png", s.scan))),
         no_cache: false,
@@ -409,7 +446,71 @@ fn demo(args: &DemoArgs) -> Result<()> {
         paths: 30,
         seed: args.seed,
         json: false,
-    })
+    })?;
+    demo_routes(args, &s.scan, &map.out, device)
+}
+
+/// The demo's guiding: start viewpoints drawn with the seed, each goal the farthest viewpoint on the
+/// map, the instruction printed and the route drawn.
+fn demo_routes(args: &DemoArgs, scan: &str, map: &Path, device: DeviceChoice) -> Result<()> {
+    use rand::{Rng, SeedableRng};
+    let viewpoints = matterport::read_connectivity(map)?;
+    let (objects, spec) = guide::load_objects(&args.out, scan, None)?;
+    let translator =
+        crate::nmt::train::Translator::load(&guide::resolve_shipped(&args.nmt), &device.device()?)?;
+    let scans = ScansDir::new(&args.out);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let starts: Vec<usize> = (0..viewpoints.len())
+        .filter(|&i| viewpoints[i].included && viewpoints[i].unobstructed.iter().any(|&e| e))
+        .collect();
+    if starts.is_empty() {
+        return Err(Error::Invalid(format!(
+            "the map {} has no edge to walk",
+            map.display()
+        )));
+    }
+    for r in 0..args.routes {
+        let from = starts[rng.random_range(0..starts.len())];
+        let hops = guide::hops_from(&viewpoints, from);
+        let Some(to) =
+            (0..viewpoints.len()).max_by_key(|&i| (hops[i].unwrap_or(0), std::cmp::Reverse(i)))
+        else {
+            continue;
+        };
+        if to == from {
+            continue;
+        }
+        let q = crate::guide::Query {
+            scan,
+            viewpoints: &viewpoints,
+            objects: &objects,
+            from,
+            to,
+            weight: crate::guide::EdgeWeight::Hops,
+            spec,
+            seed: args.seed.wrapping_add(r as u64),
+        };
+        let g = guide::guide_query(&q, &translator)?;
+        let png = args.out.join(format!("{scan}_route_{}.png", r + 1));
+        let picture = crate::guide::route::render(&viewpoints, &g, |id, view| {
+            guide::view_image(&scans, scan, &viewpoints, id, view)
+        });
+        crate::io::write_image(&png, &picture)?;
+        let json = args.out.join(format!("{scan}_route_{}.json", r + 1));
+        crate::io::write_json(&json, &g)?;
+        println!();
+        println!(
+            "route {}: {} -> {} ({} viewpoints)",
+            r + 1,
+            &g.from[..8.min(g.from.len())],
+            &g.to[..8.min(g.to.len())],
+            g.path.len()
+        );
+        println!("  keywords:    {}", g.phrase);
+        println!("  instruction: {}", g.instruction);
+        println!("  picture:     {}", png.display());
+    }
+    Ok(())
 }
 
 fn views_cmd(args: &ViewsArgs) -> Result<()> {

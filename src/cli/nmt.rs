@@ -1,0 +1,247 @@
+//! The instruction generator's commands: `train-nmt`, `translate`, `eval-nmt` and `bench nmt`.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::device::DeviceChoice;
+use crate::error::Result;
+use crate::nmt::model::ModelConfig;
+
+#[derive(Debug, Args)]
+pub struct BenchNmtArgs {
+    /// Model configuration (its `model` part is used); default: the plain encoder-decoder.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 15)]
+    pub source_len: usize,
+    #[arg(long, default_value_t = 30)]
+    pub target_len: usize,
+    #[arg(long, default_value_t = 3000)]
+    pub vocab: usize,
+    #[arg(long, default_value_t = 256)]
+    pub embedding: usize,
+    #[arg(long, default_value_t = 512)]
+    pub hidden: usize,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub repeat: usize,
+}
+
+pub fn bench(args: &BenchNmtArgs, device: DeviceChoice) -> Result<()> {
+    use crate::nmt::bench::{BenchShape, run};
+    let config = match &args.config {
+        Some(path) => crate::nmt::train::NmtConfig::load(path)?.model,
+        None => ModelConfig {
+            embedding: args.embedding,
+            hidden: args.hidden,
+            bidirectional: false,
+            attention: false,
+            dropout: 0.0,
+        },
+    };
+    let shape = BenchShape {
+        batch: args.batch,
+        source_len: args.source_len,
+        target_len: args.target_len,
+        vocab: args.vocab,
+    };
+    let times = run(&config, &shape, args.repeat, &device.device()?)?;
+    println!(
+        "nmt ({}, batch {}, {} -> {} tokens, vocab {}, emb {}, hidden {}, {} threads): training step {:.1} ms, greedy decode {:.1} ms",
+        device.name(),
+        shape.batch,
+        shape.source_len,
+        shape.target_len,
+        shape.vocab,
+        config.embedding,
+        config.hidden,
+        rayon::current_num_threads(),
+        times.train_step * 1e3,
+        times.greedy * 1e3
+    );
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct TrainNmtArgs {
+    /// Configuration (configs/nmt_thesis.json or configs/nmt_attention.json).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The R2R folder (R2R_train.json, R2R_val_seen.json).
+    #[arg(long)]
+    pub r2r: PathBuf,
+    /// The part-of-speech tagger that makes the keyword sources.
+    #[arg(long, default_value = "models/tagger.json")]
+    pub tagger: PathBuf,
+    /// Run folder (checkpoints, metrics.csv, curves.png, model.safetensors).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue the run in --out from its newest checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many epochs in this invocation (the run can be resumed later).
+    #[arg(long)]
+    pub stop_after: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct TranslateArgs {
+    /// A model folder (a train-nmt run, or models/nmt).
+    #[arg(long, default_value = "models/nmt")]
+    pub model: PathBuf,
+    /// Beam width (default: the model's configuration).
+    #[arg(long)]
+    pub beam: Option<usize>,
+    /// The keyword phrase(s), e.g. "bedroom left door ahead".
+    #[arg(required = true)]
+    pub phrase: Vec<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalNmtArgs {
+    /// A model folder (a train-nmt run, or models/nmt).
+    #[arg(long, default_value = "models/nmt")]
+    pub model: PathBuf,
+    /// The R2R folder.
+    #[arg(long)]
+    pub r2r: PathBuf,
+    /// The split to score.
+    #[arg(long, default_value = "val_unseen")]
+    pub split: String,
+    /// The part-of-speech tagger that makes the keyword sources.
+    #[arg(long, default_value = "models/tagger.json")]
+    pub tagger: PathBuf,
+    /// Beam width (default: the model's configuration).
+    #[arg(long)]
+    pub beam: Option<usize>,
+    /// Score only the first N instructions.
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Output JSON: one record per instruction.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the scores as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn train(args: &TrainNmtArgs, device: DeviceChoice) -> Result<()> {
+    use crate::nmt::train::{TrainPaths, train};
+    let paths = TrainPaths {
+        config: args.config.clone(),
+        r2r: args.r2r.clone(),
+        tagger: args.tagger.clone(),
+        out: args.out.clone(),
+    };
+    let metrics = train(&paths, &device.device()?, args.resume, args.stop_after)?;
+    if let Some(last) = metrics.last() {
+        println!(
+            "train-nmt: epoch {} of {}: val_seen BLEU-1 {:.4}, BLEU-4 {:.4}; curves in {}",
+            last.epoch,
+            crate::nmt::train::NmtConfig::load(&args.config)?
+                .train
+                .epochs,
+            last.val_bleu1,
+            last.val_bleu4,
+            args.out.join("curves.png").display()
+        );
+    }
+    Ok(())
+}
+
+pub fn translate(args: &TranslateArgs, device: DeviceChoice) -> Result<()> {
+    let mut t = crate::nmt::train::Translator::load(&args.model, &device.device()?)?;
+    if let Some(b) = args.beam {
+        t.config.decode.beam = b;
+    }
+    let phrases: Vec<Vec<usize>> = args
+        .phrase
+        .iter()
+        .map(|p| t.phrase_ids(&crate::nmt::r2r::tokenize(p)))
+        .collect::<Result<_>>()?;
+    for words in t.translate(&phrases) {
+        println!("{}", crate::nmt::detokenize(&words));
+    }
+    Ok(())
+}
+
+#[derive(serde::Serialize)]
+struct Prediction<'a> {
+    path_id: u64,
+    instr_idx: usize,
+    source: String,
+    prediction: String,
+    references: &'a [String],
+}
+
+pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
+    use crate::nmt::train::{Translator, bleu_scores, evaluate_loss, path_references, prepare};
+    let mut t = Translator::load(&args.model, &device.device()?)?;
+    if let Some(b) = args.beam {
+        t.config.decode.beam = b;
+    }
+    let split = args.r2r.join(format!("R2R_{}.json", args.split));
+    let entries = crate::nmt::r2r::read_split(&split)?;
+    let tagger = crate::nmt::tagger::Tagger::load(&args.tagger)?;
+    let mut examples = crate::nmt::data::examples(&entries, &tagger);
+    if let Some(n) = args.limit {
+        examples.truncate(n);
+    }
+    let data = prepare(examples, &t.vocab, &t.config.train);
+    let bar = crate::cli::progress(data.sources.len() as u64, "decoding");
+    let mut predictions = Vec::with_capacity(data.sources.len());
+    for chunk in data.sources.chunks(64) {
+        predictions.extend(t.translate(chunk));
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+    let refs = path_references(&entries);
+    let (b1, b4) = bleu_scores(&predictions, &data.examples, &refs, false);
+    let (l1, l4) = bleu_scores(&predictions, &data.examples, &refs, true);
+    let nll = evaluate_loss(&t.model, &data, 128);
+    if let Some(out) = &args.out {
+        let texts: std::collections::HashMap<u64, &[String]> = entries
+            .iter()
+            .map(|e| (e.path_id, e.instructions.as_slice()))
+            .collect();
+        let records: Vec<Prediction> = data
+            .examples
+            .iter()
+            .zip(&predictions)
+            .map(|(e, p)| Prediction {
+                path_id: e.path_id,
+                instr_idx: e.instr_idx,
+                source: e.source.join(" "),
+                prediction: crate::nmt::detokenize(p),
+                references: texts[&e.path_id],
+            })
+            .collect();
+        crate::io::write_json(out, &records)?;
+    }
+    let decoding = if t.config.decode.beam <= 1 {
+        "greedy".to_string()
+    } else {
+        format!("beam {}", t.config.decode.beam)
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "split": args.split, "instructions": predictions.len(), "decoding": decoding,
+                "bleu1": b1, "bleu4": b4, "leave_own_out_bleu1": l1, "leave_own_out_bleu4": l4,
+                "nll": nll, "perplexity": nll.exp(),
+            })
+        );
+    } else {
+        println!(
+            "{} ({} instructions, {decoding}): BLEU-1 {b1:.4}, BLEU-4 {b4:.4} against all of each path's instructions; leave-own-out BLEU-1 {l1:.4}, BLEU-4 {l4:.4}; perplexity {:.2}",
+            args.split,
+            predictions.len(),
+            nll.exp()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,395 @@
+//! The guide (thesis chapter 4): the path between two viewpoints on the reachability graph by
+//! Dijkstra (Algorithm 3), a keyword object per viewpoint by a Pareto front of prominence and
+//! relevance (Algorithm 4), and the keyword phrase that the encoder-decoder turns into English.
+
+pub mod route;
+
+use petgraph::graph::{NodeIndex, UnGraph};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::mapper::features::ObjectMap;
+use crate::mapper::view_index;
+use crate::matterport::{Viewpoint, heading_between};
+use crate::views::{VIEWS_PER_VIEWPOINT, ViewSpec};
+
+/// How an edge of the graph is weighed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EdgeWeight {
+    /// Every edge weighs 1 (the thesis).
+    #[default]
+    Hops,
+    /// The edge's 2D length in metres.
+    Metres,
+}
+
+/// The shortest path from `from` to `to` (indices into `viewpoints`) over the navigable edges of
+/// included viewpoints; `None` when the goal cannot be reached.
+pub fn shortest_path(
+    viewpoints: &[Viewpoint],
+    from: usize,
+    to: usize,
+    weight: EdgeWeight,
+) -> Option<Vec<usize>> {
+    let mut g: UnGraph<(), f64> = UnGraph::default();
+    let nodes: Vec<NodeIndex> = viewpoints.iter().map(|_| g.add_node(())).collect();
+    for (i, a) in viewpoints.iter().enumerate() {
+        for (j, b) in viewpoints.iter().enumerate().skip(i + 1) {
+            if a.included && b.included && a.unobstructed.get(j).copied().unwrap_or(false) {
+                let w = match weight {
+                    EdgeWeight::Hops => 1.0,
+                    EdgeWeight::Metres => {
+                        let (p, q) = (a.position(), b.position());
+                        (p[0] - q[0]).hypot(p[1] - q[1])
+                    }
+                };
+                g.add_edge(nodes[i], nodes[j], w);
+            }
+        }
+    }
+    // A* with a zero heuristic is Dijkstra's algorithm that also returns the path; ties between
+    // equally short paths go the same way on every run.
+    petgraph::algo::astar(
+        &g,
+        nodes[from],
+        |n| n == nodes[to],
+        |e| *e.weight(),
+        |_| 0.0,
+    )
+    .map(|(_, path)| path.into_iter().map(|n| n.index()).collect())
+}
+
+/// Where an object is relative to the walking direction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    Ahead,
+    Left,
+    Right,
+    Behind,
+}
+
+impl Direction {
+    /// From a relative bearing in degrees (positive to the right): ahead within 15 degrees, behind
+    /// beyond 135, left or right in between.
+    pub fn from_bearing(deg: f64) -> Self {
+        let a = wrap_deg(deg);
+        if a.abs() <= 15.0 {
+            Direction::Ahead
+        } else if a.abs() > 135.0 {
+            Direction::Behind
+        } else if a > 0.0 {
+            Direction::Right
+        } else {
+            Direction::Left
+        }
+    }
+
+    pub fn word(self) -> &'static str {
+        match self {
+            Direction::Ahead => "ahead",
+            Direction::Left => "left",
+            Direction::Right => "right",
+            Direction::Behind => "behind",
+        }
+    }
+}
+
+/// An angle in degrees wrapped into `(-180, 180]`.
+pub fn wrap_deg(a: f64) -> f64 {
+    let w = a.rem_euclid(360.0);
+    if w > 180.0 { w - 360.0 } else { w }
+}
+
+/// One object seen from a viewpoint: its class, its box in the view, and the two criteria.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Candidate {
+    pub class_id: u32,
+    pub name: String,
+    /// `[x, y, w, h]` in the view's pixels.
+    pub bbox: [f64; 4],
+    /// Prominence: the box area in pixels.
+    pub area: f64,
+    /// Relevance: the bearing of the box centre from the walking direction, degrees (right > 0).
+    pub bearing: f64,
+}
+
+/// The indices of the Pareto front of `(area, |bearing|)`: the candidates that no other has at
+/// least as large an area and at most as small an angle, one of them strictly.
+pub fn pareto_front(candidates: &[Candidate]) -> Vec<usize> {
+    let dominates = |a: &Candidate, b: &Candidate| {
+        let (aa, ba) = (a.area, a.bearing.abs());
+        let (ab, bb) = (b.area, b.bearing.abs());
+        aa >= ab && ba <= bb && (aa > ab || ba < bb)
+    };
+    (0..candidates.len())
+        .filter(|&i| {
+            !candidates
+                .iter()
+                .enumerate()
+                .any(|(j, c)| j != i && dominates(c, &candidates[i]))
+        })
+        .collect()
+}
+
+/// Algorithm 4's choice on a front: the extremes (the largest box, the smallest angle) are dropped
+/// when something else remains, and one of the rest is drawn at random.
+pub fn choose(candidates: &[Candidate], front: &[usize], rng: &mut impl Rng) -> Option<usize> {
+    if front.is_empty() {
+        return None;
+    }
+    let largest = *front
+        .iter()
+        .max_by(|&&a, &&b| candidates[a].area.total_cmp(&candidates[b].area))?;
+    let closest = *front.iter().min_by(|&&a, &&b| {
+        candidates[a]
+            .bearing
+            .abs()
+            .total_cmp(&candidates[b].bearing.abs())
+    })?;
+    let inner: Vec<usize> = front
+        .iter()
+        .copied()
+        .filter(|&i| i != largest && i != closest)
+        .collect();
+    let pool = if inner.is_empty() {
+        front.to_vec()
+    } else {
+        inner
+    };
+    Some(pool[rng.random_range(0..pool.len())])
+}
+
+/// The chosen keyword of one viewpoint of the path.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Keyword {
+    pub viewpoint: String,
+    /// The view (0..8) the object was seen in: the one facing the walking direction.
+    pub view: usize,
+    pub object: Candidate,
+    pub direction: Direction,
+}
+
+/// The candidates of one view of a viewpoint, bearings measured from `heading` (radians).
+pub fn view_candidates(
+    objects: &ObjectMap,
+    viewpoint: &str,
+    view: usize,
+    heading: f64,
+    spec: &ViewSpec,
+) -> Vec<Candidate> {
+    let focal = spec.height as f64 / 2.0 / (spec.vfov_deg.to_radians() / 2.0).tan();
+    let view_heading = view as f64 * 360.0 / VIEWS_PER_VIEWPOINT as f64;
+    objects
+        .get(&(viewpoint.to_string(), view))
+        .map(Vec::as_slice)
+        .unwrap_or_default()
+        .iter()
+        .map(|&(class_id, bbox)| {
+            let cx = bbox[0] + bbox[2] / 2.0 - spec.width as f64 / 2.0;
+            let offset = cx.atan2(focal).to_degrees();
+            Candidate {
+                class_id,
+                name: crate::classes::spoken_name(class_id)
+                    .unwrap_or("object")
+                    .to_string(),
+                bbox,
+                area: bbox[2] * bbox[3],
+                bearing: wrap_deg(view_heading + offset - heading.to_degrees()),
+            }
+        })
+        .collect()
+}
+
+/// A keyword per viewpoint of `path` (indices into `viewpoints`): at each viewpoint the view facing
+/// the next one; at the goal the view continuing the last step, naming what is there. Viewpoints
+/// whose view shows nothing get `None`. `rng` draws among each front.
+pub fn keywords(
+    viewpoints: &[Viewpoint],
+    path: &[usize],
+    objects: &ObjectMap,
+    spec: &ViewSpec,
+    rng: &mut impl Rng,
+) -> Vec<Option<Keyword>> {
+    let mut out = Vec::with_capacity(path.len());
+    let mut heading = 0.0;
+    for (k, &i) in path.iter().enumerate() {
+        if let Some(&next) = path.get(k + 1) {
+            heading = heading_between(viewpoints[i].position(), viewpoints[next].position());
+        }
+        let view = view_index(heading);
+        let vp = &viewpoints[i].image_id;
+        let candidates = view_candidates(objects, vp, view, heading, spec);
+        let front = pareto_front(&candidates);
+        out.push(choose(&candidates, &front, rng).map(|c| {
+            let object = candidates[c].clone();
+            Keyword {
+                viewpoint: vp.clone(),
+                view,
+                direction: Direction::from_bearing(object.bearing),
+                object,
+            }
+        }));
+    }
+    out
+}
+
+/// The translation source: each keyword's object name and direction, in path order, with repeats
+/// of the same object and direction at consecutive viewpoints dropped.
+pub fn phrase(keywords: &[Option<Keyword>]) -> Vec<String> {
+    let mut words: Vec<String> = Vec::new();
+    let mut last: Option<(u32, Direction)> = None;
+    for k in keywords.iter().flatten() {
+        let key = (k.object.class_id, k.direction);
+        if last == Some(key) {
+            continue;
+        }
+        last = Some(key);
+        words.extend(k.object.name.split_whitespace().map(String::from));
+        words.push(k.direction.word().to_string());
+    }
+    words
+}
+
+/// The guide's answer for one query.
+#[derive(Clone, Debug, Serialize)]
+pub struct Guidance {
+    pub scan: String,
+    pub from: String,
+    pub to: String,
+    /// Viewpoint ids from start to goal.
+    pub path: Vec<String>,
+    pub keywords: Vec<Option<Keyword>>,
+    pub phrase: String,
+    pub instruction: String,
+    /// An R2R-format record of the route, so an R2R follower can be run on our instruction.
+    pub r2r: R2rRecord,
+}
+
+/// One entry as R2R's JSON files hold them.
+#[derive(Clone, Debug, Serialize)]
+pub struct R2rRecord {
+    pub scan: String,
+    pub path_id: u64,
+    pub path: Vec<String>,
+    /// The first step's heading (radians).
+    pub heading: f64,
+    pub distance: f64,
+    pub instructions: Vec<String>,
+}
+
+/// What a guide query needs.
+pub struct Query<'a> {
+    pub scan: &'a str,
+    pub viewpoints: &'a [Viewpoint],
+    pub objects: &'a ObjectMap,
+    pub from: usize,
+    pub to: usize,
+    pub weight: EdgeWeight,
+    pub spec: ViewSpec,
+    pub seed: u64,
+}
+
+/// The path, keywords and phrase of a query (the instruction is left empty for the caller's
+/// instruction model). A start equal to the goal or an unreachable goal is an error.
+pub fn plan(q: &Query) -> Result<Guidance> {
+    let ids = |i: usize| q.viewpoints[i].image_id.clone();
+    if q.from == q.to {
+        return Err(Error::Invalid(format!(
+            "the start and the goal are the same viewpoint `{}`",
+            ids(q.from)
+        )));
+    }
+    let path = shortest_path(q.viewpoints, q.from, q.to, q.weight).ok_or_else(|| {
+        Error::Invalid(format!(
+            "no path from `{}` to `{}` in the map of scan `{}`",
+            ids(q.from),
+            ids(q.to),
+            q.scan
+        ))
+    })?;
+    let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
+    let keywords = keywords(q.viewpoints, &path, q.objects, &q.spec, &mut rng);
+    let phrase = phrase(&keywords).join(" ");
+    let distance = path
+        .windows(2)
+        .map(|w| {
+            let (a, b) = (q.viewpoints[w[0]].position(), q.viewpoints[w[1]].position());
+            (a[0] - b[0]).hypot(a[1] - b[1])
+        })
+        .sum();
+    let heading = heading_between(
+        q.viewpoints[path[0]].position(),
+        q.viewpoints[path[1]].position(),
+    );
+    let path_ids: Vec<String> = path.iter().map(|&i| ids(i)).collect();
+    Ok(Guidance {
+        scan: q.scan.to_string(),
+        from: ids(q.from),
+        to: ids(q.to),
+        r2r: R2rRecord {
+            scan: q.scan.to_string(),
+            path_id: q.seed,
+            path: path_ids.clone(),
+            heading,
+            distance,
+            instructions: Vec::new(),
+        },
+        path: path_ids,
+        keywords,
+        phrase,
+        instruction: String::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cand(area: f64, bearing: f64) -> Candidate {
+        Candidate {
+            class_id: 1,
+            name: "chair".into(),
+            bbox: [0.0; 4],
+            area,
+            bearing,
+        }
+    }
+
+    #[test]
+    fn pareto_front_keeps_the_undominated() {
+        // (area, |angle|): (10, 5) and (50, 20) and (30, 10) trade off; (20, 30) is dominated by
+        // (50, 20); (10, 5) and (10, -5) tie and both stay.
+        let c = [
+            cand(10.0, 5.0),
+            cand(50.0, 20.0),
+            cand(30.0, -10.0),
+            cand(20.0, 30.0),
+            cand(10.0, -5.0),
+        ];
+        assert_eq!(pareto_front(&c), [0, 1, 2, 4]);
+        // The extremes (largest: 1, closest: 0) go; 2 and 4 remain to draw from.
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for _ in 0..20 {
+            let pick = choose(&c, &pareto_front(&c), &mut rng).unwrap();
+            assert!(pick == 2 || pick == 4);
+        }
+        // A front of the extremes only keeps them.
+        let two = [cand(10.0, 1.0), cand(50.0, 20.0)];
+        assert!(choose(&two, &[0, 1], &mut rng).is_some());
+        assert_eq!(choose(&two, &[], &mut rng), None);
+    }
+
+    #[test]
+    fn directions_from_bearings() {
+        assert_eq!(Direction::from_bearing(3.0), Direction::Ahead);
+        assert_eq!(Direction::from_bearing(-40.0), Direction::Left);
+        assert_eq!(Direction::from_bearing(90.0), Direction::Right);
+        assert_eq!(Direction::from_bearing(200.0), Direction::Behind);
+        assert_eq!(Direction::from_bearing(350.0), Direction::Ahead);
+        assert_eq!(wrap_deg(-190.0), 170.0);
+    }
+}

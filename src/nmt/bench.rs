@@ -1,0 +1,97 @@
+//! Timing of one training step and of greedy decoding on synthetic batches of a fixed shape (the
+//! shape of `scripts/bench_nmt_torch.py`, so the two can be run side by side).
+
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::Device;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::model::{ModelConfig, Padded};
+use crate::error::Result;
+
+/// The benchmark's shape.
+#[derive(Clone, Debug)]
+pub struct BenchShape {
+    pub batch: usize,
+    pub source_len: usize,
+    pub target_len: usize,
+    pub vocab: usize,
+}
+
+/// Medians (seconds) of a training step (forward, backward, Adam) and of greedy decoding a batch.
+#[derive(Clone, Debug)]
+pub struct BenchTimes {
+    pub train_step: f64,
+    pub greedy: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Random token batches of `shape` (ids from 3, so no special token inside).
+pub fn random_batch(shape: &BenchShape, seed: u64) -> (Padded, Padded) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut seqs = |len: usize, eos: bool| {
+        Padded::new(
+            (0..shape.batch)
+                .map(|_| {
+                    let mut s: Vec<usize> = (0..len - usize::from(eos))
+                        .map(|_| rng.random_range(3..shape.vocab))
+                        .collect();
+                    if eos {
+                        s.push(super::vocab::EOS);
+                    }
+                    s
+                })
+                .collect(),
+        )
+    };
+    let source = seqs(shape.source_len, false);
+    let target = seqs(shape.target_len, true);
+    (source, target)
+}
+
+/// Times `repeat` training steps and greedy decodes (after one warm-up each).
+pub fn run(
+    config: &ModelConfig,
+    shape: &BenchShape,
+    repeat: usize,
+    device: &Device,
+) -> Result<BenchTimes> {
+    let train_device = device.clone().autodiff();
+    train_device.seed(0);
+    let mut model = config.init(shape.vocab, &train_device)?;
+    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let (source, target) = random_batch(shape, 1);
+    let mut steps = Vec::new();
+    for i in 0..=repeat {
+        let t = Instant::now();
+        let (loss, _, _) = model.loss(&source, &target, 0.0);
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1e-3, model, grads);
+        // Wait for the device before stopping the clock.
+        let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
+        if i > 0 {
+            steps.push(t.elapsed().as_secs_f64());
+        }
+    }
+    let model = model.valid();
+    let mut decodes = Vec::new();
+    for i in 0..=repeat {
+        let t = Instant::now();
+        let out = model.greedy(&source, shape.target_len);
+        std::hint::black_box(out);
+        if i > 0 {
+            decodes.push(t.elapsed().as_secs_f64());
+        }
+    }
+    Ok(BenchTimes {
+        train_step: median(steps),
+        greedy: median(decodes),
+    })
+}

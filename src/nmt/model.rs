@@ -1,0 +1,498 @@
+//! The encoder-decoder (thesis section 4.4.2, Figure FC4.2): an embedding and a GRU encoder read the
+//! keyword phrase, and a GRU decoder, started from the encoder's final state, writes the instruction.
+//! `configs/nmt_thesis.json` is that plain model; `configs/nmt_attention.json` adds a bidirectional
+//! encoder (each direction half the hidden size, their final states concatenated start the decoder),
+//! Luong's "general" attention over the encoder outputs, dropout and label smoothing.
+//!
+//! Decoding never emits `<PAD>` or `<UNK>`; `<EOS>` doubles as the decoder's start symbol.
+
+use burn::module::Module;
+use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, Linear, LinearConfig};
+use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::gru::Gru;
+use super::vocab::{EOS, PAD, UNK};
+use crate::error::{Error, Result};
+
+/// The architecture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Word embedding size (source and target have their own tables).
+    pub embedding: usize,
+    /// Decoder state size; a bidirectional encoder gives each direction half of it.
+    pub hidden: usize,
+    pub bidirectional: bool,
+    pub attention: bool,
+    /// Dropout on the embeddings and before the output layer (0 for none).
+    #[serde(default)]
+    pub dropout: f64,
+}
+
+/// The encoder-decoder.
+#[derive(Module, Debug)]
+pub struct Seq2Seq {
+    pub source_embedding: Embedding,
+    pub target_embedding: Embedding,
+    pub encoder: Gru,
+    pub encoder_reverse: Option<Gru>,
+    pub decoder: Gru,
+    /// Attention's `W_a` (score = decoder state · W_a encoder output).
+    pub attention_in: Option<Linear>,
+    /// Attention's `W_c` (combined = tanh(W_c [context; state])).
+    pub attention_out: Option<Linear>,
+    pub output: Linear,
+    pub dropout: Dropout,
+}
+
+/// A padded batch of token ids, batch-major, with its lengths.
+#[derive(Clone, Debug)]
+pub struct Padded {
+    pub ids: Vec<Vec<usize>>,
+    pub max_len: usize,
+}
+
+impl Padded {
+    pub fn new(ids: Vec<Vec<usize>>) -> Self {
+        let max_len = ids.iter().map(|s| s.len()).max().unwrap_or(0);
+        Self { ids, max_len }
+    }
+
+    pub fn batch(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Step `t`'s ids (`[batch]`), `<PAD>` past each sequence's end.
+    fn column(&self, t: usize) -> Vec<i64> {
+        self.ids
+            .iter()
+            .map(|s| s.get(t).copied().unwrap_or(PAD) as i64)
+            .collect()
+    }
+
+    /// 1 where step `t` is a real token.
+    fn mask_column(&self, t: usize) -> Vec<f32> {
+        self.ids
+            .iter()
+            .map(|s| if t < s.len() { 1.0 } else { 0.0 })
+            .collect()
+    }
+}
+
+/// What the encoder gives the decoder.
+pub struct Encoded {
+    /// `[batch, source_len, hidden]`.
+    pub outputs: Tensor<3>,
+    /// The decoder's initial state `[batch, hidden]`.
+    pub state: Tensor<2>,
+    /// `[batch, 1, source_len]`: 0 on real tokens, a large negative number on padding.
+    pub mask_bias: Tensor<3>,
+    /// `W_a` applied to the outputs, `[batch, source_len, hidden]` (attention models only).
+    pub keys: Option<Tensor<3>>,
+}
+
+fn ids_tensor(ids: Vec<i64>, device: &Device) -> Tensor<2, Int> {
+    let n = ids.len();
+    Tensor::from_data(TensorData::new(ids, [n, 1]), device)
+}
+
+impl ModelConfig {
+    pub fn check(&self) -> Result<()> {
+        if self.embedding == 0 || self.hidden == 0 {
+            return Err(Error::Invalid(
+                "model: embedding and hidden must be positive".into(),
+            ));
+        }
+        if self.bidirectional && !self.hidden.is_multiple_of(2) {
+            return Err(Error::Invalid(format!(
+                "model: a bidirectional encoder needs an even hidden size, got {}",
+                self.hidden
+            )));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(Error::Invalid(format!(
+                "model: dropout {} is not in [0, 1)",
+                self.dropout
+            )));
+        }
+        Ok(())
+    }
+
+    /// A freshly initialised model for a vocabulary of `vocab` words.
+    pub fn init(&self, vocab: usize, device: &Device) -> Result<Seq2Seq> {
+        self.check()?;
+        let (e, h) = (self.embedding, self.hidden);
+        let enc_h = if self.bidirectional { h / 2 } else { h };
+        let linear =
+            |a: usize, b: usize, bias: bool| LinearConfig::new(a, b).with_bias(bias).init(device);
+        Ok(Seq2Seq {
+            source_embedding: EmbeddingConfig::new(vocab, e).init(device),
+            target_embedding: EmbeddingConfig::new(vocab, e).init(device),
+            encoder: Gru::new(e, enc_h, device),
+            encoder_reverse: self.bidirectional.then(|| Gru::new(e, enc_h, device)),
+            decoder: Gru::new(e, h, device),
+            attention_in: self.attention.then(|| linear(h, h, false)),
+            attention_out: self.attention.then(|| linear(2 * h, h, false)),
+            output: linear(h, vocab, true),
+            dropout: DropoutConfig::new(self.dropout).init(),
+        })
+    }
+}
+
+impl Seq2Seq {
+    pub fn vocab_size(&self) -> usize {
+        self.output.weight.dims()[1]
+    }
+
+    fn device(&self) -> Device {
+        self.output.weight.device()
+    }
+
+    fn embed(&self, table: &Embedding, ids: Vec<i64>) -> Tensor<2> {
+        let device = self.device();
+        let b = ids.len();
+        let x = table.forward(ids_tensor(ids, &device));
+        let e = x.dims()[2];
+        self.dropout.forward(x.reshape([b, e]))
+    }
+
+    /// Encodes a padded batch of sources (every source has at least one token).
+    pub fn encode(&self, source: &Padded) -> Encoded {
+        let device = self.device();
+        let (b, s) = (source.batch(), source.max_len);
+        let inputs: Vec<Tensor<2>> = (0..s)
+            .map(|t| self.embed(&self.source_embedding, source.column(t)))
+            .collect();
+        let masks: Vec<Tensor<2>> = (0..s)
+            .map(|t| Tensor::from_data(TensorData::new(source.mask_column(t), [b, 1]), &device))
+            .collect();
+        let (fwd, fwd_last) = self.encoder.forward(&inputs, Some(&masks), None, false);
+        let (outputs, state) = match &self.encoder_reverse {
+            Some(rev) => {
+                let (bwd, bwd_last) = rev.forward(&inputs, Some(&masks), None, true);
+                let steps: Vec<Tensor<2>> = fwd
+                    .into_iter()
+                    .zip(bwd)
+                    .map(|(f, r)| Tensor::cat(vec![f, r], 1))
+                    .collect();
+                (steps, Tensor::cat(vec![fwd_last, bwd_last], 1))
+            }
+            None => (fwd, fwd_last),
+        };
+        let outputs = Tensor::stack::<3>(outputs, 1);
+        let mask: Vec<f32> = source
+            .ids
+            .iter()
+            .flat_map(|ids| (0..s).map(move |t| if t < ids.len() { 0.0 } else { -1e9 }))
+            .collect();
+        let mask_bias = Tensor::from_data(TensorData::new(mask, [b, 1, s]), &device);
+        let keys = self
+            .attention_in
+            .as_ref()
+            .map(|w| w.forward(outputs.clone()));
+        Encoded {
+            outputs,
+            state,
+            mask_bias,
+            keys,
+        }
+    }
+
+    /// The pre-output features of decoder states `states` (`[batch, steps, hidden]`): the states
+    /// themselves, or attention's combined vectors.
+    fn features(&self, enc: &Encoded, states: Tensor<3>) -> Tensor<3> {
+        match (&enc.keys, &self.attention_out) {
+            (Some(keys), Some(w_c)) => {
+                let scores =
+                    states.clone().matmul(keys.clone().swap_dims(1, 2)) + enc.mask_bias.clone();
+                let weights = softmax(scores, 2);
+                let context = weights.matmul(enc.outputs.clone());
+                w_c.forward(Tensor::cat(vec![context, states], 2)).tanh()
+            }
+            _ => states,
+        }
+    }
+
+    /// The output layer's logits, `[batch, steps, vocab]`.
+    fn logits(&self, enc: &Encoded, states: Tensor<3>) -> Tensor<3> {
+        let f = self.dropout.forward(self.features(enc, states));
+        self.output.forward(f)
+    }
+
+    /// Teacher-forced logits for `target` (each target ends with `<EOS>`): step t reads target t-1
+    /// (`<EOS>` at step 0). `[batch, target_len, vocab]`.
+    pub fn forward(&self, source: &Padded, target: &Padded) -> Tensor<3> {
+        let enc = self.encode(source);
+        let inputs: Vec<Tensor<2>> = (0..target.max_len)
+            .map(|t| {
+                let ids = if t == 0 {
+                    vec![EOS as i64; target.batch()]
+                } else {
+                    target.column(t - 1)
+                };
+                self.embed(&self.target_embedding, ids)
+            })
+            .collect();
+        let (states, _) = self
+            .decoder
+            .forward(&inputs, None, Some(enc.state.clone()), false);
+        let states = Tensor::stack::<3>(states, 1);
+        self.logits(&enc, states)
+    }
+
+    /// Mean token negative log-likelihood of `target` (padding masked) with label smoothing `eps`
+    /// (the loss that is optimised), and the sum of the plain NLL with the token count (for
+    /// perplexity).
+    pub fn loss(
+        &self,
+        source: &Padded,
+        target: &Padded,
+        eps: f64,
+    ) -> (Tensor<1>, Tensor<1>, usize) {
+        let device = self.device();
+        let logits = self.forward(source, target);
+        let [b, t, v] = logits.dims();
+        let logp = log_softmax(logits.reshape([b * t, v]), 1);
+        let mut targets = Vec::with_capacity(b * t);
+        let mut mask = Vec::with_capacity(b * t);
+        for seq in &target.ids {
+            for step in 0..t {
+                targets.push(seq.get(step).copied().unwrap_or(PAD) as i64);
+                mask.push(if step < seq.len() { 1.0f32 } else { 0.0 });
+            }
+        }
+        let tokens = mask.iter().filter(|&&m| m > 0.0).count();
+        let targets = Tensor::<2, Int>::from_data(TensorData::new(targets, [b * t, 1]), &device);
+        let mask = Tensor::<1>::from_data(TensorData::new(mask, [b * t]), &device);
+        let nll = logp.clone().gather(1, targets).reshape([b * t]).neg() * mask.clone();
+        let nll_sum = nll.sum();
+        let n = tokens.max(1) as f64;
+        let loss = if eps > 0.0 {
+            let smooth = (logp.mean_dim(1).reshape([b * t]).neg() * mask).sum();
+            nll_sum.clone().mul_scalar((1.0 - eps) / n) + smooth.mul_scalar(eps / n)
+        } else {
+            nll_sum.clone().div_scalar(n)
+        };
+        (loss, nll_sum, tokens)
+    }
+
+    /// One decoder step for a batch: `(log-probabilities [batch, vocab], new state)`.
+    fn decode_step(&self, enc: &Encoded, ids: Vec<i64>, h: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let x = self.embed(&self.target_embedding, ids);
+        let h = self.decoder.step(self.decoder.project_input(x), h);
+        let [b, hd] = h.dims();
+        let logits = self.logits(enc, h.clone().reshape([b, 1, hd]));
+        let v = logits.dims()[2];
+        let logits = logits.reshape([b, v]);
+        (log_softmax(banned(logits), 1), h)
+    }
+
+    /// Greedy decoding of a batch, at most `max_len` words each (without the final `<EOS>`).
+    pub fn greedy(&self, source: &Padded, max_len: usize) -> Vec<Vec<usize>> {
+        let enc = self.encode(source);
+        let b = source.batch();
+        let mut h = enc.state.clone();
+        let mut last = vec![EOS as i64; b];
+        let mut out: Vec<Vec<usize>> = vec![Vec::new(); b];
+        let mut done = vec![false; b];
+        for _ in 0..max_len {
+            let (logp, next) = self.decode_step(&enc, last.clone(), h);
+            h = next;
+            let best = logp.argmax(1).into_data();
+            let best: Vec<i64> = best.try_into_vec_as::<i64>().unwrap_or_default();
+            for (i, &w) in best.iter().enumerate() {
+                if done[i] {
+                    continue;
+                }
+                if w as usize == EOS {
+                    done[i] = true;
+                } else {
+                    out[i].push(w as usize);
+                }
+            }
+            last = best;
+            if done.iter().all(|&d| d) {
+                break;
+            }
+        }
+        out
+    }
+
+    /// Beam search for one source: the hypothesis of the highest mean log-probability per word
+    /// (counting the final `<EOS>`), at most `max_len` words.
+    pub fn beam(&self, source: &[usize], width: usize, max_len: usize) -> Vec<usize> {
+        let width = width.max(1);
+        let enc = self.encode(&Padded::new(vec![source.to_vec()]));
+        let v = self.vocab_size();
+        // (words, total log-probability) of the live beams; their states are the rows of `h`.
+        let mut live: Vec<(Vec<usize>, f64)> = vec![(Vec::new(), 0.0)];
+        let mut h = enc.state.clone();
+        let mut finished: Vec<(Vec<usize>, f64)> = Vec::new();
+        let score = |words: &[usize], lp: f64| lp / (words.len() + 1) as f64;
+        for _ in 0..=max_len {
+            let k = live.len();
+            let enc_k = repeat_encoded(&enc, k);
+            let last: Vec<i64> = live
+                .iter()
+                .map(|(w, _)| *w.last().unwrap_or(&EOS) as i64)
+                .collect();
+            let (logp, next) = self.decode_step(&enc_k, last, h);
+            let logp: Vec<f32> = logp
+                .into_data()
+                .try_into_vec_as::<f32>()
+                .unwrap_or_default();
+            let mut candidates: Vec<(usize, usize, f64)> = Vec::with_capacity(k * width);
+            for (bi, (_, total)) in live.iter().enumerate() {
+                let row = &logp[bi * v..(bi + 1) * v];
+                let mut order: Vec<usize> = (0..v).collect();
+                order.select_nth_unstable_by(width.min(v) - 1, |&a, &b| row[b].total_cmp(&row[a]));
+                for &w in &order[..width.min(v)] {
+                    candidates.push((bi, w, total + row[w] as f64));
+                }
+            }
+            candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
+            let mut next_live = Vec::new();
+            let mut rows = Vec::new();
+            for (bi, w, total) in candidates {
+                let words = &live[bi].0;
+                if w == EOS || words.len() == max_len {
+                    if w == EOS {
+                        finished.push((words.clone(), total));
+                    } else {
+                        let mut ws = words.clone();
+                        ws.push(w);
+                        finished.push((ws, total));
+                    }
+                } else if next_live.len() < width {
+                    let mut ws = words.clone();
+                    ws.push(w);
+                    next_live.push((ws, total));
+                    rows.push(bi as i64);
+                }
+                if next_live.len() == width {
+                    break;
+                }
+            }
+            let best_finished = finished
+                .iter()
+                .map(|(w, lp)| score(w, *lp))
+                .fold(f64::NEG_INFINITY, f64::max);
+            let best_live = next_live
+                .iter()
+                .map(|(w, lp)| score(w, *lp))
+                .fold(f64::NEG_INFINITY, f64::max);
+            if next_live.is_empty() || (finished.len() >= width && best_finished >= best_live) {
+                break;
+            }
+            let device = self.device();
+            let n = rows.len();
+            let index = Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), &device);
+            h = next.select(0, index);
+            live = next_live;
+        }
+        finished.extend(live);
+        finished
+            .into_iter()
+            .max_by(|a, b| score(&a.0, a.1).total_cmp(&score(&b.0, b.1)))
+            .map(|(w, _)| w)
+            .unwrap_or_default()
+    }
+}
+
+/// `<PAD>` and `<UNK>` are never written.
+fn banned(logits: Tensor<2>) -> Tensor<2> {
+    let v = logits.dims()[1];
+    let device = logits.device();
+    let mut bias = vec![0.0f32; v];
+    bias[PAD] = -1e9;
+    bias[UNK] = -1e9;
+    let bias = Tensor::<2>::from_data(TensorData::new(bias, [1, v]), &device);
+    logits + bias
+}
+
+/// The encoding of one source repeated for `k` beams.
+fn repeat_encoded(enc: &Encoded, k: usize) -> Encoded {
+    Encoded {
+        outputs: enc.outputs.clone().repeat_dim(0, k),
+        state: enc.state.clone(),
+        mask_bias: enc.mask_bias.clone().repeat_dim(0, k),
+        keys: enc.keys.as_ref().map(|x| x.clone().repeat_dim(0, k)),
+    }
+}
+
+/// A named float tensor in PyTorch's layout (row-major, PyTorch's shape).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TorchTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+impl Seq2Seq {
+    /// Builds the model of `config` from the state dict of its PyTorch twin
+    /// (`scripts/nmt_torch.py`: `src`, `tgt`, `enc`, `dec`, `w_a`, `w_c`, `out`); a missing tensor or
+    /// a wrong shape is an error naming the key.
+    pub fn from_torch(
+        config: &ModelConfig,
+        vocab: usize,
+        tensors: &std::collections::BTreeMap<String, TorchTensor>,
+        device: &Device,
+    ) -> Result<Self> {
+        use burn::module::Param;
+        let mut model = config.init(vocab, device)?;
+        let get = |key: &str, shape: &[usize]| -> Result<Vec<f32>> {
+            let t = tensors
+                .get(key)
+                .ok_or_else(|| Error::Invalid(format!("missing weight `{key}`")))?;
+            if t.shape != shape || t.data.len() != shape.iter().product::<usize>() {
+                return Err(Error::Invalid(format!(
+                    "weight `{key}` has shape {:?}, expected {shape:?}",
+                    t.shape
+                )));
+            }
+            Ok(t.data.clone())
+        };
+        let matrix =
+            |key: &str, rows: usize, cols: usize, transpose: bool| -> Result<Param<Tensor<2>>> {
+                let t = Tensor::<2>::from_data(
+                    TensorData::new(get(key, &[rows, cols])?, [rows, cols]),
+                    device,
+                );
+                Ok(Param::from_tensor(if transpose {
+                    t.transpose()
+                } else {
+                    t
+                }))
+            };
+        let (e, h) = (config.embedding, config.hidden);
+        let enc_h = model.encoder.d_hidden;
+        model.source_embedding.weight = matrix("src.weight", vocab, e, false)?;
+        model.target_embedding.weight = matrix("tgt.weight", vocab, e, false)?;
+        let gru = |prefix: &str, suffix: &str, d_in: usize, d_h: usize| -> Result<Gru> {
+            let w = super::gru::TorchGruWeights {
+                weight_ih: get(&format!("{prefix}.weight_ih_l0{suffix}"), &[3 * d_h, d_in])?,
+                weight_hh: get(&format!("{prefix}.weight_hh_l0{suffix}"), &[3 * d_h, d_h])?,
+                bias_ih: get(&format!("{prefix}.bias_ih_l0{suffix}"), &[3 * d_h])?,
+                bias_hh: get(&format!("{prefix}.bias_hh_l0{suffix}"), &[3 * d_h])?,
+            };
+            Gru::from_torch(&w, d_in, d_h, prefix, device)
+        };
+        model.encoder = gru("enc", "", e, enc_h)?;
+        if config.bidirectional {
+            model.encoder_reverse = Some(gru("enc", "_reverse", e, enc_h)?);
+        }
+        model.decoder = gru("dec", "", e, h)?;
+        if let (Some(a), Some(c)) = (&mut model.attention_in, &mut model.attention_out) {
+            a.weight = matrix("w_a.weight", h, h, true)?;
+            c.weight = matrix("w_c.weight", h, 2 * h, true)?;
+        }
+        model.output.weight = matrix("out.weight", vocab, h, true)?;
+        let bias = get("out.bias", &[vocab])?;
+        model.output.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(bias, [vocab]),
+            device,
+        )));
+        Ok(model)
+    }
+}

@@ -1,0 +1,226 @@
+//! Line charts as PNG (training curves): panels side by side, each with its axes, tick labels,
+//! series and legend, drawn with [`crate::font`].
+
+use image::{Rgb, RgbImage};
+
+use crate::font::{draw_text, text_width};
+
+/// One panel: a y-axis label and named series of (x, y) points.
+pub struct Panel {
+    pub y_label: String,
+    pub series: Vec<(String, Vec<f64>, Vec<f64>)>,
+}
+
+/// A figure of panels sharing an x-axis label.
+pub struct Chart {
+    pub title: String,
+    pub x_label: String,
+    pub panels: Vec<Panel>,
+}
+
+const COLORS: [[u8; 3]; 4] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40]];
+const PANEL_W: u32 = 460;
+const PANEL_H: u32 = 340;
+
+/// "Nice" tick values covering `[lo, hi]` (steps of 1, 2 or 5 times a power of ten).
+pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
+    if hi <= lo || !lo.is_finite() || !hi.is_finite() {
+        return vec![lo];
+    }
+    let raw = (hi - lo) / target.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last).map(|i| i as f64 * step).collect()
+}
+
+fn label(v: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    let a = v.abs();
+    if !(0.01..1000.0).contains(&a) {
+        format!("{v:.0E}")
+    } else if a >= 10.0 || v.fract() == 0.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+impl Chart {
+    pub fn render(&self) -> RgbImage {
+        let n = self.panels.len().max(1) as u32;
+        let mut img = RgbImage::from_pixel(n * PANEL_W, PANEL_H + 30, Rgb([255, 255, 255]));
+        draw_text(&mut img, 10, 8, &self.title, [0, 0, 0], 2);
+        for (i, p) in self.panels.iter().enumerate() {
+            self.panel(&mut img, i as u32 * PANEL_W, 30, p);
+        }
+        img
+    }
+
+    fn panel(&self, img: &mut RgbImage, ox: u32, oy: u32, p: &Panel) {
+        let (left, right, top, bottom) = (70.0, 15.0, 20.0, 45.0);
+        let (w, h) = (PANEL_W as f64 - left - right, PANEL_H as f64 - top - bottom);
+        let finite = |v: &&f64| v.is_finite();
+        let xs: Vec<f64> = p
+            .series
+            .iter()
+            .flat_map(|s| s.1.iter())
+            .filter(finite)
+            .copied()
+            .collect();
+        let ys: Vec<f64> = p
+            .series
+            .iter()
+            .flat_map(|s| s.2.iter())
+            .filter(finite)
+            .copied()
+            .collect();
+        let range = |v: &[f64]| {
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if !lo.is_finite() {
+                (0.0, 1.0)
+            } else if hi - lo < 1e-12 {
+                (lo - 0.5, hi + 0.5)
+            } else {
+                (lo, hi)
+            }
+        };
+        let (x0, x1) = range(&xs);
+        let (y0, y1) = range(&ys);
+        let pad = (y1 - y0) * 0.05;
+        let (y0, y1) = (y0 - pad, y1 + pad);
+        let px = |x: f64| ox as f64 + left + (x - x0) / (x1 - x0) * w;
+        let py = |y: f64| oy as f64 + top + (y1 - y) / (y1 - y0) * h;
+        let grey = [200, 200, 200];
+        let black = [0, 0, 0];
+        for t in ticks(y0, y1, 5) {
+            let y = py(t);
+            hline(img, px(x0), px(x1), y, grey);
+            let s = label(t);
+            draw_text(
+                img,
+                (px(x0) - 6.0) as i64 - text_width(&s, 1) as i64,
+                y as i64 - 3,
+                &s,
+                black,
+                1,
+            );
+        }
+        for t in ticks(x0, x1, 6) {
+            let x = px(t);
+            vline(img, x, py(y0), py(y1), grey);
+            let s = label(t);
+            draw_text(
+                img,
+                x as i64 - text_width(&s, 1) as i64 / 2,
+                py(y0) as i64 + 6,
+                &s,
+                black,
+                1,
+            );
+        }
+        hline(img, px(x0), px(x1), py(y0), black);
+        vline(img, px(x0), py(y0), py(y1), black);
+        let xl = &self.x_label;
+        draw_text(
+            img,
+            (px((x0 + x1) / 2.0)) as i64 - text_width(xl, 1) as i64 / 2,
+            py(y0) as i64 + 22,
+            xl,
+            black,
+            1,
+        );
+        draw_text(img, ox as i64 + 6, oy as i64 + 4, &p.y_label, black, 1);
+        for (k, (name, sx, sy)) in p.series.iter().enumerate() {
+            let c = COLORS[k % COLORS.len()];
+            let pts: Vec<(f64, f64)> = sx
+                .iter()
+                .zip(sy)
+                .filter(|(a, b)| a.is_finite() && b.is_finite())
+                .map(|(&a, &b)| (px(a), py(b)))
+                .collect();
+            for seg in pts.windows(2) {
+                segment(img, seg[0], seg[1], c);
+            }
+            for &(x, y) in &pts {
+                dot(img, x, y, c);
+            }
+            let ly = oy as i64 + top as i64 + 6 + 12 * k as i64;
+            let lx = ox as i64 + PANEL_W as i64 - right as i64 - 90;
+            for d in 0..14 {
+                dot1(img, (lx + d) as f64, (ly + 3) as f64, c);
+            }
+            draw_text(img, lx + 18, ly, name, black, 1);
+        }
+    }
+}
+
+fn dot1(img: &mut RgbImage, x: f64, y: f64, c: [u8; 3]) {
+    let (x, y) = (x.round() as i64, y.round() as i64);
+    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+        img.put_pixel(x as u32, y as u32, Rgb(c));
+    }
+}
+
+fn dot(img: &mut RgbImage, x: f64, y: f64, c: [u8; 3]) {
+    for dy in -2..=2 {
+        for dx in -2..=2 {
+            if dx * dx + dy * dy <= 4 {
+                dot1(img, x + dx as f64, y + dy as f64, c);
+            }
+        }
+    }
+}
+
+fn segment(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
+    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
+        .ceil()
+        .max(1.0) as usize;
+    for i in 0..=n {
+        let t = i as f64 / n as f64;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        dot1(img, x, y, c);
+        dot1(img, x, y + 1.0, c);
+    }
+}
+
+fn hline(img: &mut RgbImage, x0: f64, x1: f64, y: f64, c: [u8; 3]) {
+    for x in x0.round() as i64..=x1.round() as i64 {
+        dot1(img, x as f64, y, c);
+    }
+}
+
+fn vline(img: &mut RgbImage, x: f64, y0: f64, y1: f64, c: [u8; 3]) {
+    let (a, b) = (y0.min(y1), y0.max(y1));
+    for y in a.round() as i64..=b.round() as i64 {
+        dot1(img, x, y as f64, c);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_and_inside() {
+        let t = ticks(0.0, 1.0, 5);
+        assert_eq!(t.len(), 6);
+        assert!(
+            t.iter()
+                .enumerate()
+                .all(|(i, v)| (v - 0.2 * i as f64).abs() < 1e-12)
+        );
+        assert_eq!(ticks(3.2, 17.9, 3), [5.0, 10.0, 15.0]);
+        assert_eq!(ticks(1.0, 1.0, 5), [1.0]);
+    }
+}

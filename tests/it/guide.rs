@@ -1,0 +1,266 @@
+//! The guide end to end through the CLI on a tiny house with a tiny instruction model, and its
+//! errors.
+
+use std::path::Path;
+
+use wayfinder::matterport;
+
+use crate::common::wayfinder;
+use crate::seq2seq::{run_ok, tagger, tiny_r2r};
+
+/// A tiny house (annotations, views) and a one-epoch instruction model trained on the R2R excerpt.
+fn setup(dir: &Path) -> (String, String) {
+    run_ok(&[
+        "world",
+        "--out",
+        dir.to_str().unwrap(),
+        "--seed",
+        "4",
+        "--min-rooms",
+        "3",
+        "--max-rooms",
+        "3",
+        "--face-size",
+        "64",
+        "--view-size",
+        "96x72",
+    ]);
+    let scan = std::fs::read_to_string(dir.join("scans.txt"))
+        .unwrap()
+        .trim()
+        .to_string();
+    let (r2r, config) = tiny_r2r(dir, 1);
+    let model = dir.join("nmt");
+    run_ok(&[
+        "train-nmt",
+        "--config",
+        config.to_str().unwrap(),
+        "--r2r",
+        r2r.to_str().unwrap(),
+        "--tagger",
+        &tagger(),
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    (scan, model.to_str().unwrap().to_string())
+}
+
+#[test]
+fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scan, model) = setup(dir.path());
+    let scans = dir.path().to_str().unwrap();
+    let truth = matterport::read_connectivity(
+        &dir.path()
+            .join(format!("connectivity/{scan}_connectivity.json")),
+    )
+    .unwrap();
+    // The two ends of the longest shortest path of the true graph.
+    let n = truth.len();
+    let adj: Vec<Vec<usize>> = truth
+        .iter()
+        .map(|v| (0..n).filter(|&j| v.unobstructed[j]).collect())
+        .collect();
+    let bfs = |a: usize, b: usize| wayfinder::mapper::eval::shortest_path(&adj, a, b);
+    let (from, to) = (0..n)
+        .flat_map(|a| (0..n).map(move |b| (a, b)))
+        .max_by_key(|&(a, b)| bfs(a, b).map_or(0, |p| p.len()))
+        .unwrap();
+    let png = dir.path().join("route.png");
+    let out = run_ok(&[
+        "guide",
+        "--scans",
+        scans,
+        "--scan",
+        &scan,
+        "--from",
+        &truth[from].image_id,
+        "--to",
+        &truth[to].image_id,
+        "--nmt",
+        &model,
+        "--json",
+        "--png",
+        png.to_str().unwrap(),
+        "--seed",
+        "3",
+    ]);
+    let g: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let path: Vec<&str> = g["path"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(path.first(), Some(&truth[from].image_id.as_str()));
+    assert_eq!(path.last(), Some(&truth[to].image_id.as_str()));
+    let index = |id: &str| truth.iter().position(|v| v.image_id == id).unwrap();
+    for w in path.windows(2) {
+        assert!(
+            truth[index(w[0])].unobstructed[index(w[1])],
+            "every step is an edge"
+        );
+    }
+    // Hops: as short as the breadth-first path.
+    assert_eq!(path.len(), bfs(from, to).unwrap().len());
+    let keywords = g["keywords"].as_array().unwrap();
+    assert_eq!(keywords.len(), path.len());
+    let phrase = g["phrase"].as_str().unwrap();
+    for k in keywords.iter().filter(|k| !k.is_null()) {
+        let name = k["object"]["name"].as_str().unwrap();
+        assert!(phrase.contains(name), "{name} in {phrase}");
+        assert!(["ahead", "left", "right", "behind"].contains(&k["direction"].as_str().unwrap()));
+        assert!(k["view"].as_u64().unwrap() < 8);
+    }
+    assert!(!g["instruction"].as_str().unwrap().is_empty());
+    assert_eq!(g["r2r"]["path"].as_array().unwrap().len(), path.len());
+    assert_eq!(g["r2r"]["instructions"][0], g["instruction"]);
+    assert!(image::open(&png).is_ok());
+    // The same seed gives the same answer.
+    let again = run_ok(&[
+        "guide",
+        "--scans",
+        scans,
+        "--scan",
+        &scan,
+        "--from",
+        &truth[from].image_id,
+        "--to",
+        &truth[to].image_id,
+        "--nmt",
+        &model,
+        "--json",
+        "--seed",
+        "3",
+    ]);
+    assert_eq!(out, again);
+
+    // Bad queries.
+    let fail = |args: &[&str], needle: &str| {
+        let o = wayfinder(args);
+        assert!(!o.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{needle}: {err}");
+    };
+    let a = truth[from].image_id.as_str();
+    fail(
+        &[
+            "guide", "--scans", scans, "--scan", &scan, "--from", "nope", "--to", a, "--nmt",
+            &model,
+        ],
+        "unknown viewpoint `nope`",
+    );
+    fail(
+        &[
+            "guide", "--scans", scans, "--scan", &scan, "--from", a, "--to", a, "--nmt", &model,
+        ],
+        "same viewpoint",
+    );
+    let bad = dir.path().join("bad_graph.json");
+    std::fs::write(&bad, "[{").unwrap();
+    fail(
+        &[
+            "guide",
+            "--scans",
+            scans,
+            "--scan",
+            &scan,
+            "--map",
+            bad.to_str().unwrap(),
+            "--from",
+            a,
+            "--to",
+            a,
+            "--nmt",
+            &model,
+        ],
+        "bad_graph.json",
+    );
+    // A map without edges: no path.
+    let empty: Vec<matterport::Viewpoint> = truth
+        .iter()
+        .map(|v| matterport::Viewpoint {
+            unobstructed: vec![false; n],
+            ..v.clone()
+        })
+        .collect();
+    let empty_path = dir.path().join("empty.json");
+    matterport::write_connectivity(&empty_path, &empty).unwrap();
+    fail(
+        &[
+            "guide",
+            "--scans",
+            scans,
+            "--scan",
+            &scan,
+            "--map",
+            empty_path.to_str().unwrap(),
+            "--from",
+            a,
+            "--to",
+            &truth[to].image_id,
+            "--nmt",
+            &model,
+        ],
+        "no path",
+    );
+
+    // eval-guide measures the instructions and the latency.
+    let report = run_ok(&[
+        "eval-guide",
+        "--scans",
+        scans,
+        "--nmt",
+        &model,
+        "--pairs",
+        "5",
+    ]);
+    assert!(
+        report.contains("name only objects visible") && report.contains("latency"),
+        "{report}"
+    );
+}
+
+#[test]
+fn demo_runs_the_whole_chain_on_a_tiny_house() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, model) = setup(&dir.path().join("model_house"));
+    let world = dir.path().join("world.json");
+    std::fs::write(
+        &world,
+        r#"{"min_rooms": 3, "max_rooms": 3, "face_size": 64, "view_width": 96, "view_height": 72}"#,
+    )
+    .unwrap();
+    let mapper = dir.path().join("mapper.json");
+    std::fs::write(
+        &mapper,
+        r#"{"max_distance": 2.25, "use_objects": true, "use_sift": false, "view_width": 96, "view_height": 72}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("demo");
+    let stdout = run_ok(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--world-config",
+        world.to_str().unwrap(),
+        "--map-config",
+        mapper.to_str().unwrap(),
+        "--nmt",
+        &model,
+        "--seed",
+        "5",
+    ]);
+    assert!(stdout.contains("instruction:"), "{stdout}");
+    let scan = std::fs::read_to_string(out.join("scans.txt"))
+        .unwrap()
+        .trim()
+        .to_string();
+    for f in [
+        format!("{scan}_map.json"),
+        format!("{scan}_route_1.png"),
+        format!("{scan}_route_1.json"),
+    ] {
+        assert!(out.join(&f).exists(), "{f}");
+    }
+}

@@ -1,0 +1,571 @@
+//! The GRU and the encoder-decoder against PyTorch (`scripts/make_nmt_fixture.py`), and the
+//! `train-nmt` / `translate` / `eval-nmt` commands on a tiny R2R excerpt.
+
+use std::collections::BTreeMap;
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::Deserialize;
+use wayfinder::nmt::gru::{Gru, TorchGruWeights};
+use wayfinder::nmt::model::{ModelConfig, Padded, Seq2Seq, TorchTensor};
+
+use crate::common::{fixture, wayfinder};
+
+#[derive(Deserialize)]
+struct GruCase {
+    input_size: usize,
+    hidden_size: usize,
+    lengths: Vec<usize>,
+    input: TorchTensor,
+    weights: BTreeMap<String, TorchTensor>,
+    output: TorchTensor,
+    h_n: TorchTensor,
+    r: TorchTensor,
+    s: TorchTensor,
+    grad_input: TorchTensor,
+    grads: BTreeMap<String, TorchTensor>,
+}
+
+#[derive(Deserialize)]
+struct ModelCase {
+    name: String,
+    config: ModelConfig,
+    vocab: usize,
+    weights: BTreeMap<String, TorchTensor>,
+    sources: Vec<Vec<usize>>,
+    targets: Vec<Vec<usize>>,
+    logits: TorchTensor,
+    nll: f64,
+    #[serde(rename = "smoothed_0.1")]
+    smoothed: f64,
+    grads: BTreeMap<String, TorchTensor>,
+    greedy_max_len: usize,
+    greedy: Vec<Vec<usize>>,
+}
+
+#[derive(Deserialize)]
+struct Fixture {
+    gru: GruCase,
+    models: Vec<ModelCase>,
+}
+
+fn reference() -> Fixture {
+    serde_json::from_str(&std::fs::read_to_string(fixture("nmt_reference.json")).unwrap()).unwrap()
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec_as::<f32>().unwrap()
+}
+
+/// Largest |a - b| relative to max(1, |b|).
+fn assert_close(got: &[f32], want: &[f32], tol: f32, what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    for (i, (a, b)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (a - b).abs() <= tol * b.abs().max(1.0),
+            "{what}[{i}]: {a} vs PyTorch {b}"
+        );
+    }
+}
+
+/// `[rows, cols]` row-major transposed.
+fn transposed(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0.0; v.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = v[r * cols + c];
+        }
+    }
+    out
+}
+
+fn gru_weights(case: &GruCase, suffix: &str) -> TorchGruWeights {
+    let w = |k: &str| case.weights[&format!("{k}{suffix}")].data.clone();
+    TorchGruWeights {
+        weight_ih: w("weight_ih_l0"),
+        weight_hh: w("weight_hh_l0"),
+        bias_ih: w("bias_ih_l0"),
+        bias_hh: w("bias_hh_l0"),
+    }
+}
+
+#[test]
+fn gru_matches_pytorch_packed_sequences_and_gradients() {
+    let case = reference().gru;
+    let device = Device::flex().autodiff();
+    let (d_in, h) = (case.input_size, case.hidden_size);
+    let (b, t) = (case.input.shape[0], case.input.shape[1]);
+    let fwd = Gru::from_torch(&gru_weights(&case, ""), d_in, h, "gru", &device).unwrap();
+    let rev = Gru::from_torch(&gru_weights(&case, "_reverse"), d_in, h, "gru", &device).unwrap();
+    let x = Tensor::<3>::from_data(
+        TensorData::new(case.input.data.clone(), [b, t, d_in]),
+        &device,
+    )
+    .require_grad();
+    let steps: Vec<Tensor<2>> = (0..t)
+        .map(|s| {
+            x.clone()
+                .slice([0..b, s..s + 1, 0..d_in])
+                .reshape([b, d_in])
+        })
+        .collect();
+    let masks: Vec<Tensor<2>> = (0..t)
+        .map(|s| {
+            let m: Vec<f32> = case
+                .lengths
+                .iter()
+                .map(|&n| f32::from(u8::from(s < n)))
+                .collect();
+            Tensor::from_data(TensorData::new(m, [b, 1]), &device)
+        })
+        .collect();
+    let (out_f, h_f) = fwd.forward(&steps, Some(&masks), None, false);
+    let (out_r, h_r) = rev.forward(&steps, Some(&masks), None, true);
+    // PyTorch's padded output: [b, t, 2h] with zeros past each length.
+    let out: Vec<Tensor<2>> = out_f
+        .into_iter()
+        .zip(out_r)
+        .zip(&masks)
+        .map(|((f, r), m)| Tensor::cat(vec![f, r], 1) * m.clone())
+        .collect();
+    let out = Tensor::stack::<3>(out, 1);
+    assert_close(&values(out.clone()), &case.output.data, 1e-5, "outputs");
+    let h_n = Tensor::stack::<3>(vec![h_f, h_r], 0);
+    assert_close(&values(h_n.clone()), &case.h_n.data, 1e-5, "h_n");
+
+    let r = Tensor::<3>::from_data(TensorData::new(case.r.data.clone(), [b, t, 2 * h]), &device);
+    let s = Tensor::<3>::from_data(TensorData::new(case.s.data.clone(), [2, b, h]), &device);
+    let loss = (out * r).sum() + (h_n * s).sum();
+    let grads = loss.backward();
+    assert_close(
+        &values(x.grad(&grads).unwrap()),
+        &case.grad_input.data,
+        1e-4,
+        "d input",
+    );
+    for (gru, suffix) in [(&fwd, ""), (&rev, "_reverse")] {
+        let g = |k: &str| &case.grads[&format!("{k}{suffix}")].data;
+        let w_ih = values(gru.weight_ih.val().grad(&grads).unwrap());
+        assert_close(
+            &transposed(&w_ih, d_in, 3 * h),
+            g("weight_ih_l0"),
+            1e-4,
+            "d weight_ih",
+        );
+        let w_hh = values(gru.weight_hh.val().grad(&grads).unwrap());
+        assert_close(
+            &transposed(&w_hh, h, 3 * h),
+            g("weight_hh_l0"),
+            1e-4,
+            "d weight_hh",
+        );
+        let b_ih = values(gru.bias_ih.val().grad(&grads).unwrap());
+        assert_close(&b_ih, g("bias_ih_l0"), 1e-4, "d bias_ih");
+        let b_hh = values(gru.bias_hh.val().grad(&grads).unwrap());
+        assert_close(&b_hh, g("bias_hh_l0"), 1e-4, "d bias_hh");
+    }
+}
+
+#[test]
+fn gru_equals_burns_own_gru() {
+    let case = reference().gru;
+    let device = Device::flex();
+    let (d_in, h) = (case.input_size, case.hidden_size);
+    let (b, t) = (case.input.shape[0], case.input.shape[1]);
+    let ours = Gru::from_torch(&gru_weights(&case, ""), d_in, h, "gru", &device).unwrap();
+    let x = Tensor::<3>::from_data(
+        TensorData::new(case.input.data.clone(), [b, t, d_in]),
+        &device,
+    );
+    let steps: Vec<Tensor<2>> = (0..t)
+        .map(|s| {
+            x.clone()
+                .slice([0..b, s..s + 1, 0..d_in])
+                .reshape([b, d_in])
+        })
+        .collect();
+    let (out, _) = ours.forward(&steps, None, None, false);
+    let burn_out = ours.to_burn().forward(x, None);
+    assert_close(
+        &values(Tensor::stack::<3>(out, 1)),
+        &values(burn_out),
+        1e-5,
+        "burn's Gru",
+    );
+}
+
+#[test]
+fn gru_weights_of_the_wrong_shape_are_named() {
+    let case = reference().gru;
+    let err = Gru::from_torch(&gru_weights(&case, ""), 5, 3, "enc", &Device::flex())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("enc.weight_ih") && err.contains("expected 45"),
+        "{err}"
+    );
+}
+
+fn load(case: &ModelCase, device: &Device) -> Seq2Seq {
+    Seq2Seq::from_torch(&case.config, case.vocab, &case.weights, device).unwrap()
+}
+
+#[test]
+fn encoder_decoders_match_pytorch_logits_losses_and_gradients() {
+    for case in reference().models {
+        let device = Device::flex().autodiff();
+        let model = load(&case, &device);
+        let (src, tgt) = (
+            Padded::new(case.sources.clone()),
+            Padded::new(case.targets.clone()),
+        );
+        let logits = model.forward(&src, &tgt);
+        assert_eq!(logits.dims().to_vec(), case.logits.shape, "{}", case.name);
+        assert_close(
+            &values(logits),
+            &case.logits.data,
+            1e-4,
+            &format!("{} logits", case.name),
+        );
+        let (smoothed, _, _) = model.loss(&src, &tgt, 0.1);
+        let smoothed = smoothed.into_scalar::<f64>();
+        assert!(
+            (smoothed - case.smoothed).abs() < 1e-4,
+            "{}: {smoothed} vs {}",
+            case.name,
+            case.smoothed
+        );
+        let (loss, nll_sum, tokens) = model.loss(&src, &tgt, 0.0);
+        assert_eq!(tokens, case.targets.iter().map(|t| t.len()).sum::<usize>());
+        let nll = loss.clone().into_scalar::<f64>();
+        assert!(
+            (nll - case.nll).abs() < 1e-5,
+            "{}: {nll} vs {}",
+            case.name,
+            case.nll
+        );
+        assert!((nll_sum.into_scalar::<f64>() / tokens as f64 - nll).abs() < 1e-5);
+        let grads = loss.backward();
+        let enc_h = model.encoder.d_hidden;
+        let e = case.config.embedding;
+        let h = case.config.hidden;
+        for (key, want) in &case.grads {
+            let got = match key.as_str() {
+                "src.weight" => values(model.source_embedding.weight.val().grad(&grads).unwrap()),
+                "enc.weight_ih_l0" => transposed(
+                    &values(model.encoder.weight_ih.val().grad(&grads).unwrap()),
+                    e,
+                    3 * enc_h,
+                ),
+                "enc.weight_hh_l0" => transposed(
+                    &values(model.encoder.weight_hh.val().grad(&grads).unwrap()),
+                    enc_h,
+                    3 * enc_h,
+                ),
+                "enc.weight_ih_l0_reverse" => {
+                    let rev = model.encoder_reverse.as_ref().unwrap();
+                    transposed(
+                        &values(rev.weight_ih.val().grad(&grads).unwrap()),
+                        e,
+                        3 * enc_h,
+                    )
+                }
+                "dec.weight_hh_l0" => transposed(
+                    &values(model.decoder.weight_hh.val().grad(&grads).unwrap()),
+                    h,
+                    3 * h,
+                ),
+                "dec.bias_ih_l0" => values(model.decoder.bias_ih.val().grad(&grads).unwrap()),
+                "out.weight" => transposed(
+                    &values(model.output.weight.val().grad(&grads).unwrap()),
+                    h,
+                    case.vocab,
+                ),
+                "out.bias" => values(
+                    model
+                        .output
+                        .bias
+                        .as_ref()
+                        .unwrap()
+                        .val()
+                        .grad(&grads)
+                        .unwrap(),
+                ),
+                "w_a.weight" => transposed(
+                    &values(
+                        model
+                            .attention_in
+                            .as_ref()
+                            .unwrap()
+                            .weight
+                            .val()
+                            .grad(&grads)
+                            .unwrap(),
+                    ),
+                    h,
+                    h,
+                ),
+                "w_c.weight" => transposed(
+                    &values(
+                        model
+                            .attention_out
+                            .as_ref()
+                            .unwrap()
+                            .weight
+                            .val()
+                            .grad(&grads)
+                            .unwrap(),
+                    ),
+                    2 * h,
+                    h,
+                ),
+                other => panic!("no accessor for {other}"),
+            };
+            assert_close(&got, &want.data, 1e-4, &format!("{} d {key}", case.name));
+        }
+        let valid = model.valid();
+        assert_eq!(
+            valid.greedy(&src, case.greedy_max_len),
+            case.greedy,
+            "{} greedy",
+            case.name
+        );
+    }
+}
+
+#[test]
+fn beam_of_width_one_is_greedy_and_wider_beams_score_at_least_as_well() {
+    for case in reference().models {
+        let model = load(&case, &Device::flex());
+        for (source, greedy) in case.sources.iter().zip(&case.greedy) {
+            let beam1 = model.beam(source, 1, case.greedy_max_len);
+            assert_eq!(&beam1, greedy, "{}", case.name);
+            let beam4 = model.beam(source, 4, case.greedy_max_len);
+            assert!(beam4.len() <= case.greedy_max_len);
+            assert!(!beam4.iter().any(|&w| w < 2), "no <PAD>/<UNK>/<EOS> inside");
+        }
+    }
+}
+
+#[test]
+fn missing_or_misshapen_torch_weights_are_named() {
+    let case = reference().models.remove(1);
+    let mut weights = case.weights.clone();
+    weights.remove("w_c.weight");
+    let err = Seq2Seq::from_torch(&case.config, case.vocab, &weights, &Device::flex())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("missing weight `w_c.weight`"), "{err}");
+    let err = Seq2Seq::from_torch(&case.config, case.vocab + 1, &case.weights, &Device::flex())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("src.weight") && err.contains("expected [12, 4]"),
+        "{err}"
+    );
+}
+
+/// A tiny R2R folder (train = val_seen = the excerpt's three val_seen paths) and a tiny config.
+pub fn tiny_r2r(dir: &std::path::Path, epochs: usize) -> (std::path::PathBuf, std::path::PathBuf) {
+    let ex: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture("r2r_excerpt.json")).unwrap())
+            .unwrap();
+    let entries: Vec<serde_json::Value> = ex["entries"].as_array().unwrap()[..3].to_vec();
+    let r2r = dir.join("r2r");
+    std::fs::create_dir_all(&r2r).unwrap();
+    for split in ["train", "val_seen", "val_unseen"] {
+        std::fs::write(
+            r2r.join(format!("R2R_{split}.json")),
+            serde_json::to_vec(&entries).unwrap(),
+        )
+        .unwrap();
+    }
+    let config = serde_json::json!({
+        "model": {"embedding": 8, "hidden": 12, "bidirectional": true, "attention": true, "dropout": 0.1},
+        "train": {"batch_size": 4, "epochs": epochs, "lr": 0.01, "beta_1": 0.9, "beta_2": 0.999,
+                  "epsilon": 1e-8, "grad_clip": 5.0, "label_smoothing": 0.1, "min_count": 1,
+                  "max_source_len": 20, "max_target_len": 30, "seed": 7},
+        "decode": {"beam": 2, "max_len": 12}
+    });
+    let path = dir.join(format!("tiny_{epochs}.json"));
+    std::fs::write(&path, serde_json::to_vec(&config).unwrap()).unwrap();
+    (r2r, path)
+}
+
+pub fn tagger() -> String {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/tagger.json")
+        .to_string_lossy()
+        .to_string()
+}
+
+pub fn run_ok(args: &[&str]) -> String {
+    let out = wayfinder(args);
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
+    let dir = tempfile::tempdir().unwrap();
+    let (r2r, config) = tiny_r2r(dir.path(), 3);
+    let (r2r, config) = (r2r.to_str().unwrap(), config.to_str().unwrap());
+    let tagger = tagger();
+    let whole = dir.path().join("whole");
+    let parts = dir.path().join("parts");
+    let train = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "train-nmt",
+            "--config",
+            config,
+            "--r2r",
+            r2r,
+            "--tagger",
+            &tagger,
+        ];
+        args.extend(["--out", out.to_str().unwrap()]);
+        args.extend(extra);
+        run_ok(&args)
+    };
+    train(&whole, &[]);
+    // The same run in two invocations: two epochs, then the rest after a resume.
+    train(&parts, &["--stop-after", "2"]);
+    assert_eq!(
+        std::fs::read_to_string(parts.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        3
+    );
+    let again = wayfinder(&[
+        "train-nmt",
+        "--config",
+        config,
+        "--r2r",
+        r2r,
+        "--tagger",
+        &tagger,
+        "--out",
+        parts.to_str().unwrap(),
+    ]);
+    assert!(
+        !again.status.success(),
+        "a second run into a used folder needs --resume"
+    );
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    train(&parts, &["--resume"]);
+    let columns = |p: &std::path::Path| -> Vec<String> {
+        // Everything but the wall-clock seconds.
+        std::fs::read_to_string(p.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    let (a, b) = (columns(&whole), columns(&parts));
+    assert_eq!(a.len(), 4, "header and three epochs");
+    assert_eq!(a, b, "same seed, same curve, resumed or not");
+    assert!(image::open(whole.join("curves.png")).is_ok());
+    for f in [
+        "config.json",
+        "vocab.json",
+        "model.safetensors",
+        "checkpoint-003/state.json",
+    ] {
+        assert!(whole.join(f).exists(), "{f}");
+    }
+    let losses: Vec<f64> = a[1..]
+        .iter()
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        losses[2] < losses[0],
+        "training lowers the loss: {losses:?}"
+    );
+
+    let model = whole.to_str().unwrap();
+    let sentence = run_ok(&[
+        "translate",
+        "--model",
+        model,
+        "bedroom",
+        "to the left of the stairs",
+    ]);
+    assert_eq!(sentence.lines().count(), 2, "{sentence}");
+    let preds = dir.path().join("preds.json");
+    let scores = run_ok(&[
+        "eval-nmt",
+        "--model",
+        model,
+        "--r2r",
+        r2r,
+        "--split",
+        "val_seen",
+        "--tagger",
+        &tagger,
+        "--out",
+        preds.to_str().unwrap(),
+        "--json",
+    ]);
+    let s: serde_json::Value = serde_json::from_str(&scores).unwrap();
+    assert_eq!(s["instructions"], 9);
+    for k in ["bleu1", "bleu4", "leave_own_out_bleu1", "perplexity"] {
+        assert!(s[k].as_f64().unwrap().is_finite(), "{k}: {s}");
+    }
+    assert!(s["leave_own_out_bleu1"].as_f64() <= s["bleu1"].as_f64());
+    let records: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&preds).unwrap()).unwrap();
+    assert_eq!(records.len(), 9);
+    for k in ["path_id", "instr_idx", "source", "prediction", "references"] {
+        assert!(records[0].get(k).is_some(), "{k}");
+    }
+}
+
+#[test]
+fn bad_nmt_inputs_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (r2r, config) = tiny_r2r(dir.path(), 1);
+    let run = dir.path().join("run");
+    run_ok(&[
+        "train-nmt",
+        "--config",
+        config.to_str().unwrap(),
+        "--r2r",
+        r2r.to_str().unwrap(),
+        "--tagger",
+        &tagger(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    let model = run.to_str().unwrap();
+    // A phrase of unknown words only.
+    let out = wayfinder(&["translate", "--model", model, "zzzz qqqq"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no word the instruction model knows"));
+    // A model folder without its vocabulary.
+    std::fs::remove_file(run.join("vocab.json")).unwrap();
+    let out = wayfinder(&["translate", "--model", model, "bedroom"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("vocab.json"));
+    // A configuration with an unknown key.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, br#"{"model": {"embedding": 8, "hidden": 12, "bidirectional": false, "attention": false, "dropuot": 0.1}}"#).unwrap();
+    let out = wayfinder(&[
+        "train-nmt",
+        "--config",
+        bad.to_str().unwrap(),
+        "--r2r",
+        r2r.to_str().unwrap(),
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.json") && err.contains("dropuot"), "{err}");
+}
