@@ -3,6 +3,7 @@
 mod cli;
 mod coco;
 mod common;
+mod detector;
 mod guide;
 mod mapper;
 mod matterport;
