@@ -6,7 +6,8 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-mod guide;
+mod detect;
+pub mod guide;
 mod nmt;
 
 use crate::device::DeviceChoice;
@@ -54,6 +55,8 @@ pub enum Command {
     Guide(guide::GuideArgs),
     /// Guide random start/goal pairs and measure the instructions and the latency.
     EvalGuide(guide::EvalGuideArgs),
+    /// Detect objects (Mask R-CNN): boxes, classes, scores and masks.
+    Detect(detect::DetectArgs),
     /// Detect SIFT keypoints and descriptors in an image.
     Sift(SiftArgs),
     /// Count the SIFT matches of two images that pass Lowe's ratio test.
@@ -255,6 +258,8 @@ pub enum BenchCommand {
     Map(BenchMapArgs),
     /// One encoder-decoder training step and one greedy decode of a random batch.
     Nmt(nmt::BenchNmtArgs),
+    /// Mask R-CNN inference on one random image: backbone + FPN, and end to end.
+    Detector(detect::BenchDetectorArgs),
 }
 
 #[derive(Debug, Args)]
@@ -326,6 +331,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Sift(args)) => bench_sift(&args),
         Command::Bench(BenchCommand::Map(args)) => bench_map(&args),
         Command::Bench(BenchCommand::Nmt(args)) => nmt::bench(&args, cli.device),
+        Command::Bench(BenchCommand::Detector(args)) => detect::bench(&args, cli.device),
+        Command::Detect(args) => detect::detect(&args, cli.device),
         Command::Info => {
             let sum = crate::device::check_device(cli.device)?;
             println!("device {}: ok (2x2 matmul sum {sum})", cli.device.name());

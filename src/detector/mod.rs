@@ -1,6 +1,420 @@
-//! Mask R-CNN as torchvision builds it (thesis section 3.4.1, Appendix A), in native Burn modules.
-//! So far: the ResNet-FPN backbone with torchvision's weights; the RPN, RoIAlign and the box and mask
-//! heads follow.
+//! Mask R-CNN as torchvision builds it (`MaskRCNN` on `resnet_fpn_backbone`; thesis section 3.4.1,
+//! Appendix A), in native Burn modules whose field names follow torchvision's state_dict keys: the
+//! ResNet-FPN backbone ([`backbone`]), the RPN ([`rpn`]), RoIAlign ([`roi_align`]), the box head
+//! (TwoMLPHead + FastRCNNPredictor) and the mask head (4 convolutions, a deconvolution, the
+//! predictor), with the image transform and the way back to the original image ([`transform`]).
 
 pub mod backbone;
+pub mod boxes;
+pub mod roi_align;
+pub mod rpn;
+pub mod transform;
 pub mod weights;
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::tensor::activation::{relu, sigmoid, softmax};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use self::backbone::{Backbone, ResNetConfig};
+use self::boxes::{Box4, batched_nms, big_enough, clip, decode};
+use self::rpn::{ProposalSettings, RpnHead};
+use crate::error::{Error, Result};
+
+fn default_mean() -> [f32; 3] {
+    [0.485, 0.456, 0.406]
+}
+fn default_std() -> [f32; 3] {
+    [0.229, 0.224, 0.225]
+}
+
+/// Every hyperparameter, named after torchvision's `MaskRCNN` / `resnet_fpn_backbone` arguments.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaskRcnnConfig {
+    /// Class names without the background (class id i + 1 is `class_names[i]`).
+    pub class_names: Vec<String>,
+    pub backbone: ResNetConfig,
+    pub fpn_out_channels: usize,
+    /// Stages whose weights train (counted from layer4; 3 = layer2..layer4).
+    pub trainable_layers: usize,
+    pub min_size: f64,
+    pub max_size: f64,
+    #[serde(default = "default_mean")]
+    pub image_mean: [f32; 3],
+    #[serde(default = "default_std")]
+    pub image_std: [f32; 3],
+    /// One anchor size per pyramid level.
+    pub anchor_sizes: Vec<f32>,
+    pub aspect_ratios: Vec<f32>,
+    pub rpn_pre_nms_top_n_train: usize,
+    pub rpn_pre_nms_top_n_test: usize,
+    pub rpn_post_nms_top_n_train: usize,
+    pub rpn_post_nms_top_n_test: usize,
+    pub rpn_nms_thresh: f32,
+    pub rpn_fg_iou_thresh: f32,
+    pub rpn_bg_iou_thresh: f32,
+    pub rpn_batch_size_per_image: usize,
+    pub rpn_positive_fraction: f32,
+    pub rpn_score_thresh: f32,
+    pub box_output_size: usize,
+    pub box_sampling_ratio: usize,
+    pub representation_size: usize,
+    pub box_score_thresh: f32,
+    pub box_nms_thresh: f32,
+    pub box_detections_per_img: usize,
+    pub box_fg_iou_thresh: f32,
+    pub box_bg_iou_thresh: f32,
+    pub box_batch_size_per_image: usize,
+    pub box_positive_fraction: f32,
+    pub bbox_reg_weights: [f32; 4],
+    pub mask_output_size: usize,
+    pub mask_sampling_ratio: usize,
+    pub mask_layers: Vec<usize>,
+    pub mask_predictor_channels: usize,
+}
+
+impl MaskRcnnConfig {
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let c: Self = crate::io::read_json(path)?;
+        c.check().map_err(|e| Error::format(path, e.to_string()))?;
+        Ok(c)
+    }
+
+    pub fn check(&self) -> Result<()> {
+        if self.class_names.is_empty() {
+            return Err(Error::Invalid("class_names is empty".into()));
+        }
+        if self.anchor_sizes.len() != 5 || self.aspect_ratios.is_empty() {
+            return Err(Error::Invalid(
+                "anchor_sizes needs one size per pyramid level (5) and aspect_ratios at least one"
+                    .into(),
+            ));
+        }
+        if self.mask_layers.is_empty() || self.min_size <= 0.0 || self.max_size < self.min_size {
+            return Err(Error::Invalid(
+                "mask_layers must not be empty and 0 < min_size <= max_size".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Classes with the background.
+    pub fn num_classes(&self) -> usize {
+        self.class_names.len() + 1
+    }
+
+    pub fn init(&self, device: &Device) -> MaskRcnn {
+        let c = self.fpn_out_channels;
+        let k = self.num_classes();
+        let r = self.representation_size;
+        let pool = self.box_output_size;
+        let mut mask_head = Vec::new();
+        let mut prev = c;
+        for &l in &self.mask_layers {
+            mask_head.push(
+                Conv2dConfig::new([prev, l], [3, 3])
+                    .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                    .init(device),
+            );
+            prev = l;
+        }
+        let m = self.mask_predictor_channels;
+        MaskRcnn {
+            backbone: Backbone::new(&self.backbone, c, device),
+            rpn: Rpn {
+                head: RpnHead::new(c, self.aspect_ratios.len(), device),
+            },
+            roi_heads: RoiHeads {
+                box_head: TwoMlpHead {
+                    fc6: LinearConfig::new(c * pool * pool, r).init(device),
+                    fc7: LinearConfig::new(r, r).init(device),
+                },
+                box_predictor: FastRcnnPredictor {
+                    cls_score: LinearConfig::new(r, k).init(device),
+                    bbox_pred: LinearConfig::new(r, 4 * k).init(device),
+                },
+                mask_head,
+                mask_predictor: MaskRcnnPredictor {
+                    conv5_mask: ConvTranspose2dConfig::new([prev, m], [2, 2])
+                        .with_stride([2, 2])
+                        .init(device),
+                    mask_fcn_logits: Conv2dConfig::new([m, k], [1, 1]).init(device),
+                },
+            },
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Rpn {
+    pub head: RpnHead,
+}
+
+/// torchvision's `TwoMLPHead`.
+#[derive(Module, Debug)]
+pub struct TwoMlpHead {
+    pub fc6: Linear,
+    pub fc7: Linear,
+}
+
+/// torchvision's `FastRCNNPredictor`.
+#[derive(Module, Debug)]
+pub struct FastRcnnPredictor {
+    pub cls_score: Linear,
+    pub bbox_pred: Linear,
+}
+
+/// torchvision's `MaskRCNNPredictor`.
+#[derive(Module, Debug)]
+pub struct MaskRcnnPredictor {
+    pub conv5_mask: ConvTranspose2d,
+    pub mask_fcn_logits: Conv2d,
+}
+
+#[derive(Module, Debug)]
+pub struct RoiHeads {
+    pub box_head: TwoMlpHead,
+    pub box_predictor: FastRcnnPredictor,
+    /// `MaskRCNNHeads`: 3x3 convolutions with ReLU (torchvision: `mask_head.i.0`).
+    pub mask_head: Vec<Conv2d>,
+    pub mask_predictor: MaskRcnnPredictor,
+}
+
+/// The whole model.
+#[derive(Module, Debug)]
+pub struct MaskRcnn {
+    pub backbone: Backbone,
+    pub rpn: Rpn,
+    pub roi_heads: RoiHeads,
+}
+
+/// One detection in the original image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detection {
+    /// Class id (1-based; 0 is the background).
+    pub label: usize,
+    pub score: f32,
+    pub bbox: Box4,
+    /// Mask probabilities over the original image, row-major.
+    pub mask: Vec<f32>,
+}
+
+/// Every stage's output for one image (for tests and benchmarks).
+pub struct Trace {
+    pub padded_size: [usize; 2],
+    pub image_size: [usize; 2],
+    pub levels: Vec<Tensor<4>>,
+    pub proposals: Vec<Box4>,
+    pub box_features: Tensor<4>,
+    pub class_logits: Tensor<2>,
+    pub box_regression: Tensor<2>,
+    /// Detections in the resized image: boxes, scores, labels.
+    pub boxes: Vec<Box4>,
+    pub scores: Vec<f32>,
+    pub labels: Vec<usize>,
+    pub mask_features: Tensor<4>,
+    pub mask_logits: Tensor<4>,
+}
+
+fn host(t: Tensor<2>) -> Vec<f32> {
+    t.into_data().try_into_vec_as::<f32>().unwrap_or_default()
+}
+
+impl MaskRcnn {
+    fn device(&self) -> Device {
+        self.backbone.body.conv1.weight.device()
+    }
+
+    /// The mask head's logits for RoI features `[R, C, 14, 14]`: `[R, classes, 28, 28]`.
+    pub fn mask_logits(&self, x: Tensor<4>) -> Tensor<4> {
+        let mut h = x;
+        for conv in &self.roi_heads.mask_head {
+            h = relu(conv.forward(h));
+        }
+        let p = &self.roi_heads.mask_predictor;
+        p.mask_fcn_logits.forward(relu(p.conv5_mask.forward(h)))
+    }
+
+    /// The box head's class logits and box regression for RoI features.
+    pub fn box_outputs(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
+        let [r, c, h, w] = x.dims();
+        let x = x.reshape([r, c * h * w]);
+        let b = &self.roi_heads.box_head;
+        let x = relu(b.fc7.forward(relu(b.fc6.forward(x))));
+        let p = &self.roi_heads.box_predictor;
+        (p.cls_score.forward(x.clone()), p.bbox_pred.forward(x))
+    }
+
+    /// Inference on one prepared image (`[3][ph * pw]`, padded size, resized size).
+    pub fn trace(
+        &self,
+        cfg: &MaskRcnnConfig,
+        data: Vec<f32>,
+        padded: [usize; 2],
+        image_size: [usize; 2],
+    ) -> Trace {
+        let device = self.device();
+        let x =
+            Tensor::<4>::from_data(TensorData::new(data, [1, 3, padded[0], padded[1]]), &device);
+        let levels = self.backbone.forward(x);
+        // RPN.
+        let head = self.rpn.head.forward(&levels);
+        let cells: Vec<Vec<Box4>> = cfg
+            .anchor_sizes
+            .iter()
+            .map(|&s| rpn::cell_anchors(&[s], &cfg.aspect_ratios))
+            .collect();
+        let sizes: Vec<[usize; 2]> = levels.iter().map(|l| [l.dims()[2], l.dims()[3]]).collect();
+        let anchors = rpn::grid_anchors(padded, &sizes, &cells);
+        let (objectness, deltas): (Vec<Vec<f32>>, Vec<Vec<[f32; 4]>>) = head
+            .into_iter()
+            .map(|(o, d)| rpn::flatten_level(o, d))
+            .unzip();
+        let settings = ProposalSettings {
+            pre_nms_top_n: cfg.rpn_pre_nms_top_n_test,
+            post_nms_top_n: cfg.rpn_post_nms_top_n_test,
+            nms_thresh: cfg.rpn_nms_thresh,
+            score_thresh: cfg.rpn_score_thresh,
+            min_size: 1e-3,
+        };
+        let (proposals, _) = rpn::proposals(&objectness, &deltas, &anchors, image_size, &settings);
+        // Box head.
+        let pooled = &levels[..levels.len() - 1];
+        let box_features = roi_align::multi_scale_roi_align(
+            pooled,
+            &proposals,
+            image_size,
+            cfg.box_output_size,
+            cfg.box_sampling_ratio,
+        );
+        let (class_logits, box_regression) = self.box_outputs(box_features.clone());
+        let (boxes, scores, labels) = self.postprocess(
+            cfg,
+            &proposals,
+            class_logits.clone(),
+            box_regression.clone(),
+            image_size,
+        );
+        // Mask head.
+        let mask_features = roi_align::multi_scale_roi_align(
+            pooled,
+            &boxes,
+            image_size,
+            cfg.mask_output_size,
+            cfg.mask_sampling_ratio,
+        );
+        let mask_logits = self.mask_logits(mask_features.clone());
+        Trace {
+            padded_size: padded,
+            image_size,
+            levels,
+            proposals,
+            box_features,
+            class_logits,
+            box_regression,
+            boxes,
+            scores,
+            labels,
+            mask_features,
+            mask_logits,
+        }
+    }
+
+    /// torchvision's `postprocess_detections` for one image.
+    fn postprocess(
+        &self,
+        cfg: &MaskRcnnConfig,
+        proposals: &[Box4],
+        class_logits: Tensor<2>,
+        box_regression: Tensor<2>,
+        image_size: [usize; 2],
+    ) -> (Vec<Box4>, Vec<f32>, Vec<usize>) {
+        let k = cfg.num_classes();
+        let scores = host(softmax(class_logits, 1));
+        let reg = host(box_regression);
+        let (h, w) = (image_size[0] as f32, image_size[1] as f32);
+        let (mut boxes, mut s, mut labels) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, p) in proposals.iter().enumerate() {
+            for c in 1..k {
+                let score = scores[i * k + c];
+                if score <= cfg.box_score_thresh {
+                    continue;
+                }
+                let d = &reg[(i * k + c) * 4..(i * k + c) * 4 + 4];
+                let b = clip(
+                    decode([d[0], d[1], d[2], d[3]], *p, cfg.bbox_reg_weights),
+                    h,
+                    w,
+                );
+                if !big_enough(&b, 1e-2) {
+                    continue;
+                }
+                boxes.push(b);
+                s.push(score);
+                labels.push(c);
+            }
+        }
+        let mut keep = batched_nms(&boxes, &s, &labels, cfg.box_nms_thresh);
+        keep.truncate(cfg.box_detections_per_img);
+        (
+            keep.iter().map(|&i| boxes[i]).collect(),
+            keep.iter().map(|&i| s[i]).collect(),
+            keep.iter().map(|&i| labels[i]).collect(),
+        )
+    }
+
+    /// Detects the objects of an image: boxes, labels, scores and mask probabilities in the
+    /// original image's pixels.
+    pub fn detect(&self, cfg: &MaskRcnnConfig, img: &transform::Chw) -> Vec<Detection> {
+        let (data, padded, size) = transform::prepare(
+            img,
+            cfg.image_mean,
+            cfg.image_std,
+            cfg.min_size,
+            cfg.max_size,
+            32,
+        );
+        let t = self.trace(cfg, data, padded, size);
+        let n = t.boxes.len();
+        if n == 0 {
+            return Vec::new();
+        }
+        let m = 2 * cfg.mask_output_size;
+        let k = cfg.num_classes();
+        let device = self.device();
+        // The mask of each detection's own class.
+        let labels: Vec<i64> = t
+            .labels
+            .iter()
+            .enumerate()
+            .map(|(i, &l)| (i * k + l) as i64)
+            .collect();
+        let logits = t.mask_logits.reshape([n * k, m * m]);
+        let chosen = logits.select(
+            0,
+            Tensor::<1, Int>::from_data(TensorData::new(labels, [n]), &device),
+        );
+        let probs = host(sigmoid(chosen));
+        let original = [img.height, img.width];
+        (0..n)
+            .map(|i| {
+                let bbox = transform::resize_box(t.boxes[i], size, original);
+                Detection {
+                    label: t.labels[i],
+                    score: t.scores[i],
+                    bbox,
+                    mask: transform::paste_mask(
+                        &probs[i * m * m..(i + 1) * m * m],
+                        m,
+                        bbox,
+                        img.height,
+                        img.width,
+                    ),
+                }
+            })
+            .collect()
+    }
+}

@@ -9,10 +9,12 @@ use burn::store::{ApplyResult, ModuleSnapshot, PytorchStore, SafetensorsStore};
 use crate::error::{Error, Result};
 
 /// torchvision's key patterns and ours.
-const REMAP: [(&str, &str); 3] = [
+const REMAP: [(&str, &str); 5] = [
     (r"\.downsample\.0\.", ".downsample.conv."),
     (r"\.downsample\.1\.", ".downsample.bn."),
     (r"\.(inner_blocks|layer_blocks)\.(\d+)\.0\.", ".$1.$2."),
+    (r"^rpn\.head\.conv\.0\.0\.", "rpn.head.conv."),
+    (r"\.mask_head\.(\d+)\.0\.", ".mask_head.$1."),
 ];
 
 fn check(path: &Path, result: ApplyResult) -> Result<()> {
@@ -51,7 +53,9 @@ pub fn load_torchvision<M: ModuleSnapshot>(
     }
     let strip = format!("^{}", regex_escape(prefix));
     let result = if path.extension().is_some_and(|e| e == "safetensors") {
-        let mut store = SafetensorsStore::from_file(path).with_key_remapping(&strip, "");
+        let mut store = SafetensorsStore::from_file(path)
+            .with_from_adapter(burn::store::PyTorchToBurnAdapter)
+            .with_key_remapping(&strip, "");
         for (from, to) in REMAP {
             store = store.with_key_remapping(from, to);
         }

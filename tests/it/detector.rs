@@ -123,3 +123,311 @@ fn weights_of_another_architecture_are_named() {
     .to_string();
     assert!(err.contains("detector_tiny.safetensors"), "{err}");
 }
+
+use wayfinder::detector::transform::{Chw, prepare};
+use wayfinder::detector::{MaskRcnn, MaskRcnnConfig, roi_align};
+
+/// The tiny Mask R-CNN of the fixture, as a configuration.
+fn tiny_maskrcnn() -> MaskRcnnConfig {
+    MaskRcnnConfig {
+        class_names: ["a", "b", "c", "d"].map(String::from).to_vec(),
+        backbone: tiny(),
+        fpn_out_channels: 16,
+        trainable_layers: 3,
+        min_size: 64.0,
+        max_size: 128.0,
+        image_mean: [0.485, 0.456, 0.406],
+        image_std: [0.229, 0.224, 0.225],
+        anchor_sizes: vec![8.0, 16.0, 32.0, 64.0, 128.0],
+        aspect_ratios: vec![0.5, 1.0, 2.0],
+        rpn_pre_nms_top_n_train: 2000,
+        rpn_pre_nms_top_n_test: 200,
+        rpn_post_nms_top_n_train: 2000,
+        rpn_post_nms_top_n_test: 50,
+        rpn_nms_thresh: 0.7,
+        rpn_fg_iou_thresh: 0.7,
+        rpn_bg_iou_thresh: 0.3,
+        rpn_batch_size_per_image: 256,
+        rpn_positive_fraction: 0.5,
+        rpn_score_thresh: 0.0,
+        box_output_size: 7,
+        box_sampling_ratio: 2,
+        representation_size: 32,
+        box_score_thresh: 0.0,
+        box_nms_thresh: 0.5,
+        box_detections_per_img: 10,
+        box_fg_iou_thresh: 0.5,
+        box_bg_iou_thresh: 0.5,
+        box_batch_size_per_image: 512,
+        box_positive_fraction: 0.25,
+        bbox_reg_weights: [10.0, 10.0, 5.0, 5.0],
+        mask_output_size: 14,
+        mask_sampling_ratio: 2,
+        mask_layers: vec![16; 4],
+        mask_predictor_channels: 16,
+    }
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec_as::<f32>().unwrap()
+}
+
+fn boxes_of(v: &[f32]) -> Vec<[f32; 4]> {
+    v.chunks_exact(4)
+        .map(|c| [c[0], c[1], c[2], c[3]])
+        .collect()
+}
+
+fn flat(b: &[[f32; 4]]) -> Vec<f32> {
+    b.iter().flatten().copied().collect()
+}
+
+fn int_tensor(fx: &Fixture, name: &str) -> Vec<i64> {
+    let st = SafeTensors::deserialize(&fx.bytes).unwrap();
+    let t = st.tensor(name).unwrap();
+    t.data()
+        .chunks_exact(8)
+        .map(|b| i64::from_le_bytes(b.try_into().unwrap()))
+        .collect()
+}
+
+fn maskrcnn_matches_torchvision_on(device: Device) {
+    let fx = Fixture::load();
+    let cfg = tiny_maskrcnn();
+    let mut model: MaskRcnn = cfg.init(&device);
+    load_torchvision(&mut model, &fixture("detector_tiny.safetensors"), "").unwrap();
+    // The transform: normalise, resize 60x90 -> 64x96, pad.
+    let (shape, image) = fx.tensor("image");
+    let img = Chw {
+        data: image,
+        height: shape[1],
+        width: shape[2],
+    };
+    let (data, padded, size) = prepare(
+        &img,
+        cfg.image_mean,
+        cfg.image_std,
+        cfg.min_size,
+        cfg.max_size,
+        32,
+    );
+    assert_eq!((padded, size), ([64, 96], [64, 96]));
+    let (_, want) = fx.tensor("transform.images");
+    assert_close(&data, &want, 1e-5, "transform");
+    let t = model.trace(&cfg, data, padded, size);
+    // The RPN's proposals.
+    let (_, want) = fx.tensor("rpn.proposals");
+    assert_eq!(t.proposals.len(), want.len() / 4, "proposal count");
+    assert_close(&flat(&t.proposals), &want, 1e-4, "proposals");
+    // RoIAlign of torchvision's own proposals, then the box head.
+    let proposals = boxes_of(&want);
+    let pooled = roi_align::multi_scale_roi_align(&t.levels[..4], &proposals, size, 7, 2);
+    let (_, want) = fx.tensor("box.roi_features");
+    assert_close(&values(pooled), &want, 1e-4, "box RoIAlign");
+    assert_close(
+        &values(t.box_features.clone()),
+        &want,
+        1e-4,
+        "box RoIAlign (ours)",
+    );
+    let (_, want) = fx.tensor("box.class_logits");
+    assert_close(&values(t.class_logits.clone()), &want, 1e-4, "class logits");
+    let (_, want) = fx.tensor("box.box_regression");
+    assert_close(
+        &values(t.box_regression.clone()),
+        &want,
+        1e-4,
+        "box regression",
+    );
+    // Detections in the resized image.
+    let (_, want) = fx.tensor("det.boxes");
+    assert_close(&flat(&t.boxes), &want, 1e-4, "detection boxes");
+    let (_, want) = fx.tensor("det.scores");
+    assert_close(&t.scores, &want, 1e-4, "detection scores");
+    let want: Vec<usize> = int_tensor(&fx, "det.labels")
+        .iter()
+        .map(|&l| l as usize)
+        .collect();
+    assert_eq!(t.labels, want, "labels");
+    let (_, want) = fx.tensor("mask.roi_features");
+    assert_close(
+        &values(t.mask_features.clone()),
+        &want,
+        1e-4,
+        "mask RoIAlign",
+    );
+    let (_, want) = fx.tensor("mask.logits");
+    assert_close(&values(t.mask_logits.clone()), &want, 1e-4, "mask logits");
+    // The end: boxes and pasted mask probabilities in the original 60x90 image.
+    let dets = model.detect(&cfg, &img);
+    let (_, want) = fx.tensor("out.boxes");
+    let got: Vec<[f32; 4]> = dets.iter().map(|d| d.bbox).collect();
+    assert_close(&flat(&got), &want, 1e-4, "final boxes");
+    let (_, want) = fx.tensor("out.masks");
+    let got: Vec<f32> = dets.iter().flat_map(|d| d.mask.iter().copied()).collect();
+    assert_close(&got, &want, 1e-4, "pasted masks");
+}
+
+#[test]
+fn maskrcnn_matches_torchvision_stage_by_stage_on_flex() {
+    maskrcnn_matches_torchvision_on(Device::flex());
+}
+
+#[test]
+#[ignore = "needs a Vulkan device (CI: lavapipe)"]
+fn maskrcnn_matches_torchvision_stage_by_stage_on_wgpu() {
+    maskrcnn_matches_torchvision_on(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice));
+}
+
+#[test]
+fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
+    use crate::common::wayfinder;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.json");
+    std::fs::write(&cfg, serde_json::to_vec(&tiny_maskrcnn()).unwrap()).unwrap();
+    let img = dir.path().join("view.png");
+    image::RgbImage::from_fn(90, 60, |x, y| {
+        image::Rgb([(x * 2) as u8, (y * 4) as u8, 128])
+    })
+    .save(&img)
+    .unwrap();
+    let weights = fixture("detector_tiny.safetensors");
+    let out = dir.path().join("det.json");
+    let overlay = dir.path().join("overlay.png");
+    let o = wayfinder(&[
+        "detect",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--image",
+        img.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--overlay",
+        overlay.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let det: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let d = &det[0]["detections"];
+    assert_eq!(
+        d.as_array().unwrap().len(),
+        10,
+        "10 detections per image (score threshold 0)"
+    );
+    for k in ["label", "class_name", "score", "box", "mask"] {
+        assert!(d[0].get(k).is_some(), "{k}");
+    }
+    assert_eq!(d[0]["mask"]["size"], serde_json::json!([60, 90]));
+    assert!(d[0]["mask"]["counts"].is_string(), "compressed RLE");
+    assert_eq!(image::open(&overlay).unwrap().width(), 90);
+
+    let fail = |args: &[&str], needle: &str| {
+        let o = wayfinder(args);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{needle}: {err}");
+    };
+    let bad_cfg = dir.path().join("bad.json");
+    std::fs::write(&bad_cfg, "{\"class_names\": [}").unwrap();
+    fail(
+        &[
+            "detect",
+            "--config",
+            bad_cfg.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--image",
+            img.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "bad.json",
+    );
+    // A ResNet-101 configuration cannot take the tiny model's weights.
+    let r101 =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maskrcnn_r101_fpn.json");
+    fail(
+        &[
+            "detect",
+            "--config",
+            r101.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--image",
+            img.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "detector_tiny.safetensors",
+    );
+    let corrupt = dir.path().join("corrupt.png");
+    std::fs::write(&corrupt, b"not a png").unwrap();
+    fail(
+        &[
+            "detect",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--image",
+            corrupt.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "corrupt.png",
+    );
+    fail(
+        &[
+            "detect",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "--image",
+    );
+}
+
+#[test]
+#[ignore = "builds a full ResNet-101 FPN Mask R-CNN (slow)"]
+fn full_size_resnet101_runs_on_480x640() {
+    let cfg = MaskRcnnConfig::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maskrcnn_r101_fpn.json"),
+    )
+    .unwrap();
+    assert_eq!(cfg.num_classes(), 44);
+    let device = Device::flex();
+    let model = cfg.init(&device);
+    let img = Chw {
+        data: vec![0.5; 3 * 480 * 640],
+        height: 480,
+        width: 640,
+    };
+    let (data, padded, size) = prepare(
+        &img,
+        cfg.image_mean,
+        cfg.image_std,
+        cfg.min_size,
+        cfg.max_size,
+        32,
+    );
+    assert_eq!((padded, size), ([800, 1088], [800, 1066]));
+    let t = model.trace(&cfg, data, padded, size);
+    let dims: Vec<[usize; 4]> = t.levels.iter().map(|l| l.dims()).collect();
+    assert_eq!(
+        dims,
+        [
+            [1, 256, 200, 272],
+            [1, 256, 100, 136],
+            [1, 256, 50, 68],
+            [1, 256, 25, 34],
+            [1, 256, 13, 17]
+        ]
+    );
+    assert!(t.proposals.len() <= 1000);
+    assert_eq!(t.class_logits.dims(), [t.proposals.len(), 44]);
+}

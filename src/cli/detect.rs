@@ -1,0 +1,259 @@
+//! `detect` and `bench detector`: Mask R-CNN on images.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Args;
+use image::{Rgb, RgbImage};
+use serde::Serialize;
+
+use crate::coco::{Rle, Segmentation};
+use crate::detector::transform::Chw;
+use crate::detector::{Detection, MaskRcnn, MaskRcnnConfig};
+use crate::device::DeviceChoice;
+use crate::error::{Error, Result};
+
+#[derive(Debug, Args)]
+pub struct DetectArgs {
+    /// Model configuration (e.g. configs/maskrcnn_r101_fpn.json).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Weights: a torchvision state_dict (`.pth` or `.safetensors`, torchvision's key names) or our
+    /// own checkpoint (`.bpk`).
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Images to detect in.
+    #[arg(long, num_args = 1.., required = true)]
+    pub image: Vec<PathBuf>,
+    /// Output JSON: per image its detections with COCO RLE masks.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Draw the first image's detections (boxes, masks, names) into this PNG.
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchDetectorArgs {
+    /// Model configuration (default: configs/maskrcnn_r101_fpn.json).
+    #[arg(long, default_value = "configs/maskrcnn_r101_fpn.json")]
+    pub config: PathBuf,
+    /// Image size HEIGHTxWIDTH; the model runs at this size (min/max size set to it).
+    #[arg(long, default_value = "480x640")]
+    pub size: String,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+}
+
+#[derive(Serialize)]
+struct JsonDetection {
+    label: usize,
+    class_name: String,
+    score: f32,
+    #[serde(rename = "box")]
+    bbox: [f32; 4],
+    mask: Segmentation,
+}
+
+#[derive(Serialize)]
+struct JsonImage {
+    image: String,
+    width: usize,
+    height: usize,
+    detections: Vec<JsonDetection>,
+}
+
+/// A model and its configuration from files.
+pub fn load_model(
+    config: &Path,
+    weights: &Path,
+    device: DeviceChoice,
+) -> Result<(MaskRcnnConfig, MaskRcnn)> {
+    let cfg = MaskRcnnConfig::load(config)?;
+    let mut model = cfg.init(&device.device()?);
+    if weights.extension().is_some_and(|e| e == "bpk") {
+        use burn::store::{BurnpackStore, ModuleSnapshot};
+        let mut store = BurnpackStore::from_file(weights);
+        let r = model
+            .load_from(&mut store)
+            .map_err(|e| Error::format(weights, e.to_string()))?;
+        if let Some((key, _)) = r.missing.first() {
+            return Err(Error::format(weights, format!("missing weight `{key}`")));
+        }
+        if let Some(e) = r.errors.first() {
+            return Err(Error::format(weights, format!("{e:?}")));
+        }
+    } else {
+        crate::detector::weights::load_torchvision(&mut model, weights, "")?;
+    }
+    Ok((cfg, model))
+}
+
+/// The colour of class `label` in overlays.
+fn color(label: usize) -> [u8; 3] {
+    const P: [[u8; 3]; 8] = [
+        [230, 25, 75],
+        [60, 180, 75],
+        [255, 225, 25],
+        [0, 130, 200],
+        [245, 130, 48],
+        [145, 30, 180],
+        [70, 240, 240],
+        [240, 50, 230],
+    ];
+    P[label % P.len()]
+}
+
+/// Boxes, half-transparent masks and class names over the image.
+pub fn overlay(img: &RgbImage, dets: &[Detection], names: &[String]) -> RgbImage {
+    let mut out = img.clone();
+    let w = img.width() as usize;
+    for d in dets {
+        let c = color(d.label);
+        for (i, &p) in d.mask.iter().enumerate() {
+            if p > 0.5 {
+                let px = out.get_pixel_mut((i % w) as u32, (i / w) as u32);
+                for (v, &ck) in px.0.iter_mut().zip(&c) {
+                    *v = ((*v as u16 + ck as u16) / 2) as u8;
+                }
+            }
+        }
+    }
+    for d in dets {
+        let c = color(d.label);
+        let b = d.bbox;
+        crate::guide::route::rectangle(
+            &mut out,
+            [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64],
+            c,
+        );
+        let name = names
+            .get(d.label.wrapping_sub(1))
+            .map(String::as_str)
+            .unwrap_or("?");
+        let label = format!("{name} {:.2}", d.score);
+        let (x, y) = (b[0].max(0.0) as i64 + 3, (b[1] as i64 - 10).max(0));
+        let tw = crate::font::text_width(&label, 1) as i64;
+        for yy in y..y + 9 {
+            for xx in x - 1..x + tw + 1 {
+                if xx >= 0 && yy >= 0 && (xx as u32) < out.width() && (yy as u32) < out.height() {
+                    out.put_pixel(xx as u32, yy as u32, Rgb([0, 0, 0]));
+                }
+            }
+        }
+        crate::font::draw_text(&mut out, x, y + 1, &label, [255, 255, 255], 1);
+    }
+    out
+}
+
+pub fn detect(args: &DetectArgs, device: DeviceChoice) -> Result<()> {
+    let (cfg, model) = load_model(&args.config, &args.weights, device)?;
+    let bar = crate::cli::progress(args.image.len() as u64, "detecting");
+    let mut out = Vec::with_capacity(args.image.len());
+    for (k, path) in args.image.iter().enumerate() {
+        let img = crate::io::read_rgb(path)?;
+        let dets = model.detect(&cfg, &Chw::from_rgb(&img));
+        let (w, h) = (img.width(), img.height());
+        if k == 0
+            && let Some(o) = &args.overlay
+        {
+            crate::io::write_image(o, &overlay(&img, &dets, &cfg.class_names))?;
+        }
+        out.push(JsonImage {
+            image: path.to_string_lossy().to_string(),
+            width: w as usize,
+            height: h as usize,
+            detections: dets
+                .iter()
+                .map(|d| {
+                    let bits: Vec<bool> = d.mask.iter().map(|&p| p > 0.5).collect();
+                    JsonDetection {
+                        label: d.label,
+                        class_name: cfg
+                            .class_names
+                            .get(d.label.wrapping_sub(1))
+                            .cloned()
+                            .unwrap_or_default(),
+                        score: d.score,
+                        bbox: d.bbox,
+                        mask: Segmentation::from_rle(&Rle::encode(&bits, w, h)),
+                    }
+                })
+                .collect(),
+        });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    crate::io::write_json(&args.out, &out)?;
+    let n: usize = out.iter().map(|i| i.detections.len()).sum();
+    println!(
+        "{n} detections in {} image(s) -> {}",
+        out.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
+    use rand::{Rng, SeedableRng};
+    let (h, w) = args
+        .size
+        .split_once('x')
+        .and_then(|(h, w)| Some((h.parse::<usize>().ok()?, w.parse::<usize>().ok()?)))
+        .ok_or_else(|| Error::Invalid(format!("--size `{}`: expected HEIGHTxWIDTH", args.size)))?;
+    let mut cfg = MaskRcnnConfig::load(&crate::cli::guide::resolve_shipped(&args.config))?;
+    cfg.min_size = h.min(w) as f64;
+    cfg.max_size = h.max(w) as f64;
+    // Random weights score everything low: keep every box so the heads see 100 detections.
+    cfg.box_score_thresh = 0.0;
+    let dev = device.device()?;
+    dev.seed(0);
+    let model = cfg.init(&dev);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let img = Chw {
+        data: (0..3 * h * w).map(|_| rng.random::<f32>()).collect(),
+        height: h,
+        width: w,
+    };
+    let (data, padded, _) = crate::detector::transform::prepare(
+        &img,
+        cfg.image_mean,
+        cfg.image_std,
+        cfg.min_size,
+        cfg.max_size,
+        32,
+    );
+    let (mut backbone, mut total, mut count) = (Vec::new(), Vec::new(), 0);
+    for i in 0..=args.repeat.max(1) {
+        let x = burn::tensor::Tensor::<4>::from_data(
+            burn::tensor::TensorData::new(data.clone(), [1, 3, padded[0], padded[1]]),
+            &dev,
+        );
+        let t = Instant::now();
+        let levels = model.backbone.forward(x);
+        let _ = levels[0].clone().into_data();
+        let b = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let dets = model.detect(&cfg, &img);
+        let e = t.elapsed().as_secs_f64();
+        count = dets.len();
+        if i > 0 {
+            backbone.push(b);
+            total.push(e);
+        }
+    }
+    println!(
+        "mask r-cnn ({}, {h}x{w}, {} threads, {count} detections): backbone + FPN {:.0} ms, end to end {:.0} ms",
+        device.name(),
+        rayon::current_num_threads(),
+        median(backbone) * 1e3,
+        median(total) * 1e3
+    );
+    Ok(())
+}

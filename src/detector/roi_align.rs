@@ -1,0 +1,133 @@
+//! RoIAlign (He et al. 2017) as torchvision's `roi_align` (`aligned=False`, fixed sampling ratio)
+//! and `MultiScaleRoIAlign`'s level assignment, built on `grid_sample_2d` so it runs on every backend
+//! and backpropagates into the features. The sample points are computed on the host (the boxes get
+//! no gradient, as in torchvision's training); each is bilinearly sampled with border clamping, and a
+//! point outside `[-1, size]` contributes zero, exactly as torchvision's kernel does.
+
+use burn::nn::pool::AvgPool2dConfig;
+use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
+use burn::tensor::{Int, Tensor, TensorData};
+
+use super::boxes::Box4;
+
+/// `MultiScaleRoIAlign`'s scale of a feature map: the power of two nearest to feature size over
+/// image size.
+pub fn infer_scale(feature: usize, image: usize) -> f32 {
+    let approx = feature as f32 / image as f32;
+    2f32.powf(approx.log2().round())
+}
+
+/// torchvision's `LevelMapper` (canonical size 224 at level 4, eps 1e-6): the index (from 0) of the
+/// level a box is pooled from, between `k_min` and `k_max`.
+pub fn level_of(b: &Box4, k_min: i32, k_max: i32) -> usize {
+    let s = super::boxes::area(b).sqrt();
+    let lvl = (4.0 + (s / 224.0).log2() + 1e-6f32).floor() as i32;
+    (lvl.clamp(k_min, k_max) - k_min) as usize
+}
+
+/// RoIAlign of `boxes` (image coordinates) on one image's feature map `features` (`[1, C, H, W]`) at
+/// `scale`: `[R, C, out, out]`.
+pub fn roi_align(
+    features: Tensor<4>,
+    boxes: &[Box4],
+    scale: f32,
+    out: usize,
+    sampling: usize,
+) -> Tensor<4> {
+    let [_, c, h, w] = features.dims();
+    let device = features.device();
+    let r = boxes.len();
+    if r == 0 {
+        return Tensor::zeros([0, c, out, out], &device);
+    }
+    let g = sampling.max(1);
+    let side = out * g;
+    let mut grid = Vec::with_capacity(r * side * side * 2);
+    let mut valid = Vec::with_capacity(r * side * side);
+    let norm = |v: f32, n: usize| {
+        if n > 1 {
+            2.0 * v / (n - 1) as f32 - 1.0
+        } else {
+            0.0
+        }
+    };
+    for b in boxes {
+        let (x1, y1) = (b[0] * scale, b[1] * scale);
+        let (x2, y2) = (b[2] * scale, b[3] * scale);
+        let roi_w = (x2 - x1).max(1.0);
+        let roi_h = (y2 - y1).max(1.0);
+        let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
+        for py in 0..out {
+            for iy in 0..g {
+                let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / g as f32;
+                for px in 0..out {
+                    for ix in 0..g {
+                        let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / g as f32;
+                        let inside = y >= -1.0 && y <= h as f32 && x >= -1.0 && x <= w as f32;
+                        valid.push(if inside { 1.0f32 } else { 0.0 });
+                        let xc = x.clamp(0.0, (w - 1) as f32);
+                        let yc = y.clamp(0.0, (h - 1) as f32);
+                        grid.push(norm(xc, w));
+                        grid.push(norm(yc, h));
+                    }
+                }
+            }
+        }
+    }
+    let grid = Tensor::<4>::from_data(TensorData::new(grid, [1, r * side, side, 2]), &device);
+    let valid = Tensor::<4>::from_data(TensorData::new(valid, [1, 1, r * side, side]), &device);
+    let options = GridSampleOptions::new(InterpolateMode::Bilinear)
+        .with_padding_mode(GridSamplePaddingMode::Border)
+        .with_align_corners(true);
+    let samples = features.grid_sample_2d(grid, options) * valid;
+    let samples = samples.reshape([c, r, side, side]).swap_dims(0, 1);
+    AvgPool2dConfig::new([g, g])
+        .with_strides([g, g])
+        .init()
+        .forward(samples)
+}
+
+/// `MultiScaleRoIAlign`: each box pooled from its level (`levels` are the pyramid maps pooled
+/// from, finest first; `image_size` the unpadded image), results in the boxes' order.
+pub fn multi_scale_roi_align(
+    levels: &[Tensor<4>],
+    boxes: &[Box4],
+    image_size: [usize; 2],
+    out: usize,
+    sampling: usize,
+) -> Tensor<4> {
+    let scales: Vec<f32> = levels
+        .iter()
+        .map(|f| infer_scale(f.dims()[2], image_size[0]))
+        .collect();
+    let k_min = -scales[0].log2().round() as i32;
+    let k_max = -scales[scales.len() - 1].log2().round() as i32;
+    let assigned: Vec<usize> = boxes.iter().map(|b| level_of(b, k_min, k_max)).collect();
+    let mut parts = Vec::new();
+    let mut order = Vec::new();
+    for (l, level) in levels.iter().enumerate() {
+        let idx: Vec<usize> = (0..boxes.len()).filter(|&i| assigned[i] == l).collect();
+        if idx.is_empty() {
+            continue;
+        }
+        let b: Vec<Box4> = idx.iter().map(|&i| boxes[i]).collect();
+        parts.push(roi_align(level.clone(), &b, scales[l], out, sampling));
+        order.extend(idx);
+    }
+    let device = levels[0].device();
+    let c = levels[0].dims()[1];
+    if parts.is_empty() {
+        return Tensor::zeros([0, c, out, out], &device);
+    }
+    let stacked = Tensor::cat(parts, 0);
+    // Back to the boxes' order.
+    let mut inverse = vec![0i64; order.len()];
+    for (pos, &i) in order.iter().enumerate() {
+        inverse[i] = pos as i64;
+    }
+    let n = inverse.len();
+    stacked.select(
+        0,
+        Tensor::<1, Int>::from_data(TensorData::new(inverse, [n]), &device),
+    )
+}
