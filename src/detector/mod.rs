@@ -8,6 +8,7 @@ pub mod backbone;
 pub mod boxes;
 pub mod roi_align;
 pub mod rpn;
+pub mod train;
 pub mod transform;
 pub mod weights;
 
@@ -288,7 +289,7 @@ impl MaskRcnn {
             &proposals,
             image_size,
             cfg.box_output_size,
-            cfg.box_sampling_ratio,
+            cfg.box_sampling_ratio as i32,
         );
         let (class_logits, box_regression) = self.box_outputs(box_features.clone());
         let (boxes, scores, labels) = self.postprocess(
@@ -304,7 +305,7 @@ impl MaskRcnn {
             &boxes,
             image_size,
             cfg.mask_output_size,
-            cfg.mask_sampling_ratio,
+            cfg.mask_sampling_ratio as i32,
         );
         let mask_logits = self.mask_logits(mask_features.clone());
         Trace {

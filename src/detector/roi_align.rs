@@ -25,25 +25,83 @@ pub fn level_of(b: &Box4, k_min: i32, k_max: i32) -> usize {
     (lvl.clamp(k_min, k_max) - k_min) as usize
 }
 
+/// The sampling grid of one box (torchvision: `sampling_ratio`, or `ceil(size / out)` when it is not
+/// positive), rows and columns.
+fn grid_of(b: &Box4, scale: f32, out: usize, sampling: i32) -> (usize, usize) {
+    if sampling > 0 {
+        return (sampling as usize, sampling as usize);
+    }
+    let roi_w = (b[2] * scale - b[0] * scale).max(1.0);
+    let roi_h = (b[3] * scale - b[1] * scale).max(1.0);
+    (
+        (roi_h / out as f32).ceil().max(1.0) as usize,
+        (roi_w / out as f32).ceil().max(1.0) as usize,
+    )
+}
+
 /// RoIAlign of `boxes` (image coordinates) on one image's feature map `features` (`[1, C, H, W]`) at
-/// `scale`: `[R, C, out, out]`.
+/// `scale`, `sampling` points per bin side (adaptive when not positive): `[R, C, out, out]`.
 pub fn roi_align(
     features: Tensor<4>,
     boxes: &[Box4],
     scale: f32,
     out: usize,
-    sampling: usize,
+    sampling: i32,
+) -> Tensor<4> {
+    let [_, c, _, _] = features.dims();
+    let device = features.device();
+    if boxes.is_empty() {
+        return Tensor::zeros([0, c, out, out], &device);
+    }
+    // Boxes with the same grid go through one grid_sample.
+    let grids: Vec<(usize, usize)> = boxes
+        .iter()
+        .map(|b| grid_of(b, scale, out, sampling))
+        .collect();
+    let mut kinds = grids.clone();
+    kinds.sort_unstable();
+    kinds.dedup();
+    if kinds.len() == 1 {
+        return roi_align_grid(features, boxes, scale, out, kinds[0]);
+    }
+    let mut parts = Vec::new();
+    let mut order = Vec::new();
+    for g in kinds {
+        let idx: Vec<usize> = (0..boxes.len()).filter(|&i| grids[i] == g).collect();
+        let b: Vec<Box4> = idx.iter().map(|&i| boxes[i]).collect();
+        parts.push(roi_align_grid(features.clone(), &b, scale, out, g));
+        order.extend(idx);
+    }
+    reorder(Tensor::cat(parts, 0), &order)
+}
+
+/// The rows of `stacked` (in `order`'s box order) put back into the boxes' order.
+fn reorder(stacked: Tensor<4>, order: &[usize]) -> Tensor<4> {
+    let device = stacked.device();
+    let mut inverse = vec![0i64; order.len()];
+    for (pos, &i) in order.iter().enumerate() {
+        inverse[i] = pos as i64;
+    }
+    let n = inverse.len();
+    stacked.select(
+        0,
+        Tensor::<1, Int>::from_data(TensorData::new(inverse, [n]), &device),
+    )
+}
+
+fn roi_align_grid(
+    features: Tensor<4>,
+    boxes: &[Box4],
+    scale: f32,
+    out: usize,
+    (gh, gw): (usize, usize),
 ) -> Tensor<4> {
     let [_, c, h, w] = features.dims();
     let device = features.device();
     let r = boxes.len();
-    if r == 0 {
-        return Tensor::zeros([0, c, out, out], &device);
-    }
-    let g = sampling.max(1);
-    let side = out * g;
-    let mut grid = Vec::with_capacity(r * side * side * 2);
-    let mut valid = Vec::with_capacity(r * side * side);
+    let (side_h, side_w) = (out * gh, out * gw);
+    let mut grid = Vec::with_capacity(r * side_h * side_w * 2);
+    let mut valid = Vec::with_capacity(r * side_h * side_w);
     let norm = |v: f32, n: usize| {
         if n > 1 {
             2.0 * v / (n - 1) as f32 - 1.0
@@ -58,11 +116,11 @@ pub fn roi_align(
         let roi_h = (y2 - y1).max(1.0);
         let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
         for py in 0..out {
-            for iy in 0..g {
-                let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / g as f32;
+            for iy in 0..gh {
+                let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / gh as f32;
                 for px in 0..out {
-                    for ix in 0..g {
-                        let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / g as f32;
+                    for ix in 0..gw {
+                        let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / gw as f32;
                         let inside = y >= -1.0 && y <= h as f32 && x >= -1.0 && x <= w as f32;
                         valid.push(if inside { 1.0f32 } else { 0.0 });
                         let xc = x.clamp(0.0, (w - 1) as f32);
@@ -74,17 +132,80 @@ pub fn roi_align(
             }
         }
     }
-    let grid = Tensor::<4>::from_data(TensorData::new(grid, [1, r * side, side, 2]), &device);
-    let valid = Tensor::<4>::from_data(TensorData::new(valid, [1, 1, r * side, side]), &device);
+    let grid = Tensor::<4>::from_data(TensorData::new(grid, [1, r * side_h, side_w, 2]), &device);
+    let valid = Tensor::<4>::from_data(TensorData::new(valid, [1, 1, r * side_h, side_w]), &device);
     let options = GridSampleOptions::new(InterpolateMode::Bilinear)
         .with_padding_mode(GridSamplePaddingMode::Border)
         .with_align_corners(true);
     let samples = features.grid_sample_2d(grid, options) * valid;
-    let samples = samples.reshape([c, r, side, side]).swap_dims(0, 1);
-    AvgPool2dConfig::new([g, g])
-        .with_strides([g, g])
+    let samples = samples.reshape([c, r, side_h, side_w]).swap_dims(0, 1);
+    AvgPool2dConfig::new([gh, gw])
+        .with_strides([gh, gw])
         .init()
         .forward(samples)
+}
+
+/// torchvision's RoIAlign of one box on a single-channel host plane (`h x w`, row-major), as its
+/// CPU kernel computes it: used for training targets (ground-truth masks onto proposals).
+pub fn roi_align_plane(
+    plane: &[f32],
+    h: usize,
+    w: usize,
+    b: &Box4,
+    scale: f32,
+    out: usize,
+    sampling: i32,
+) -> Vec<f32> {
+    let (gh, gw) = grid_of(b, scale, out, sampling);
+    let (x1, y1) = (b[0] * scale, b[1] * scale);
+    let roi_w = (b[2] * scale - x1).max(1.0);
+    let roi_h = (b[3] * scale - y1).max(1.0);
+    let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
+    let count = (gh * gw).max(1) as f32;
+    let sample = |mut y: f32, mut x: f32| -> f32 {
+        if y < -1.0 || y > h as f32 || x < -1.0 || x > w as f32 {
+            return 0.0;
+        }
+        y = y.max(0.0);
+        x = x.max(0.0);
+        let (mut y0, mut x0) = (y as usize, x as usize);
+        let (y1i, x1i);
+        if y0 >= h - 1 {
+            y0 = h - 1;
+            y1i = h - 1;
+            y = y0 as f32;
+        } else {
+            y1i = y0 + 1;
+        }
+        if x0 >= w - 1 {
+            x0 = w - 1;
+            x1i = w - 1;
+            x = x0 as f32;
+        } else {
+            x1i = x0 + 1;
+        }
+        let (ly, lx) = (y - y0 as f32, x - x0 as f32);
+        let (hy, hx) = (1.0 - ly, 1.0 - lx);
+        hy * hx * plane[y0 * w + x0]
+            + hy * lx * plane[y0 * w + x1i]
+            + ly * hx * plane[y1i * w + x0]
+            + ly * lx * plane[y1i * w + x1i]
+    };
+    let mut res = vec![0f32; out * out];
+    for py in 0..out {
+        for px in 0..out {
+            let mut sum = 0.0;
+            for iy in 0..gh {
+                let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / gh as f32;
+                for ix in 0..gw {
+                    let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / gw as f32;
+                    sum += sample(y, x);
+                }
+            }
+            res[py * out + px] = sum / count;
+        }
+    }
+    res
 }
 
 /// `MultiScaleRoIAlign`: each box pooled from its level (`levels` are the pyramid maps pooled
@@ -94,7 +215,7 @@ pub fn multi_scale_roi_align(
     boxes: &[Box4],
     image_size: [usize; 2],
     out: usize,
-    sampling: usize,
+    sampling: i32,
 ) -> Tensor<4> {
     let scales: Vec<f32> = levels
         .iter()

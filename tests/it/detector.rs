@@ -431,3 +431,215 @@ fn full_size_resnet101_runs_on_480x640() {
     assert!(t.proposals.len() <= 1000);
     assert_eq!(t.class_logits.dims(), [t.proposals.len(), 44]);
 }
+
+mod training {
+    use super::*;
+    use wayfinder::detector::train::{Sampling, Target};
+
+    fn train_fixture() -> Fixture {
+        Fixture {
+            bytes: std::fs::read(fixture("detector_train.safetensors")).unwrap(),
+        }
+    }
+
+    fn ids(fx: &Fixture, name: &str) -> Vec<usize> {
+        int_tensor(fx, name).iter().map(|&v| v as usize).collect()
+    }
+
+    #[test]
+    fn one_training_step_matches_torchvision_losses_targets_and_gradients() {
+        let fx = train_fixture();
+        let mut cfg = tiny_maskrcnn();
+        cfg.min_size = 60.0;
+        cfg.max_size = 90.0;
+        cfg.rpn_pre_nms_top_n_train = 200;
+        cfg.rpn_post_nms_top_n_train = 50;
+        cfg.box_batch_size_per_image = 32;
+        let device = Device::flex().autodiff();
+        let mut model = cfg.init(&device);
+        load_torchvision(&mut model, &fixture("detector_train.safetensors"), "").unwrap();
+        let (shape, image) = fx.tensor("image");
+        let img = Chw {
+            data: image,
+            height: shape[1],
+            width: shape[2],
+        };
+        let (data, padded, size) = prepare(
+            &img,
+            cfg.image_mean,
+            cfg.image_std,
+            cfg.min_size,
+            cfg.max_size,
+            32,
+        );
+        assert_eq!((padded, size), ([64, 96], [60, 90]));
+        let (_, gt) = fx.tensor("gt.boxes");
+        let (_, masks) = fx.tensor("gt.masks");
+        let target = Target {
+            boxes: boxes_of(&gt),
+            labels: ids(&fx, "gt.labels"),
+            masks: masks.chunks(60 * 90).map(|c| c.to_vec()).collect(),
+            height: 60,
+            width: 90,
+        };
+        let sampling: Sampling<'_, rand_chacha::ChaCha8Rng> = Sampling::Given {
+            rpn: (ids(&fx, "rpn.sampled_pos"), ids(&fx, "rpn.sampled_neg")),
+            roi: (ids(&fx, "roi.sampled_pos"), ids(&fx, "roi.sampled_neg")),
+        };
+        let l = model.losses(&cfg, data, padded, size, &target, sampling);
+        let (_, want) = fx.tensor("train.proposals");
+        assert_close(&flat(&l.proposals), &want, 1e-4, "training proposals");
+        let (_, want) = fx.tensor("roi.proposals");
+        assert_close(&flat(&l.rois), &want, 1e-4, "sampled RoIs");
+        assert_eq!(l.roi_labels, int_tensor(&fx, "roi.labels"), "RoI labels");
+        let (_, want) = fx.tensor("roi.regression_targets");
+        assert_close(
+            &l.roi_targets.iter().flatten().copied().collect::<Vec<_>>(),
+            &want,
+            1e-4,
+            "regression targets",
+        );
+        let (_, want) = fx.tensor("mask.targets");
+        assert_close(
+            &l.mask_targets.iter().flatten().copied().collect::<Vec<_>>(),
+            &want,
+            1e-5,
+            "mask targets",
+        );
+        for (name, got) in [
+            ("loss_objectness", &l.objectness),
+            ("loss_rpn_box_reg", &l.rpn_box_reg),
+            ("loss_classifier", &l.classifier),
+            ("loss_box_reg", &l.box_reg),
+            ("loss_mask", &l.mask),
+        ] {
+            let (_, want) = fx.tensor(&format!("loss.{name}"));
+            let got = got.clone().into_scalar::<f32>();
+            assert!(
+                (got - want[0]).abs() <= 1e-4 * want[0].abs().max(1e-3),
+                "{name}: {got} vs {}",
+                want[0]
+            );
+        }
+        let grads = l.total().backward();
+        let rh = &model.roi_heads;
+        let linear_t = |t: Tensor<2>| {
+            let [i, o] = t.dims();
+            let v = values(t);
+            let mut out = vec![0.0; v.len()];
+            for a in 0..i {
+                for b in 0..o {
+                    out[b * i + a] = v[a * o + b];
+                }
+            }
+            out
+        };
+        let checks: Vec<(&str, Vec<f32>)> = vec![
+            (
+                "rpn.head.cls_logits.weight",
+                values(model.rpn.head.cls_logits.weight.val().grad(&grads).unwrap()),
+            ),
+            (
+                "rpn.head.bbox_pred.weight",
+                values(model.rpn.head.bbox_pred.weight.val().grad(&grads).unwrap()),
+            ),
+            (
+                "roi_heads.box_predictor.cls_score.weight",
+                linear_t(
+                    rh.box_predictor
+                        .cls_score
+                        .weight
+                        .val()
+                        .grad(&grads)
+                        .unwrap(),
+                ),
+            ),
+            (
+                "roi_heads.box_predictor.bbox_pred.weight",
+                linear_t(
+                    rh.box_predictor
+                        .bbox_pred
+                        .weight
+                        .val()
+                        .grad(&grads)
+                        .unwrap(),
+                ),
+            ),
+            (
+                "roi_heads.mask_predictor.mask_fcn_logits.weight",
+                values(
+                    rh.mask_predictor
+                        .mask_fcn_logits
+                        .weight
+                        .val()
+                        .grad(&grads)
+                        .unwrap(),
+                ),
+            ),
+            (
+                "roi_heads.box_head.fc6.weight",
+                linear_t(rh.box_head.fc6.weight.val().grad(&grads).unwrap()),
+            ),
+            (
+                "backbone.fpn.layer_blocks.0.0.weight",
+                values(
+                    model.backbone.fpn.layer_blocks[0]
+                        .weight
+                        .val()
+                        .grad(&grads)
+                        .unwrap(),
+                ),
+            ),
+            (
+                "backbone.body.layer4.0.conv3.weight",
+                values(
+                    model.backbone.body.layer4[0]
+                        .conv3
+                        .weight
+                        .val()
+                        .grad(&grads)
+                        .unwrap(),
+                ),
+            ),
+        ];
+        for (key, got) in checks {
+            let (_, want) = fx.tensor(&format!("grad.{key}"));
+            assert_close(&got, &want, 1e-3, &format!("d {key}"));
+        }
+    }
+
+    #[test]
+    fn roi_align_forward_and_backward_match_torchvision() {
+        let fx = train_fixture();
+        let device = Device::flex().autodiff();
+        let (shape, x) = fx.tensor("roialign.input");
+        let x = Tensor::<4>::from_data(TensorData::new(x, shape.clone()), &device).require_grad();
+        let (_, rois) = fx.tensor("roialign.boxes");
+        for (name, ratio) in [("2", 2), ("adaptive", -1)] {
+            let mut outs = Vec::new();
+            for r in rois.chunks_exact(5) {
+                let b = [r[1], r[2], r[3], r[4]];
+                let img = x.clone().narrow(0, r[0] as usize, 1);
+                outs.push(roi_align::roi_align(img, &[b], 0.25, 7, ratio));
+            }
+            let out = Tensor::cat(outs, 0);
+            let (_, want) = fx.tensor(&format!("roialign.{name}.out"));
+            assert_close(
+                &values(out.clone()),
+                &want,
+                1e-5,
+                &format!("roi_align {name}"),
+            );
+            let (rshape, r) = fx.tensor(&format!("roialign.{name}.r"));
+            let r = Tensor::<4>::from_data(TensorData::new(r, rshape), &device);
+            let grads = (out * r).sum().backward();
+            let (_, want) = fx.tensor(&format!("roialign.{name}.grad"));
+            assert_close(
+                &values(x.grad(&grads).unwrap()),
+                &want,
+                1e-5,
+                &format!("d roi_align {name}"),
+            );
+        }
+    }
+}
