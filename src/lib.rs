@@ -10,6 +10,7 @@
 pub mod classes;
 pub mod cli;
 pub mod coco;
+pub mod coco_eval;
 pub mod detector;
 pub mod device;
 pub mod draw;

@@ -80,3 +80,38 @@ fn segmentation_json_forms_parse() {
     assert_eq!((cats[0].id, cats[0].name.as_str()), (1, "bottle"));
     assert_eq!((cats[42].id, cats[42].name.as_str()), (43, "window-other"));
 }
+
+#[test]
+fn coco_ap_equals_pycocotools_for_boxes_and_masks() {
+    use wayfinder::coco_eval::{DetectionResult, IouType, evaluate};
+    #[derive(serde::Deserialize)]
+    struct Reference {
+        gt: wayfinder::coco::Dataset,
+        detections: Vec<DetectionResult>,
+        stats: std::collections::HashMap<String, Vec<f64>>,
+    }
+    let r: Reference = serde_json::from_str(
+        &std::fs::read_to_string(crate::common::fixture("cocoeval_reference.json")).unwrap(),
+    )
+    .unwrap();
+    for (kind, name) in [(IouType::Bbox, "bbox"), (IouType::Segm, "segm")] {
+        let dets: Vec<DetectionResult> = match kind {
+            IouType::Bbox => r
+                .detections
+                .iter()
+                .map(|d| DetectionResult {
+                    segmentation: None,
+                    ..d.clone()
+                })
+                .collect(),
+            IouType::Segm => r.detections.clone(),
+        };
+        let s = evaluate(&r.gt, &dets, kind);
+        for (i, (got, want)) in s.stats.iter().zip(&r.stats[name]).enumerate() {
+            assert!(
+                (got - want).abs() < 1e-9,
+                "{name} stats[{i}]: {got} vs pycocotools {want}"
+            );
+        }
+    }
+}
