@@ -34,6 +34,50 @@ pub struct DetectArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct TrainDetectorArgs {
+    /// Training configuration: `{"model": ..., "train": ...}` (e.g. configs/detector_demo.json).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// COCO instances JSON.
+    #[arg(long)]
+    pub coco: PathBuf,
+    /// The images folder the COCO file names.
+    #[arg(long)]
+    pub images: PathBuf,
+    /// Run folder (checkpoints, metrics.csv, curves.png, model.bpk).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue the run in --out from its newest checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many steps in this invocation (resume later).
+    #[arg(long)]
+    pub stop_after: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalDetectorArgs {
+    /// Model configuration (or a run's config.json).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Weights (`.bpk` of ours, or a torchvision state_dict).
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// COCO instances JSON.
+    #[arg(long)]
+    pub coco: PathBuf,
+    /// The images folder.
+    #[arg(long)]
+    pub images: PathBuf,
+    /// Evaluate the first N images only.
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Print the scores as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
 pub struct BenchDetectorArgs {
     /// Model configuration (default: configs/maskrcnn_r101_fpn.json).
     #[arg(long, default_value = "configs/maskrcnn_r101_fpn.json")]
@@ -255,5 +299,49 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         median(backbone) * 1e3,
         median(total) * 1e3
     );
+    Ok(())
+}
+
+pub fn train(args: &TrainDetectorArgs, device: DeviceChoice) -> Result<()> {
+    use crate::detector::trainer::{DetectorPaths, train};
+    let paths = DetectorPaths {
+        config: args.config.clone(),
+        coco: args.coco.clone(),
+        images: args.images.clone(),
+        out: args.out.clone(),
+    };
+    let metrics = train(&paths, &device.device()?, args.resume, args.stop_after)?;
+    if let Some(m) = metrics.last() {
+        println!(
+            "train-detector: step {}: loss {:.4}; model {}, curves {}",
+            m.step,
+            m.total,
+            args.out.join("model.bpk").display(),
+            args.out.join("curves.png").display()
+        );
+    }
+    Ok(())
+}
+
+pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice) -> Result<()> {
+    let (cfg, model) = load_model(&args.config, &args.weights, device)?;
+    let (boxes, masks, n) =
+        crate::detector::trainer::eval(&cfg, &model, &args.coco, &args.images, args.limit)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"images": n, "bbox": boxes.stats, "segm": masks.stats})
+        );
+    } else {
+        println!(
+            "{n} images: box AP {:.3} (AP50 {:.3}, AP75 {:.3}); mask AP {:.3} (AP50 {:.3}, AP75 {:.3})",
+            boxes.ap(),
+            boxes.ap50(),
+            boxes.ap75(),
+            masks.ap(),
+            masks.ap50(),
+            masks.ap75()
+        );
+    }
     Ok(())
 }

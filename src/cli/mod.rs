@@ -57,6 +57,10 @@ pub enum Command {
     EvalGuide(guide::EvalGuideArgs),
     /// Detect objects (Mask R-CNN): boxes, classes, scores and masks.
     Detect(detect::DetectArgs),
+    /// Train Mask R-CNN on COCO-format data.
+    TrainDetector(detect::TrainDetectorArgs),
+    /// COCO box and mask AP of a detector on COCO-format data.
+    EvalDetector(detect::EvalDetectorArgs),
     /// Detect SIFT keypoints and descriptors in an image.
     Sift(SiftArgs),
     /// Count the SIFT matches of two images that pass Lowe's ratio test.
@@ -333,6 +337,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Nmt(args)) => nmt::bench(&args, cli.device),
         Command::Bench(BenchCommand::Detector(args)) => detect::bench(&args, cli.device),
         Command::Detect(args) => detect::detect(&args, cli.device),
+        Command::TrainDetector(args) => detect::train(&args, cli.device),
+        Command::EvalDetector(args) => detect::eval(&args, cli.device),
         Command::Info => {
             let sum = crate::device::check_device(cli.device)?;
             println!("device {}: ok (2x2 matmul sum {sum})", cli.device.name());

@@ -6,9 +6,11 @@
 
 pub mod backbone;
 pub mod boxes;
+pub mod data;
 pub mod roi_align;
 pub mod rpn;
 pub mod train;
+pub mod trainer;
 pub mod transform;
 pub mod weights;
 
@@ -78,8 +80,17 @@ pub struct MaskRcnnConfig {
 }
 
 impl MaskRcnnConfig {
+    /// Reads a model configuration, or the `model` part of a training configuration.
     pub fn load(path: &std::path::Path) -> Result<Self> {
-        let c: Self = crate::io::read_json(path)?;
+        let v: serde_json::Value = crate::io::read_json(path)?;
+        let v = match v.get("model") {
+            Some(m) if v.get("train").is_some() => m.clone(),
+            _ => v,
+        };
+        let c: Self = serde_json::from_value(v).map_err(|err| Error::Json {
+            path: path.to_path_buf(),
+            err,
+        })?;
         c.check().map_err(|e| Error::format(path, e.to_string()))?;
         Ok(c)
     }

@@ -643,3 +643,170 @@ mod training {
         }
     }
 }
+
+mod cli_training {
+    use super::*;
+    use crate::common::wayfinder;
+    use crate::seq2seq::run_ok;
+
+    /// A tiny house's views and a tiny 43-class detector configuration.
+    fn setup(
+        dir: &std::path::Path,
+        steps: usize,
+    ) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
+        run_ok(&[
+            "world",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seed",
+            "3",
+            "--min-rooms",
+            "3",
+            "--max-rooms",
+            "3",
+            "--face-size",
+            "64",
+            "--view-size",
+            "96x72",
+        ]);
+        let scan = std::fs::read_to_string(dir.join("scans.txt"))
+            .unwrap()
+            .trim()
+            .to_string();
+        let mut model = tiny_maskrcnn();
+        model.class_names = wayfinder::classes::CLASSES
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        model.min_size = 72.0;
+        model.max_size = 96.0;
+        model.rpn_pre_nms_top_n_train = 100;
+        model.rpn_post_nms_top_n_train = 50;
+        model.box_batch_size_per_image = 32;
+        let run = serde_json::json!({
+            "model": model,
+            "train": {"batch_size": 2, "steps": steps, "lr": 0.01, "momentum": 0.9, "weight_decay": 1e-4,
+                      "warmup_steps": 2, "warmup_factor": 0.001, "milestones": [3], "gamma": 0.1,
+                      "grad_clip": 10.0, "hflip_prob": 0.5, "checkpoint_every": 2, "log_every": 1, "seed": 4}
+        });
+        let cfg = dir.join("detector.json");
+        std::fs::write(&cfg, serde_json::to_vec(&run).unwrap()).unwrap();
+        (
+            cfg,
+            dir.join(&scan).join("views_coco.json"),
+            dir.join(&scan).join("views"),
+        )
+    }
+
+    #[test]
+    fn train_detector_resumes_to_the_same_losses_and_evaluates() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cfg, coco, images) = setup(dir.path(), 4);
+        let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+        let train = |out: &std::path::Path, extra: &[&str]| {
+            let mut a = vec![
+                "train-detector".to_string(),
+                "--config".into(),
+                s(&cfg),
+                "--coco".into(),
+                s(&coco),
+                "--images".into(),
+                s(&images),
+                "--out".into(),
+                s(out),
+            ];
+            a.extend(extra.iter().map(|x| x.to_string()));
+            let args: Vec<&str> = a.iter().map(String::as_str).collect();
+            run_ok(&args)
+        };
+        let whole = dir.path().join("whole");
+        let parts = dir.path().join("parts");
+        train(&whole, &[]);
+        train(&parts, &["--stop-after", "2"]);
+        train(&parts, &["--resume"]);
+        let rows = |p: &std::path::Path| -> Vec<String> {
+            std::fs::read_to_string(p.join("metrics.csv"))
+                .unwrap()
+                .lines()
+                .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+                .collect()
+        };
+        assert_eq!(rows(&whole).len(), 5, "header and four steps");
+        assert_eq!(
+            rows(&whole),
+            rows(&parts),
+            "same seed, same losses, resumed or not"
+        );
+        assert!(image::open(whole.join("curves.png")).is_ok());
+        let out = run_ok(&[
+            "eval-detector",
+            "--config",
+            &s(&whole.join("config.json")),
+            "--weights",
+            &s(&whole.join("model.bpk")),
+            "--coco",
+            &s(&coco),
+            "--images",
+            &s(&images),
+            "--limit",
+            "4",
+            "--json",
+        ]);
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(v["images"], 4);
+        assert_eq!(v["bbox"].as_array().unwrap().len(), 12);
+        assert_eq!(v["segm"].as_array().unwrap().len(), 12);
+    }
+
+    #[test]
+    fn bad_coco_data_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cfg, coco, images) = setup(dir.path(), 1);
+        let mut data: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&coco).unwrap()).unwrap();
+        let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+        let fail = |data: &serde_json::Value, needle: &str| {
+            let bad = dir.path().join("bad_coco.json");
+            std::fs::write(&bad, serde_json::to_vec(data).unwrap()).unwrap();
+            let o = wayfinder(&[
+                "train-detector",
+                "--config",
+                &s(&cfg),
+                "--coco",
+                &s(&bad),
+                "--images",
+                &s(&images),
+                "--out",
+                &s(&dir.path().join("run_bad")),
+            ]);
+            assert!(!o.status.success(), "{needle}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(err.contains(needle), "{needle}: {err}");
+        };
+        // An unknown category.
+        let mut d = data.clone();
+        d["annotations"][0]["category_id"] = serde_json::json!(999);
+        fail(&d, "unknown category 999");
+        // A missing image file.
+        let mut d = data.clone();
+        d["images"][0]["file_name"] = serde_json::json!("nope.jpg");
+        fail(&d, "nope.jpg");
+        // A degenerate box is skipped with a warning, and training goes on.
+        data["annotations"][0]["bbox"][2] = serde_json::json!(0.0);
+        let bad = dir.path().join("degenerate.json");
+        std::fs::write(&bad, serde_json::to_vec(&data).unwrap()).unwrap();
+        let o = wayfinder(&[
+            "train-detector",
+            "--config",
+            &s(&cfg),
+            "--coco",
+            &s(&bad),
+            "--images",
+            &s(&images),
+            "--out",
+            &s(&dir.path().join("run_ok")),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(String::from_utf8_lossy(&o.stderr).contains("degenerate box"));
+    }
+}
