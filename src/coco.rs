@@ -40,6 +40,113 @@ impl Rle {
         }
     }
 
+    /// pycocotools' `frPoly`: the RLE of one polygon `[x0, y0, x1, y1, ...]` on an `h x w` image,
+    /// rasterised as pycocotools does (the boundary walked at 5x resolution, its crossings of pixel
+    /// centres' columns taken as run boundaries).
+    pub fn from_polygon(xy: &[f64], height: u32, width: u32) -> Self {
+        let (h, w) = (height as i64, width as i64);
+        let k = xy.len() / 2;
+        let scale = 5.0;
+        let mut x: Vec<i64> = (0..k).map(|j| (scale * xy[2 * j] + 0.5) as i64).collect();
+        let mut y: Vec<i64> = (0..k)
+            .map(|j| (scale * xy[2 * j + 1] + 0.5) as i64)
+            .collect();
+        if k == 0 {
+            return Self {
+                height,
+                width,
+                counts: vec![height * width],
+            };
+        }
+        x.push(x[0]);
+        y.push(y[0]);
+        let (mut u, mut v) = (Vec::new(), Vec::new());
+        for j in 0..k {
+            let (mut xs, mut xe, mut ys, mut ye) = (x[j], x[j + 1], y[j], y[j + 1]);
+            let dx = (xe - xs).abs();
+            let dy = (ys - ye).abs();
+            let flip = (dx >= dy && xs > xe) || (dx < dy && ys > ye);
+            if flip {
+                std::mem::swap(&mut xs, &mut xe);
+                std::mem::swap(&mut ys, &mut ye);
+            }
+            let s = if dx >= dy {
+                (ye - ys) as f64 / dx as f64
+            } else {
+                (xe - xs) as f64 / dy as f64
+            };
+            if dx >= dy {
+                for d in 0..=dx {
+                    let t = if flip { dx - d } else { d };
+                    u.push(t + xs);
+                    v.push((ys as f64 + s * t as f64 + 0.5) as i64);
+                }
+            } else {
+                for d in 0..=dy {
+                    let t = if flip { dy - d } else { d };
+                    v.push(t + ys);
+                    u.push((xs as f64 + s * t as f64 + 0.5) as i64);
+                }
+            }
+        }
+        let mut a: Vec<u64> = Vec::new();
+        for j in 1..u.len() {
+            if u[j] == u[j - 1] {
+                continue;
+            }
+            let xd = if u[j] < u[j - 1] { u[j] } else { u[j] - 1 } as f64;
+            let xd = (xd + 0.5) / scale - 0.5;
+            if xd.floor() != xd || xd < 0.0 || xd > (w - 1) as f64 {
+                continue;
+            }
+            let yd = if v[j] < v[j - 1] { v[j] } else { v[j - 1] } as f64;
+            let yd = ((yd + 0.5) / scale - 0.5).clamp(0.0, h as f64).ceil();
+            a.push((xd as i64 * h + yd as i64) as u64);
+        }
+        a.push((h * w) as u64);
+        a.sort_unstable();
+        let mut p = 0u64;
+        for e in a.iter_mut() {
+            let t = *e;
+            *e -= p;
+            p = t;
+        }
+        let mut b: Vec<u32> = vec![a[0] as u32];
+        let mut j = 1;
+        while j < a.len() {
+            if a[j] > 0 {
+                b.push(a[j] as u32);
+                j += 1;
+            } else {
+                j += 1;
+                if j < a.len() {
+                    if let Some(last) = b.last_mut() {
+                        *last += a[j] as u32;
+                    }
+                    j += 1;
+                }
+            }
+        }
+        Self {
+            height,
+            width,
+            counts: b,
+        }
+    }
+
+    /// The union of masks of the same size (pycocotools' `merge`).
+    pub fn union(masks: &[Rle]) -> Option<Self> {
+        let first = masks.first()?;
+        let (w, h) = (first.width, first.height);
+        let mut bits = vec![false; (w * h) as usize];
+        for m in masks {
+            for (b, v) in bits.iter_mut().zip(m.decode()) {
+                *b |= v;
+            }
+        }
+        Some(Rle::encode(&bits, w, h))
+    }
+
     /// Decodes into a row-major mask.
     pub fn decode(&self) -> Vec<bool> {
         let (w, h) = (self.width as usize, self.height as usize);

@@ -37,7 +37,7 @@ pub struct Loaded {
 /// Reads `annotations` (COCO instances JSON) over `images`. Categories are matched to `classes` by
 /// name (a category the configuration lacks is an error naming it); crowd regions, degenerate
 /// boxes (a side under 1 px) and empty masks are skipped with a warning; a missing image file is
-/// an error naming it. Polygons are not supported yet (an error naming the annotation).
+/// an error naming it. Polygons are rasterised as pycocotools does.
 pub fn load(annotations: &Path, images: &Path, classes: &[String]) -> Result<Loaded> {
     let coco: Dataset = crate::io::read_json(annotations)?;
     let mut class_of = HashMap::new();

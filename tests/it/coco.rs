@@ -115,3 +115,34 @@ fn coco_ap_equals_pycocotools_for_boxes_and_masks() {
         }
     }
 }
+
+#[test]
+fn polygons_rasterise_as_pycocotools() {
+    #[derive(serde::Deserialize)]
+    struct Case {
+        polygon: Vec<f64>,
+        counts: Vec<u32>,
+        area: u64,
+    }
+    #[derive(serde::Deserialize)]
+    struct Reference {
+        height: u32,
+        width: u32,
+        cases: Vec<Case>,
+    }
+    let r: Reference = serde_json::from_str(
+        &std::fs::read_to_string(crate::common::fixture("polygon_reference.json")).unwrap(),
+    )
+    .unwrap();
+    for c in &r.cases {
+        let rle = wayfinder::coco::Rle::from_polygon(&c.polygon, r.height, r.width);
+        // Compare as masks (equal masks have equal canonical counts).
+        let want = wayfinder::coco::Rle {
+            height: r.height,
+            width: r.width,
+            counts: c.counts.clone(),
+        };
+        assert_eq!(rle.decode(), want.decode(), "{:?}", c.polygon);
+        assert_eq!(rle.area(), c.area, "{:?}", c.polygon);
+    }
+}
