@@ -88,6 +88,9 @@ pub struct BenchDetectorArgs {
     /// Timed repetitions (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
+    /// Time a training step (forward, backward, SGD) instead of inference.
+    #[arg(long)]
+    pub train: bool,
 }
 
 #[derive(Serialize)]
@@ -256,6 +259,9 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
     cfg.max_size = h.max(w) as f64;
     // Random weights score everything low: keep every box so the heads see 100 detections.
     cfg.box_score_thresh = 0.0;
+    if args.train {
+        return bench_train(&cfg, h, w, args.repeat, device);
+    }
     let dev = device.device()?;
     dev.seed(0);
     let model = cfg.init(&dev);
@@ -343,5 +349,91 @@ pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice) -> Result<()> {
             masks.ap75()
         );
     }
+    Ok(())
+}
+
+/// One training step of `cfg` on a random image with three random objects.
+fn bench_train(
+    cfg: &MaskRcnnConfig,
+    h: usize,
+    w: usize,
+    repeat: usize,
+    device: DeviceChoice,
+) -> Result<()> {
+    use burn::optim::momentum::MomentumConfig;
+    use burn::optim::{GradientsParams, SgdConfig};
+    use rand::{Rng, SeedableRng};
+    let dev = device.device()?.autodiff();
+    dev.seed(0);
+    let mut model = crate::detector::trainer::freeze_layers(cfg.init(&dev), cfg.trainable_layers);
+    let mut optim = SgdConfig::new()
+        .with_momentum(Some(MomentumConfig {
+            momentum: 0.9,
+            dampening: 0.0,
+            nesterov: false,
+        }))
+        .init();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let img = Chw {
+        data: (0..3 * h * w).map(|_| rng.random::<f32>()).collect(),
+        height: h,
+        width: w,
+    };
+    let boxes: Vec<[f32; 4]> = vec![
+        [40.0, 50.0, 200.0, 220.0],
+        [300.0, 100.0, 520.0, 400.0],
+        [100.0, 300.0, 180.0, 460.0],
+    ];
+    let masks = boxes
+        .iter()
+        .map(|b| {
+            (0..h * w)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32, (i / w) as f32);
+                    f32::from(u8::from(x >= b[0] && x < b[2] && y >= b[1] && y < b[3]))
+                })
+                .collect()
+        })
+        .collect();
+    let target = crate::detector::train::Target {
+        boxes,
+        labels: vec![1, 2, 3],
+        masks,
+        height: h,
+        width: w,
+    };
+    let (data, padded, size) = crate::detector::transform::prepare(
+        &img,
+        cfg.image_mean,
+        cfg.image_std,
+        cfg.min_size,
+        cfg.max_size,
+        32,
+    );
+    let mut times = Vec::new();
+    for i in 0..=repeat.max(1) {
+        let t = Instant::now();
+        let l = model.losses(
+            cfg,
+            data.clone(),
+            padded,
+            size,
+            &target,
+            crate::detector::train::Sampling::Random(&mut rng),
+        );
+        let grads = GradientsParams::from_grads(l.total().backward(), &model);
+        model = optim.step(0.001, model, grads);
+        let _ = model.rpn.head.conv.weight.val().into_data();
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+    }
+    println!(
+        "mask r-cnn training step ({}, {h}x{w}, trainable_layers {}, {} threads): {:.0} ms",
+        device.name(),
+        cfg.trainable_layers,
+        rayon::current_num_threads(),
+        median(times) * 1e3
+    );
     Ok(())
 }

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Trains the demo detector (configs/detector_demo.json: a small ResNet-FPN Mask R-CNN at 240x320) on
+# the views of generated houses (seeds 1000.., 320x240 views), evaluates it on houses it never saw
+# (seeds 2000..), and copies it to models/detector/. About 90 minutes on 2 cores; a killed run
+# continues from its last checkpoint when the script runs again.
+#   HOUSES=12 scripts/train_demo_detector.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin="${BIN:-target/debug/wayfinder}"
+houses="${HOUSES:-12}"
+data="${DATA:-runs/detector_data}"
+run="${RUN:-runs/detector_demo}"
+[ -x "$bin" ] || cargo build --quiet
+for split in train test; do
+  seed=$([ "$split" = train ] && echo 1000 || echo 2000)
+  n=$([ "$split" = train ] && echo "$houses" || echo 3)
+  [ -f "$data/$split/scans.txt" ] || "$bin" world --out "$data/$split" --seed "$seed" --houses "$n" --face-size 256 --view-size 320x240
+  # One COCO file over every house of the split (image ids made unique per house).
+  python3 - "$data/$split" <<'PY'
+import json, os, sys
+root = sys.argv[1]
+out = {"images": [], "annotations": [], "categories": None}
+img_id = ann_id = 0
+for scan in open(os.path.join(root, "scans.txt")).read().split():
+    d = json.load(open(os.path.join(root, scan, "views_coco.json")))
+    out["categories"] = d["categories"]
+    remap = {}
+    for im in d["images"]:
+        img_id += 1
+        remap[im["id"]] = img_id
+        out["images"].append({**im, "id": img_id, "file_name": f"{scan}/views/{im['file_name']}"})
+    for a in d["annotations"]:
+        ann_id += 1
+        out["annotations"].append({**a, "id": ann_id, "image_id": remap[a["image_id"]]})
+json.dump(out, open(os.path.join(root, "coco.json"), "w"))
+PY
+done
+resume=()
+ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
+"$bin" train-detector --config configs/detector_demo.json --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
+mkdir -p models/detector
+cp "$run/config.json" models/detector/config.json
+cp "$run/model.bpk" "$run/metrics.csv" "$run/curves.png" models/detector/
+"$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk --coco "$data/test/coco.json" --images "$data/test"
