@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Trains the demo detector (configs/detector_demo.json: a small ResNet-FPN Mask R-CNN at 240x320) on
 # the views of generated houses (seeds 1000.., 320x240 views), evaluates it on houses it never saw
-# (seeds 2000..), and copies it to models/detector/. About 90 minutes on 2 cores; a killed run
+# (seeds 2000..), and copies it to models/detector/. About 45-70 minutes on 2 cores; a killed run
 # continues from its last checkpoint when the script runs again.
 #   HOUSES=12 scripts/train_demo_detector.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-target/debug/wayfinder}"
+# THREADS=1 leaves the other core to a second training run.
+threads=(); [ -n "${THREADS:-}" ] && threads=(--threads "$THREADS")
 houses="${HOUSES:-12}"
 data="${DATA:-runs/detector_data}"
 run="${RUN:-runs/detector_demo}"
@@ -37,7 +39,7 @@ PY
 done
 resume=()
 ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
-"$bin" train-detector --config configs/detector_demo.json --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
+"$bin" "${threads[@]}" train-detector --config configs/detector_demo.json --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
 mkdir -p models/detector
 cp "$run/config.json" models/detector/config.json
 cp "$run/model.bpk" "$run/metrics.csv" "$run/curves.png" models/detector/

@@ -326,6 +326,9 @@ pub struct Annotation {
     pub area: f64,
     pub iscrowd: u8,
     pub segmentation: Segmentation,
+    /// A detector's confidence (detections only; ground truth has none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub score: Option<f64>,
 }
 
 /// One COCO category.

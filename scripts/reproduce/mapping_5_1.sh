@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Thesis section 5.1 on generated houses: the mapper's rules against the ground truth, with the
-# objects from the views' annotations (the oracle object source).
+# objects from the views' annotations (the oracle) and from the shipped detector (models/detector;
+# its detections are cached per scan in views_detected.json).
 #   BIN=target/release/wayfinder HOUSES=5 scripts/reproduce/mapping_5_1.sh
-# Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.json, <scan>.thesis.png}.
+# Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.<objects>.json, <scan>.thesis.<objects>.png}.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
@@ -22,38 +23,51 @@ rule thesis 2.25 true true
 rule ours-3.5m+sift 3.5 false true
 rule ours-3.5m+objects+sift 3.5 true true
 rules="distance distance+objects distance+sift thesis ours-3.5m+sift ours-3.5m+objects+sift"
+sources="annotations"
+[ -f models/detector/model.bpk ] && sources="annotations detector"
+# Runs "rule/source": a rule without objects is the same for every source.
+runs=()
+for r in $rules; do
+  case "$r" in
+    *objects*|thesis) for s in $sources; do runs+=("$r/$s"); done ;;
+    *) runs+=("$r/-") ;;
+  esac
+done
 for scan in $(cat "$out/world/scans.txt"); do
   truth="$out/world/connectivity/${scan}_connectivity.json"
-  for r in $rules; do
-    png=()
-    [ "$r" = thesis ] && png=(--png "$out/$scan.thesis.png")
-    "$bin" map --scans "$out/world" --scan "$scan" --config "$out/$r.config.json" --out "$out/$scan.$r.json" "${png[@]}" >/dev/null
-    "$bin" eval-map --pred "$out/$scan.$r.json" --truth "$truth" --paths 30 --seed 0 --json > "$out/$scan.$r.scores.json"
+  for run in "${runs[@]}"; do
+    r="${run%/*}"; s="${run#*/}"; name="$r.${s/-/none}"
+    png=(); [ "$r" = thesis ] && png=(--png "$out/$scan.$name.png")
+    objects=(--objects annotations); [ "$s" = detector ] && objects=(--objects detector)
+    "$bin" map --scans "$out/world" --scan "$scan" --config "$out/$r.config.json" "${objects[@]}" --out "$out/$scan.$name.json" "${png[@]}" >/dev/null
+    "$bin" eval-map --pred "$out/$scan.$name.json" --truth "$truth" --paths 30 --seed 0 --json > "$out/$scan.$name.scores.json"
   done
 done
-python3 - "$out" $rules <<'PY'
+python3 - "$out" "${runs[@]}" <<'PY'
 import json, sys, glob, os
-out, rules = sys.argv[1], sys.argv[2:]
+out, runs = sys.argv[1], sys.argv[2:]
 scans = open(os.path.join(out, "world/scans.txt")).read().split()
 rows = []
-for r in rules:
+for run in runs:
+    r, src = run.split("/")
+    name = f"{r}.{'none' if src == '-' else src}"
     s = {k: 0 for k in ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable", "connected_pairs", "connected_pairs_both"]}
     for scan in scans:
-        d = json.load(open(os.path.join(out, f"{scan}.{r}.scores.json")))
+        d = json.load(open(os.path.join(out, f"{scan}.{name}.scores.json")))
         for k in s:
             s[k] += d[k]
     p = s["correct_edges"] / max(s["predicted_edges"], 1)
     rc = s["correct_edges"] / max(s["true_edges"], 1)
     f1 = 2 * p * rc / (p + rc) if p + rc else 0.0
-    rows.append((r, p, rc, f1, s["connected_pairs_both"] / max(s["connected_pairs"], 1), s["paths_traversable"], s["paths"]))
+    rows.append((r, src, p, rc, f1, s["connected_pairs_both"] / max(s["connected_pairs"], 1), s["paths_traversable"], s["paths"]))
 with open(os.path.join(out, "rules.csv"), "w") as f:
-    f.write("rule,precision,recall,f1,connected_pairs_kept,paths_traversable,paths\n")
+    f.write("rule,objects,precision,recall,f1,connected_pairs_kept,paths_traversable,paths\n")
     for r in rows:
-        f.write("%s,%.3f,%.3f,%.3f,%.3f,%d,%d\n" % r)
-lines = ["| rule | precision | recall | F1 | connected pairs kept | traversable paths |", "|---|---|---|---|---|---|"]
+        f.write("%s,%s,%.3f,%.3f,%.3f,%.3f,%d,%d\n" % r)
+lines = ["| rule | objects | precision | recall | F1 | connected pairs kept | traversable paths |", "|---|---|---|---|---|---|---|"]
 for r in rows:
-    lines.append("| %s | %.3f | %.3f | %.3f | %.3f | %d of %d |" % r)
+    lines.append("| %s | %s | %.3f | %.3f | %.3f | %.3f | %d of %d |" % r)
 open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
-print(f"{len(scans)} houses, objects from the annotations")
+print(f"{len(scans)} houses")
 print("\n".join(lines))
 PY

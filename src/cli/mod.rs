@@ -92,6 +92,13 @@ pub struct DemoArgs {
     /// The mapper's settings (default: configs/mapper.json's values, the thesis's rule).
     #[arg(long)]
     pub map_config: Option<PathBuf>,
+    /// Where the mapper and the guide take the views' objects from: the shipped detector, or the
+    /// generated house's annotations (the oracle).
+    #[arg(long, value_enum, default_value_t = ObjectSource::Detector)]
+    pub objects: ObjectSource,
+    /// The detector folder (config.json and model.bpk).
+    #[arg(long, default_value = "models/detector")]
+    pub detector: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -164,6 +171,9 @@ pub struct ViewsArgs {
 pub enum ObjectSource {
     /// The scan's COCO annotations of its views (`{scan}/views_coco.json`): the oracle.
     Annotations,
+    /// Mask R-CNN on every view (`--detector`); the detections are written to
+    /// `{scan}/views_detected.json` and reused while the detector and the scan are unchanged.
+    Detector,
 }
 
 #[derive(Debug, Args)]
@@ -174,9 +184,23 @@ pub struct MapArgs {
     /// Scan id.
     #[arg(long)]
     pub scan: String,
-    /// Object source (the Mask R-CNN detector joins when it is trained).
-    #[arg(long, value_enum, default_value_t = ObjectSource::Annotations)]
+    /// Object source: the shipped detector (as for a real scan, which has no annotations) or the
+    /// scan's annotations (the oracle).
+    #[arg(long, value_enum, default_value_t = ObjectSource::Detector)]
     pub objects: ObjectSource,
+    /// The detector folder for `--objects detector`: config.json and model.bpk (ours) or
+    /// model.safetensors / model.pth (torchvision's key names).
+    #[arg(long, default_value = "models/detector")]
+    pub detector: PathBuf,
+    /// The detector's configuration, instead of `--detector`'s config.json.
+    #[arg(long)]
+    pub detector_config: Option<PathBuf>,
+    /// The detector's weights, instead of `--detector`'s model file.
+    #[arg(long)]
+    pub detector_weights: Option<PathBuf>,
+    /// Detections below this score are not objects.
+    #[arg(long, default_value_t = 0.5)]
+    pub score: f32,
     /// Mapper settings (JSON, see configs/mapper.json).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -274,6 +298,9 @@ pub struct BenchMapArgs {
     /// Scan id (its views' annotations are the object source).
     #[arg(long)]
     pub scan: String,
+    /// Also time Mask R-CNN on every view with this detector folder (config.json, model.bpk).
+    #[arg(long)]
+    pub detector: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -322,7 +349,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo(args) => demo(&args, cli.device),
         Command::World(args) => world_cmd(&args),
         Command::Views(args) => views_cmd(&args),
-        Command::Map(args) => map_cmd(&args),
+        Command::Map(args) => map_cmd(&args, cli.device),
         Command::EvalMap(args) => eval_map_cmd(&args),
         Command::TrainTagger(args) => train_tagger(&args),
         Command::TrainNmt(args) => nmt::train(&args, cli.device),
@@ -333,7 +360,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sift(args) => sift_cmd(&args),
         Command::SiftMatch(args) => sift_match_cmd(&args),
         Command::Bench(BenchCommand::Sift(args)) => bench_sift(&args),
-        Command::Bench(BenchCommand::Map(args)) => bench_map(&args),
+        Command::Bench(BenchCommand::Map(args)) => bench_map(&args, cli.device),
         Command::Bench(BenchCommand::Nmt(args)) => nmt::bench(&args, cli.device),
         Command::Bench(BenchCommand::Detector(args)) => detect::bench(&args, cli.device),
         Command::Detect(args) => detect::detect(&args, cli.device),
@@ -441,17 +468,21 @@ fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
     );
     let truth = ScansDir::new(&args.out).connectivity_path(&s.scan);
     println!("  navigation graph:                  {}", truth.display());
-    // Map it (objects from the views' annotations until the detector is trained) and score the map.
+    // Map it and score the map.
     let map = MapArgs {
         scans: args.out.clone(),
         scan: s.scan.clone(),
-        objects: ObjectSource::Annotations,
+        objects: args.objects,
+        detector: args.detector.clone(),
+        detector_config: None,
+        detector_weights: None,
+        score: 0.5,
         config: args.map_config.clone(),
         out: args.out.join(format!("{}_map.json", s.scan)),
         png: Some(args.out.join(format!("{}_map.png", s.scan))),
         no_cache: false,
     };
-    map_cmd(&map)?;
+    map_cmd(&map, device)?;
     eval_map_cmd(&EvalMapArgs {
         pred: Some(map.out.clone()),
         truth,
@@ -468,7 +499,12 @@ fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
 fn demo_routes(args: &DemoArgs, scan: &str, map: &Path, device: DeviceChoice) -> Result<()> {
     use rand::{Rng, SeedableRng};
     let viewpoints = matterport::read_connectivity(map)?;
-    let (objects, spec) = guide::load_objects(&args.out, scan, None)?;
+    let detected = args
+        .out
+        .join(scan)
+        .join(crate::mapper::detect::DETECTIONS_FILE);
+    let objects_file = (args.objects == ObjectSource::Detector).then_some(detected.as_path());
+    let (objects, spec) = guide::load_objects(&args.out, scan, objects_file)?;
     let translator =
         crate::nmt::train::Translator::load(&guide::resolve_shipped(&args.nmt), &device.device()?)?;
     let scans = ScansDir::new(&args.out);
@@ -658,7 +694,7 @@ fn bench_sift(args: &BenchSiftArgs) -> Result<()> {
     Ok(())
 }
 
-fn map_cmd(args: &MapArgs) -> Result<()> {
+fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
     use crate::mapper::{self, MapperConfig};
     let config: MapperConfig = match &args.config {
         Some(p) => crate::io::read_json(p)?,
@@ -683,6 +719,35 @@ fn map_cmd(args: &MapArgs) -> Result<()> {
                     what: "the scan's view annotations (--objects annotations)".into(),
                 });
             }
+            mapper::features::objects_from_annotations(&path)?
+        }
+        ObjectSource::Detector => {
+            let dir = guide::resolve_shipped(&args.detector);
+            let cfg_path = args
+                .detector_config
+                .clone()
+                .unwrap_or_else(|| dir.join("config.json"));
+            // Our checkpoint, or a torchvision state_dict with the same configuration.
+            let weights = args.detector_weights.clone().unwrap_or_else(|| {
+                ["model.bpk", "model.safetensors", "model.pth"]
+                    .iter()
+                    .map(|f| dir.join(f))
+                    .find(|p| p.is_file())
+                    .unwrap_or_else(|| dir.join("model.bpk"))
+            });
+            let (det_cfg, model) = detect::load_model(&cfg_path, &weights, device)?;
+            let detector = mapper::detect::ViewDetector {
+                model: &model,
+                config: &det_cfg,
+                weights: &weights,
+                score_thresh: args.score,
+                view_size: (config.view_width, config.view_height),
+            };
+            let bar = progress(included.len() as u64, "detecting");
+            let path =
+                mapper::detect::detect_scan(&scans, &args.scan, &viewpoints, &detector, &bar)?;
+            bar.finish_and_clear();
+            println!("objects detected -> {}", path.display());
             mapper::features::objects_from_annotations(&path)?
         }
     };
@@ -842,7 +907,7 @@ fn eval_map_cmd(args: &EvalMapArgs) -> Result<()> {
     Ok(())
 }
 
-fn bench_map(args: &BenchMapArgs) -> Result<()> {
+fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
     use std::time::Instant;
     let config = crate::mapper::MapperConfig::default();
     let scans = ScansDir::new(&args.scans);
@@ -875,6 +940,23 @@ fn bench_map(args: &BenchMapArgs) -> Result<()> {
         &args.scans.join(&args.scan).join("views_coco.json"),
     )?;
     let objects_time = t.elapsed().as_secs_f64();
+    let detection = match &args.detector {
+        Some(dir) => {
+            let dir = guide::resolve_shipped(dir);
+            let (cfg, model) =
+                detect::load_model(&dir.join("config.json"), &dir.join("model.bpk"), device)?;
+            let t = Instant::now();
+            let mut count = 0;
+            for img in views.iter().flatten() {
+                count += model
+                    .detect(&cfg, &crate::detector::transform::Chw::from_rgb(img))
+                    .len();
+            }
+            let ms = t.elapsed().as_secs_f64() / n * 1e3;
+            format!(", detection (Mask R-CNN, {count} boxes) {ms:.1} ms")
+        }
+        None => String::new(),
+    };
     let t = Instant::now();
     let params = crate::sift::SiftParams::default();
     let descriptors: Vec<Vec<Vec<crate::sift::Descriptor>>> = views
@@ -898,7 +980,7 @@ fn bench_map(args: &BenchMapArgs) -> Result<()> {
     let decisions = crate::mapper::decide(&viewpoints, &features, &config);
     let matching = t.elapsed().as_secs_f64();
     println!(
-        "{} viewpoints, {} candidate pairs, threads={}; per viewpoint: load skybox {:.1} ms, cut 8 views {:.1} ms, objects (annotations) {:.2} ms, SIFT of 8 views {:.1} ms, matching {:.1} ms",
+        "{} viewpoints, {} candidate pairs, threads={}; per viewpoint: load skybox {:.1} ms, cut 8 views {:.1} ms, objects (annotations) {:.2} ms, SIFT of 8 views {:.1} ms, matching {:.1} ms{detection}",
         viewpoints.len(),
         decisions.len(),
         rayon::current_num_threads(),

@@ -6,6 +6,7 @@
 //! in the direction from one to the other (and back) share objects (Algorithm 1) and match by SIFT
 //! (Algorithm 2). The graph is written in Matterport's connectivity format.
 
+pub mod detect;
 pub mod eval;
 pub mod features;
 

@@ -395,6 +395,7 @@ pub fn write_house(
                     area: rle.area() as f64,
                     iscrowd: 0,
                     segmentation: Segmentation::from_rle(rle),
+                    score: None,
                 });
             }
         }

@@ -128,7 +128,7 @@ use wayfinder::detector::transform::{Chw, prepare};
 use wayfinder::detector::{MaskRcnn, MaskRcnnConfig, roi_align};
 
 /// The tiny Mask R-CNN of the fixture, as a configuration.
-fn tiny_maskrcnn() -> MaskRcnnConfig {
+pub fn tiny_maskrcnn() -> MaskRcnnConfig {
     MaskRcnnConfig {
         class_names: ["a", "b", "c", "d"].map(String::from).to_vec(),
         backbone: tiny(),

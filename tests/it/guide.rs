@@ -248,6 +248,8 @@ fn demo_runs_the_whole_chain_on_a_tiny_house() {
         mapper.to_str().unwrap(),
         "--nmt",
         &model,
+        "--objects",
+        "annotations",
         "--seed",
         "5",
     ]);

@@ -49,6 +49,8 @@ fn map(dir: &Path, scan: &str, cfg: &str, out: &Path, png: Option<&Path>) {
         scan,
         "--config",
         cfg,
+        "--objects",
+        "annotations",
         "--out",
         out.to_str().unwrap(),
     ];
@@ -161,10 +163,127 @@ fn mapping_a_scan_without_annotations_or_faces_fails_clearly() {
         scans,
         "--scan",
         &scan,
+        "--objects",
+        "annotations",
         "--out",
         out.to_str().unwrap(),
     ]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("views_coco.json"));
     assert!(!out.exists());
+}
+
+#[test]
+fn the_detector_object_source_writes_and_reuses_its_detections() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = tiny_house(dir.path());
+    let cfg = config(dir.path(), "objects.json", true, false);
+    // The fixture's tiny Mask R-CNN (classes a..d, not thesis classes) as a detector folder.
+    let det = dir.path().join("detector");
+    std::fs::create_dir_all(&det).unwrap();
+    let model = crate::detector::tiny_maskrcnn();
+    std::fs::write(
+        det.join("config.json"),
+        serde_json::to_string(&model).unwrap(),
+    )
+    .unwrap();
+    std::fs::copy(
+        crate::common::fixture("detector_tiny.safetensors"),
+        det.join("model.safetensors"),
+    )
+    .unwrap();
+    let out = dir.path().join("map.json");
+    let map_with = |det: &Path, score: &str| {
+        wayfinder(&[
+            "map",
+            "--scans",
+            dir.path().to_str().unwrap(),
+            "--scan",
+            &scan,
+            "--config",
+            &cfg,
+            "--objects",
+            "detector",
+            "--detector",
+            det.to_str().unwrap(),
+            "--score",
+            score,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    // A configuration that does not match the weights, and a folder without a detector: named.
+    let wrong = dir.path().join("wrong");
+    std::fs::create_dir_all(&wrong).unwrap();
+    let mut other = model.clone();
+    other.fpn_out_channels = 8;
+    std::fs::write(
+        wrong.join("config.json"),
+        serde_json::to_string(&other).unwrap(),
+    )
+    .unwrap();
+    std::fs::copy(
+        det.join("model.safetensors"),
+        wrong.join("model.safetensors"),
+    )
+    .unwrap();
+    let o = map_with(&wrong, "0");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("model.safetensors"));
+    let o = map_with(&dir.path().join("nothing"), "0");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("config.json"));
+    assert!(!out.exists());
+    let run = |score: &str| {
+        let o = wayfinder(&[
+            "map",
+            "--scans",
+            dir.path().to_str().unwrap(),
+            "--scan",
+            &scan,
+            "--config",
+            &cfg,
+            "--objects",
+            "detector",
+            "--detector",
+            det.to_str().unwrap(),
+            "--score",
+            score,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run("0");
+    let file = dir.path().join(&scan).join("views_detected.json");
+    let read =
+        || -> serde_json::Value { serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap() };
+    let first = read();
+    let viewpoints = ScansDir::new(dir.path()).viewpoints(&scan).unwrap();
+    let included = viewpoints.iter().filter(|v| v.included).count();
+    let images = first["images"].as_array().unwrap();
+    assert_eq!(images.len(), 8 * included);
+    assert_eq!(images[0]["width"], 96);
+    let anns = first["annotations"].as_array().unwrap();
+    assert!(!anns.is_empty(), "score 0 keeps the detector's boxes");
+    for a in anns {
+        // Classes outside the thesis's 43 get ids 1000 + label.
+        let id = a["category_id"].as_u64().unwrap();
+        assert!((1001..=1004).contains(&id), "{a}");
+        assert!(a["score"].as_f64().unwrap() >= 0.0);
+        assert!(a["image_id"].as_u64().unwrap() as usize <= images.len());
+    }
+    assert_eq!(first["categories"][2]["name"], "c");
+    assert!(matterport::read_connectivity(&out).is_ok());
+    // The same detector and scan: the file is reused as it is.
+    let stamp = std::fs::metadata(&file).unwrap().modified().unwrap();
+    run("0");
+    assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), stamp);
+    // Another threshold: detected again, and only the confident objects stay.
+    run("0.5");
+    let second = read();
+    assert_ne!(second["info"]["key"], first["info"]["key"]);
+    let kept = second["annotations"].as_array().unwrap();
+    assert!(kept.len() < anns.len());
+    assert!(kept.iter().all(|a| a["score"].as_f64().unwrap() >= 0.5));
 }

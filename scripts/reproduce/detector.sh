@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The demo detector's COCO box and mask AP on generated houses it never saw (seeds 2000..), and a
+# picture of its detections on one view. TRAIN=1 first retrains it (scripts/train_demo_detector.sh,
+# 45-70 minutes on 2 cores); otherwise the shipped models/detector is evaluated.
+#   BIN=target/debug/wayfinder scripts/reproduce/detector.sh
+# Writes results/detector/{scores.json, table.md, detections.png, detections.json, curves.png}.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin="${BIN:-target/debug/wayfinder}"
+data="${DATA:-runs/detector_data}"
+out=results/detector
+mkdir -p "$out"
+if [ -n "${TRAIN:-}" ]; then
+  BIN="$bin" scripts/train_demo_detector.sh
+fi
+if [ ! -f "$data/test/scans.txt" ]; then
+  "$bin" world --out "$data/test" --seed 2000 --houses 3 --face-size 256 --view-size 320x240
+fi
+if [ ! -f "$data/test/coco.json" ]; then
+  # One COCO file over the three test houses (as scripts/train_demo_detector.sh writes it).
+  python3 - "$data/test" <<'PY'
+import json, os, sys
+root = sys.argv[1]
+out = {"images": [], "annotations": [], "categories": None}
+img_id = ann_id = 0
+for scan in open(os.path.join(root, "scans.txt")).read().split():
+    d = json.load(open(os.path.join(root, scan, "views_coco.json")))
+    out["categories"] = d["categories"]
+    remap = {}
+    for im in d["images"]:
+        img_id += 1
+        remap[im["id"]] = img_id
+        out["images"].append({**im, "id": img_id, "file_name": f"{scan}/views/{im['file_name']}"})
+    for a in d["annotations"]:
+        ann_id += 1
+        out["annotations"].append({**a, "id": ann_id, "image_id": remap[a["image_id"]]})
+json.dump(out, open(os.path.join(root, "coco.json"), "w"))
+PY
+fi
+"$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk \
+  --coco "$data/test/coco.json" --images "$data/test" --json > "$out/scores.json"
+scan=$(head -1 "$data/test/scans.txt")
+view=$(ls "$data/test/$scan/views" | sed -n 5p)
+"$bin" detect --config models/detector/config.json --weights models/detector/model.bpk \
+  --image "$data/test/$scan/views/$view" --out "$out/detections.json" --overlay "$out/detections.png" >/dev/null
+cp models/detector/curves.png "$out/curves.png"
+python3 - "$out" <<'PY'
+import json, os, sys
+out = sys.argv[1]
+s = json.load(open(os.path.join(out, "scores.json")))
+names = ["AP", "AP50", "AP75", "AP_small", "AP_medium", "AP_large"]
+lines = ["| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+for kind, key in [("box", "bbox"), ("mask", "segm")]:
+    lines.append(f"| {kind} | " + " | ".join("%.3f" % v for v in s[key][:6]) + " |")
+open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
+print(f"{s.get('images', '?')} images of 3 unseen houses")
+print("\n".join(lines))
+PY
