@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Trains the shipped instruction model (configs/nmt_attention.json: bidirectional GRU encoder, Luong
-# attention, dropout 0.3, label smoothing 0.1; 3 epochs, about 32 minutes on 2 cores; a 12-epoch run
+# attention, dropout 0.3, label smoothing 0.1; 3 epochs, 31 minutes on one core beside another training; a 12-epoch run
 # we measured peaked at epoch 9 on val_seen BLEU-4, 0.549 against 0.541 at epoch 6) on R2R
 # train, selects the epoch of the best val_seen BLEU-4, and copies it to models/nmt/.
 #   scripts/train_nmt.sh [R2R_DIR] [RUN_DIR]
