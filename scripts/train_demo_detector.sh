@@ -18,24 +18,7 @@ for split in train test; do
   n=$([ "$split" = train ] && echo "$houses" || echo 3)
   [ -f "$data/$split/scans.txt" ] || "$bin" world --out "$data/$split" --seed "$seed" --houses "$n" --face-size 256 --view-size 320x240
   # One COCO file over every house of the split (image ids made unique per house).
-  python3 - "$data/$split" <<'PY'
-import json, os, sys
-root = sys.argv[1]
-out = {"images": [], "annotations": [], "categories": None}
-img_id = ann_id = 0
-for scan in open(os.path.join(root, "scans.txt")).read().split():
-    d = json.load(open(os.path.join(root, scan, "views_coco.json")))
-    out["categories"] = d["categories"]
-    remap = {}
-    for im in d["images"]:
-        img_id += 1
-        remap[im["id"]] = img_id
-        out["images"].append({**im, "id": img_id, "file_name": f"{scan}/views/{im['file_name']}"})
-    for a in d["annotations"]:
-        ann_id += 1
-        out["annotations"].append({**a, "id": ann_id, "image_id": remap[a["image_id"]]})
-json.dump(out, open(os.path.join(root, "coco.json"), "w"))
-PY
+  python3 scripts/merge_coco.py "$data/$split"
 done
 resume=()
 ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)

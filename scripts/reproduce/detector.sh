@@ -18,24 +18,7 @@ if [ ! -f "$data/test/scans.txt" ]; then
 fi
 if [ ! -f "$data/test/coco.json" ]; then
   # One COCO file over the three test houses (as scripts/train_demo_detector.sh writes it).
-  python3 - "$data/test" <<'PY'
-import json, os, sys
-root = sys.argv[1]
-out = {"images": [], "annotations": [], "categories": None}
-img_id = ann_id = 0
-for scan in open(os.path.join(root, "scans.txt")).read().split():
-    d = json.load(open(os.path.join(root, scan, "views_coco.json")))
-    out["categories"] = d["categories"]
-    remap = {}
-    for im in d["images"]:
-        img_id += 1
-        remap[im["id"]] = img_id
-        out["images"].append({**im, "id": img_id, "file_name": f"{scan}/views/{im['file_name']}"})
-    for a in d["annotations"]:
-        ann_id += 1
-        out["annotations"].append({**a, "id": ann_id, "image_id": remap[a["image_id"]]})
-json.dump(out, open(os.path.join(root, "coco.json"), "w"))
-PY
+  python3 scripts/merge_coco.py "$data/test"
 fi
 "$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk \
   --coco "$data/test/coco.json" --images "$data/test" --json > "$out/scores.json"

@@ -235,23 +235,7 @@ fn the_detector_object_source_writes_and_reuses_its_detections() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("config.json"));
     assert!(!out.exists());
     let run = |score: &str| {
-        let o = wayfinder(&[
-            "map",
-            "--scans",
-            dir.path().to_str().unwrap(),
-            "--scan",
-            &scan,
-            "--config",
-            &cfg,
-            "--objects",
-            "detector",
-            "--detector",
-            det.to_str().unwrap(),
-            "--score",
-            score,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = map_with(&det, score);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
     run("0");
