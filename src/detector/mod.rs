@@ -274,13 +274,8 @@ impl MaskRcnn {
         let levels = self.backbone.forward(x);
         // RPN.
         let head = self.rpn.head.forward(&levels);
-        let cells: Vec<Vec<Box4>> = cfg
-            .anchor_sizes
-            .iter()
-            .map(|&s| rpn::cell_anchors(&[s], &cfg.aspect_ratios))
-            .collect();
         let sizes: Vec<[usize; 2]> = levels.iter().map(|l| [l.dims()[2], l.dims()[3]]).collect();
-        let anchors = rpn::grid_anchors(padded, &sizes, &cells);
+        let anchors = rpn::level_anchors(&cfg.anchor_sizes, &cfg.aspect_ratios, padded, &sizes);
         let (objectness, deltas): (Vec<Vec<f32>>, Vec<Vec<[f32; 4]>>) = head
             .into_iter()
             .map(|(o, d)| rpn::flatten_level(o, d))

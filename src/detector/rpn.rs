@@ -25,6 +25,21 @@ pub fn cell_anchors(sizes: &[f32], ratios: &[f32]) -> Vec<Box4> {
     out
 }
 
+/// The anchors of every level of a padded image, as torchvision's `AnchorGenerator` with one size
+/// per level: a cell of `aspect_ratios` at `anchor_sizes[l]` tiled over level `l`'s grid.
+pub fn level_anchors(
+    anchor_sizes: &[f32],
+    aspect_ratios: &[f32],
+    image_size: [usize; 2],
+    feature_sizes: &[[usize; 2]],
+) -> Vec<Vec<Box4>> {
+    let cells: Vec<Vec<Box4>> = anchor_sizes
+        .iter()
+        .map(|&s| cell_anchors(&[s], aspect_ratios))
+        .collect();
+    grid_anchors(image_size, feature_sizes, &cells)
+}
+
 /// The anchors of every level, in the order of the flattened head outputs: per level, per location
 /// (rows, then columns), per cell anchor. Strides are the padded image size over the feature size
 /// (integer division), as torchvision takes them.

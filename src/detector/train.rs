@@ -178,13 +178,8 @@ impl MaskRcnn {
         let levels = self.backbone.forward(x);
         // RPN: anchors, head outputs flattened as torchvision's concat_box_prediction_layers.
         let head = self.rpn.head.forward(&levels);
-        let cells: Vec<Vec<Box4>> = cfg
-            .anchor_sizes
-            .iter()
-            .map(|&s| rpn::cell_anchors(&[s], &cfg.aspect_ratios))
-            .collect();
         let sizes: Vec<[usize; 2]> = levels.iter().map(|l| [l.dims()[2], l.dims()[3]]).collect();
-        let anchors = rpn::grid_anchors(padded, &sizes, &cells);
+        let anchors = rpn::level_anchors(&cfg.anchor_sizes, &cfg.aspect_ratios, padded, &sizes);
         let mut obj_parts = Vec::new();
         let mut delta_parts = Vec::new();
         let mut host_obj = Vec::new();

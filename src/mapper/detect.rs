@@ -14,7 +14,7 @@ use crate::coco::{Annotation, Category, Dataset, Image, Rle, Segmentation};
 use crate::detector::transform::Chw;
 use crate::detector::{MaskRcnn, MaskRcnnConfig};
 use crate::error::Result;
-use crate::matterport::{SKYBOX_FACES, ScansDir, Viewpoint};
+use crate::matterport::{ScansDir, Viewpoint};
 use crate::views::{Skybox, VIEWS_PER_VIEWPOINT, ViewSpec};
 
 /// The detections file of a scan, beside its `views_coco.json`.
@@ -73,12 +73,7 @@ fn cache_key(scans: &ScansDir, scan: &str, viewpoints: &[&Viewpoint], d: &ViewDe
     d.score_thresh.to_bits().hash(&mut h);
     for v in viewpoints {
         v.image_id.hash(&mut h);
-        for k in 0..SKYBOX_FACES {
-            if let Ok(meta) = std::fs::metadata(scans.skybox_path(scan, &v.image_id, k)) {
-                meta.len().hash(&mut h);
-                meta.modified().ok().hash(&mut h);
-            }
-        }
+        super::features::hash_skyboxes(scans, scan, &v.image_id, &mut h);
     }
     format!("{:016x}", h.finish())
 }

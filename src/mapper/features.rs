@@ -110,6 +110,17 @@ pub fn objects_from_annotations(path: &Path) -> Result<ObjectMap> {
     Ok(objects)
 }
 
+/// Feeds the sizes and modification times of a viewpoint's skybox files to `h`, so a cache keyed by
+/// it goes stale when a face is rewritten.
+pub(super) fn hash_skyboxes(scans: &ScansDir, scan: &str, viewpoint: &str, h: &mut impl Hasher) {
+    for k in 0..SKYBOX_FACES {
+        if let Ok(meta) = std::fs::metadata(scans.skybox_path(scan, viewpoint, k)) {
+            meta.len().hash(h);
+            meta.modified().ok().hash(h);
+        }
+    }
+}
+
 /// A key for the cached SIFT of one viewpoint: the skybox files' sizes and times and the settings.
 fn cache_key(
     scans: &ScansDir,
@@ -123,12 +134,7 @@ fn cache_key(
     serde_json::to_string(params)
         .unwrap_or_default()
         .hash(&mut h);
-    for k in 0..SKYBOX_FACES {
-        if let Ok(meta) = std::fs::metadata(scans.skybox_path(scan, viewpoint, k)) {
-            meta.len().hash(&mut h);
-            meta.modified().ok().hash(&mut h);
-        }
-    }
+    hash_skyboxes(scans, scan, viewpoint, &mut h);
     h.finish()
 }
 
