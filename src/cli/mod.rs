@@ -212,6 +212,10 @@ pub struct MapArgs {
     /// missing true edges dashed.
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// Also write every candidate pair's decision (JSON: the two viewpoint ids, their distance,
+    /// the object similarities and SIFT matches in both directions, navigable or not).
+    #[arg(long)]
+    pub decisions: Option<PathBuf>,
     /// Recompute the SIFT features instead of reading the cache.
     #[arg(long)]
     pub no_cache: bool,
@@ -481,6 +485,7 @@ fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
         config: args.map_config.clone(),
         out: args.out.join(format!("{}_map.json", s.scan)),
         png: Some(args.out.join(format!("{}_map.png", s.scan))),
+        decisions: None,
         no_cache: false,
     };
     map_cmd(&map, device)?;
@@ -777,6 +782,19 @@ fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
     if let Some(png) = &args.png {
         crate::io::write_image(png, &map_picture(&graph, &viewpoints))?;
         println!("map picture -> {}", png.display());
+    }
+    if let Some(path) = &args.decisions {
+        let rows: Vec<serde_json::Value> = decisions
+            .iter()
+            .map(|d| {
+                let mut v = serde_json::to_value(d).unwrap_or_default();
+                v["a_id"] = viewpoints[d.a].image_id.clone().into();
+                v["b_id"] = viewpoints[d.b].image_id.clone().into();
+                v
+            })
+            .collect();
+        crate::io::write_json(path, &rows)?;
+        println!("pair decisions -> {}", path.display());
     }
     Ok(())
 }

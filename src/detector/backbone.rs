@@ -4,50 +4,96 @@
 //! Field names follow torchvision's state_dict keys, so its checkpoints load by name (see
 //! [`super::weights`]).
 
-use burn::module::{Module, Param};
-use burn::nn::PaddingConfig2d;
+use burn::module::{Module, Param, RunningState};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{Initializer, PaddingConfig2d};
 use burn::tensor::activation::relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-/// torchvision's `FrozenBatchNorm2d`: `y = (x - mean) / sqrt(var + eps) * weight + bias` with every
-/// statistic fixed, applied as one scale and shift per channel.
-#[derive(Module, Debug)]
-pub struct FrozenBatchNorm2d {
-    pub weight: Param<Tensor<1>>,
-    pub bias: Param<Tensor<1>>,
-    pub running_mean: Param<Tensor<1>>,
-    pub running_var: Param<Tensor<1>>,
+/// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
+/// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
+/// weights_backbone=None)`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Norm {
+    /// Fixed statistics and affine parameters (fine-tuning a pretrained body).
+    #[default]
+    Frozen,
+    /// Batch statistics while training (running averages kept, momentum 0.1) and a trainable
+    /// scale and shift; the running statistics at inference.
+    Batch,
 }
 
-impl FrozenBatchNorm2d {
+/// torchvision's `FrozenBatchNorm2d` (`y = (x - mean) / sqrt(var + eps) * weight + bias` with every
+/// statistic fixed) or, with [`Norm::Batch`], its `BatchNorm2d`: the same keys, so both load the same
+/// state_dicts.
+#[derive(Module, Debug)]
+pub struct BatchNorm2d {
+    pub weight: Param<Tensor<1>>,
+    pub bias: Param<Tensor<1>>,
+    pub running_mean: RunningState<Tensor<1>>,
+    pub running_var: RunningState<Tensor<1>>,
+    /// Whether training uses (and updates) batch statistics.
+    pub batch_stats: bool,
+}
+
+impl BatchNorm2d {
     /// torchvision's epsilon.
     pub const EPS: f64 = 1e-5;
+    /// torchvision's running-average momentum.
+    pub const MOMENTUM: f64 = 0.1;
 
     /// The identity (weight 1, bias 0, mean 0, variance 1).
-    pub fn new(channels: usize, device: &Device) -> Self {
-        let frozen = |t: Tensor<1>| Param::from_tensor(t).set_require_grad(false);
+    pub fn new(channels: usize, norm: Norm, device: &Device) -> Self {
+        let batch_stats = norm == Norm::Batch;
+        let param = |t: Tensor<1>| Param::from_tensor(t).set_require_grad(batch_stats);
         Self {
-            weight: frozen(Tensor::ones([channels], device)),
-            bias: frozen(Tensor::zeros([channels], device)),
-            running_mean: frozen(Tensor::zeros([channels], device)),
-            running_var: frozen(Tensor::ones([channels], device)),
+            weight: param(Tensor::ones([channels], device)),
+            bias: param(Tensor::zeros([channels], device)),
+            running_mean: RunningState::new(Tensor::zeros([channels], device)),
+            running_var: RunningState::new(Tensor::ones([channels], device)),
+            batch_stats,
         }
     }
 
-    /// The per-channel scale and shift.
+    /// The per-channel scale and shift of the running statistics.
     pub fn scale_shift(&self) -> (Tensor<1>, Tensor<1>) {
-        let scale = self.weight.val() * (self.running_var.val() + Self::EPS).sqrt().recip();
-        let shift = self.bias.val() - self.running_mean.val() * scale.clone();
+        let device = self.weight.device();
+        let mean = self.running_mean.value_sync().to_device(&device);
+        let var = self.running_var.value_sync().to_device(&device);
+        let scale = self.weight.val() * (var + Self::EPS).sqrt().recip();
+        let shift = self.bias.val() - mean * scale.clone();
         (scale, shift)
     }
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let c = self.weight.dims()[0];
+        if self.batch_stats && x.device().is_autodiff() {
+            let device = x.device();
+            let [b, _, h, w] = x.dims();
+            let x_count = b * h * w;
+            let r = burn::tensor::module::batch_norm_train(
+                x,
+                self.weight.val(),
+                self.bias.val(),
+                Self::EPS,
+            );
+            // torchvision keeps the unbiased variance in its running average.
+            let n = x_count as f64;
+            let unbiased = r.variance * (n / (n - 1.0).max(1.0));
+            let m = Self::MOMENTUM;
+            let mean = self.running_mean.value_sync().to_device(&device);
+            let var = self.running_var.value_sync().to_device(&device);
+            self.running_mean
+                .update((mean * (1.0 - m) + r.mean * m).detach());
+            self.running_var
+                .update((var * (1.0 - m) + unbiased * m).detach());
+            return r.output;
+        }
         let (scale, shift) = self.scale_shift();
         x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
     }
@@ -65,6 +111,9 @@ pub struct ResNetConfig {
     /// The Bottleneck's channel expansion (4 for every torchvision ResNet; tests use 1).
     #[serde(default = "default_expansion")]
     pub expansion: usize,
+    /// `frozen` (pretrained bodies, the default) or `batch` (training from scratch).
+    #[serde(default)]
+    pub norm: Norm,
 }
 
 fn default_width() -> usize {
@@ -75,38 +124,55 @@ fn default_expansion() -> usize {
     4
 }
 
-fn conv(
-    i: usize,
-    o: usize,
+/// torchvision's ResNet initialisation: `kaiming_normal_(mode="fan_out", nonlinearity="relu")`.
+pub const KAIMING_FAN_OUT: Initializer = Initializer::KaimingNormal {
+    gain: std::f64::consts::SQRT_2,
+    fan_out_only: true,
+};
+
+/// A convolution with zero bias, initialised by `init`.
+pub fn conv_init(
+    [i, o]: [usize; 2],
     k: usize,
     stride: usize,
     pad: usize,
     bias: bool,
+    init: Initializer,
     device: &Device,
 ) -> Conv2d {
-    Conv2dConfig::new([i, o], [k, k])
+    let mut c = Conv2dConfig::new([i, o], [k, k])
         .with_stride([stride, stride])
         .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
         .with_bias(bias)
-        .init(device)
+        .with_initializer(init)
+        .init(device);
+    c.bias = c
+        .bias
+        .map(|_| Param::from_tensor(Tensor::zeros([o], device)));
+    c
+}
+
+/// The body's convolutions (no bias, torchvision's ResNet initialisation).
+fn conv(i: usize, o: usize, k: usize, stride: usize, pad: usize, device: &Device) -> Conv2d {
+    conv_init([i, o], k, stride, pad, false, KAIMING_FAN_OUT, device)
 }
 
 /// The shortcut's projection (torchvision's `downsample`: a strided 1x1 convolution and batch norm).
 #[derive(Module, Debug)]
 pub struct Downsample {
     pub conv: Conv2d,
-    pub bn: FrozenBatchNorm2d,
+    pub bn: BatchNorm2d,
 }
 
 /// torchvision's `Bottleneck`.
 #[derive(Module, Debug)]
 pub struct Bottleneck {
     pub conv1: Conv2d,
-    pub bn1: FrozenBatchNorm2d,
+    pub bn1: BatchNorm2d,
     pub conv2: Conv2d,
-    pub bn2: FrozenBatchNorm2d,
+    pub bn2: BatchNorm2d,
     pub conv3: Conv2d,
-    pub bn3: FrozenBatchNorm2d,
+    pub bn3: BatchNorm2d,
     pub downsample: Option<Downsample>,
 }
 
@@ -127,7 +193,7 @@ impl Bottleneck {
 #[derive(Module, Debug)]
 pub struct ResNetBody {
     pub conv1: Conv2d,
-    pub bn1: FrozenBatchNorm2d,
+    pub bn1: BatchNorm2d,
     pub maxpool: MaxPool2d,
     pub layer1: Vec<Bottleneck>,
     pub layer2: Vec<Bottleneck>,
@@ -151,16 +217,16 @@ impl ResNetConfig {
                     let (s, input) = if b == 0 { (stride, inplanes) } else { (1, out) };
                     let downsample =
                         (b == 0 && (stride != 1 || inplanes != out)).then(|| Downsample {
-                            conv: conv(input, out, 1, s, 0, false, device),
-                            bn: FrozenBatchNorm2d::new(out, device),
+                            conv: conv(input, out, 1, s, 0, device),
+                            bn: BatchNorm2d::new(out, self.norm, device),
                         });
                     let block = Bottleneck {
-                        conv1: conv(input, width, 1, 1, 0, false, device),
-                        bn1: FrozenBatchNorm2d::new(width, device),
-                        conv2: conv(width, width, 3, s, 1, false, device),
-                        bn2: FrozenBatchNorm2d::new(width, device),
-                        conv3: conv(width, out, 1, 1, 0, false, device),
-                        bn3: FrozenBatchNorm2d::new(out, device),
+                        conv1: conv(input, width, 1, 1, 0, device),
+                        bn1: BatchNorm2d::new(width, self.norm, device),
+                        conv2: conv(width, width, 3, s, 1, device),
+                        bn2: BatchNorm2d::new(width, self.norm, device),
+                        conv3: conv(width, out, 1, 1, 0, device),
+                        bn3: BatchNorm2d::new(out, self.norm, device),
                         downsample,
                     };
                     if b == 0 {
@@ -175,8 +241,8 @@ impl ResNetConfig {
         let layer3 = stage(256, self.layers[2], 2);
         let layer4 = stage(512, self.layers[3], 2);
         ResNetBody {
-            conv1: conv(3, 64, 7, 2, 3, false, device),
-            bn1: FrozenBatchNorm2d::new(64, device),
+            conv1: conv(3, 64, 7, 2, 3, device),
+            bn1: BatchNorm2d::new(64, self.norm, device),
             maxpool: MaxPool2dConfig::new([3, 3])
                 .with_strides([2, 2])
                 .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
@@ -207,6 +273,12 @@ impl ResNetBody {
     }
 }
 
+/// torchvision's FPN initialisation: `kaiming_uniform_(a=1)`, bias 0.
+const FPN_INIT: Initializer = Initializer::KaimingUniform {
+    gain: 1.0,
+    fan_out_only: false,
+};
+
 /// torchvision's `FeaturePyramidNetwork` with `LastLevelMaxPool`.
 #[derive(Module, Debug)]
 pub struct Fpn {
@@ -221,11 +293,21 @@ impl Fpn {
         Self {
             inner_blocks: in_channels
                 .iter()
-                .map(|&c| conv(c, out_channels, 1, 1, 0, true, device))
+                .map(|&c| conv_init([c, out_channels], 1, 1, 0, true, FPN_INIT, device))
                 .collect(),
             layer_blocks: in_channels
                 .iter()
-                .map(|_| conv(out_channels, out_channels, 3, 1, 1, true, device))
+                .map(|_| {
+                    conv_init(
+                        [out_channels, out_channels],
+                        3,
+                        1,
+                        1,
+                        true,
+                        FPN_INIT,
+                        device,
+                    )
+                })
                 .collect(),
         }
     }
@@ -273,5 +355,71 @@ impl Backbone {
     pub fn forward(&self, x: Tensor<4>) -> Vec<Tensor<4>> {
         let stages = self.body.forward(x);
         self.fpn.forward(&stages)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(t: Tensor<1>) -> Vec<f32> {
+        t.into_data().try_into_vec_as::<f32>().unwrap()
+    }
+
+    #[test]
+    fn batch_norm_trains_on_batch_statistics_and_infers_with_the_running_ones() {
+        // Channel 0 holds 1, 2, 3, 4 (mean 2.5, biased variance 1.25, unbiased 5/3); channel 1 is 2.
+        let cpu = Device::flex();
+        let ad = cpu.clone().autodiff();
+        let bn = BatchNorm2d::new(2, Norm::Batch, &ad);
+        let x =
+            Tensor::<4>::from_floats([[[[1.0, 2.0], [3.0, 4.0]], [[2.0, 2.0], [2.0, 2.0]]]], &ad);
+        let y: Vec<f32> = bn.forward(x).into_data().try_into_vec_as::<f32>().unwrap();
+        let s = (1.25f32 + 1e-5).sqrt();
+        let want = [-1.5 / s, -0.5 / s, 0.5 / s, 1.5 / s, 0.0, 0.0, 0.0, 0.0];
+        for (g, w) in y.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{y:?}");
+        }
+        let mean = values(bn.running_mean.value_sync());
+        let var = values(bn.running_var.value_sync());
+        assert!(
+            (mean[0] - 0.25).abs() < 1e-6 && (mean[1] - 0.2).abs() < 1e-6,
+            "{mean:?}"
+        );
+        let want_var = [0.9 + 0.1 * 5.0 / 3.0, 0.9];
+        assert!(
+            (var[0] - want_var[0]).abs() < 1e-6 && (var[1] - want_var[1]).abs() < 1e-6,
+            "{var:?}"
+        );
+        assert!(bn.weight.is_require_grad());
+        // Off autodiff the running statistics normalise: (2 - 0.2) / sqrt(0.9 + eps) on channel 1.
+        let inference = bn.valid();
+        let x = Tensor::<4>::from_floats([[[[2.5]], [[2.0]]]], &cpu);
+        let y: Vec<f32> = inference
+            .forward(x)
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        let want = [
+            (2.5 - 0.25) / (want_var[0] + 1e-5).sqrt(),
+            1.8 / (0.9f32 + 1e-5).sqrt(),
+        ];
+        assert!(
+            (y[0] - want[0]).abs() < 1e-5 && (y[1] - want[1]).abs() < 1e-5,
+            "{y:?}"
+        );
+        // Frozen normalisation never trains and ignores the batch.
+        let frozen = BatchNorm2d::new(2, Norm::Frozen, &ad);
+        assert!(!frozen.weight.is_require_grad());
+        let x = Tensor::<4>::from_floats([[[[3.0]], [[4.0]]]], &ad);
+        let y: Vec<f32> = frozen
+            .forward(x)
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        assert!(
+            (y[0] - 3.0).abs() < 1e-4 && (y[1] - 4.0).abs() < 1e-4,
+            "{y:?}"
+        );
     }
 }

@@ -14,9 +14,9 @@ pub mod trainer;
 pub mod transform;
 pub mod weights;
 
-use burn::module::Module;
-use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
-use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
+use burn::module::{Module, Param};
+use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, sigmoid, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -126,11 +126,15 @@ impl MaskRcnnConfig {
         let mut mask_head = Vec::new();
         let mut prev = c;
         for &l in &self.mask_layers {
-            mask_head.push(
-                Conv2dConfig::new([prev, l], [3, 3])
-                    .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                    .init(device),
-            );
+            mask_head.push(backbone::conv_init(
+                [prev, l],
+                3,
+                1,
+                1,
+                true,
+                backbone::KAIMING_FAN_OUT,
+                device,
+            ));
             prev = l;
         }
         let m = self.mask_predictor_channels;
@@ -150,10 +154,30 @@ impl MaskRcnnConfig {
                 },
                 mask_head,
                 mask_predictor: MaskRcnnPredictor {
-                    conv5_mask: ConvTranspose2dConfig::new([prev, m], [2, 2])
-                        .with_stride([2, 2])
-                        .init(device),
-                    mask_fcn_logits: Conv2dConfig::new([m, k], [1, 1]).init(device),
+                    conv5_mask: {
+                        let mut d = ConvTranspose2dConfig::new([prev, m], [2, 2])
+                            .with_stride([2, 2])
+                            // torchvision's kaiming_normal_(fan_out) of a transposed weight
+                            // [in, out, 2, 2] counts in x 2 x 2.
+                            .with_initializer(burn::nn::Initializer::Normal {
+                                mean: 0.0,
+                                std: (2.0 / (prev * 4) as f64).sqrt(),
+                            })
+                            .init(device);
+                        d.bias = d
+                            .bias
+                            .map(|_| Param::from_tensor(Tensor::zeros([m], device)));
+                        d
+                    },
+                    mask_fcn_logits: backbone::conv_init(
+                        [m, k],
+                        1,
+                        1,
+                        0,
+                        true,
+                        backbone::KAIMING_FAN_OUT,
+                        device,
+                    ),
                 },
             },
         }

@@ -3,11 +3,12 @@
 //! proposal filter (top-n per level, decode, clip, small boxes, NMS per level, top-n overall).
 
 use burn::module::Module;
-use burn::nn::PaddingConfig2d;
-use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::Initializer;
+use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
+use super::backbone::conv_init;
 use super::boxes::{Box4, batched_nms, big_enough, clip, decode};
 
 /// torchvision's `AnchorGenerator.generate_anchors` for one level: `[-w, -h, w, h] / 2`, rounded
@@ -67,6 +68,12 @@ pub fn grid_anchors(
         .collect()
 }
 
+/// torchvision's RPN head initialisation: `normal_(std=0.01)`, bias 0.
+const RPN_INIT: Initializer = Initializer::Normal {
+    mean: 0.0,
+    std: 0.01,
+};
+
 /// torchvision's `RPNHead`.
 #[derive(Module, Debug)]
 pub struct RpnHead {
@@ -79,11 +86,9 @@ pub struct RpnHead {
 impl RpnHead {
     pub fn new(channels: usize, anchors: usize, device: &Device) -> Self {
         Self {
-            conv: Conv2dConfig::new([channels, channels], [3, 3])
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                .init(device),
-            cls_logits: Conv2dConfig::new([channels, anchors], [1, 1]).init(device),
-            bbox_pred: Conv2dConfig::new([channels, anchors * 4], [1, 1]).init(device),
+            conv: conv_init([channels, channels], 3, 1, 1, true, RPN_INIT, device),
+            cls_logits: conv_init([channels, anchors], 1, 1, 0, true, RPN_INIT, device),
+            bbox_pred: conv_init([channels, anchors * 4], 1, 1, 0, true, RPN_INIT, device),
         }
     }
 

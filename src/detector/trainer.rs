@@ -394,6 +394,9 @@ pub fn train(
         }
         if done % t.checkpoint_every == 0 || done == last {
             state.step = done;
+            // `valid` also folds batch norm's pending running-statistics update into the shared
+            // state, which saving alone would miss.
+            let inference = model.valid();
             let staged = crate::io::StagedDir::new(&checkpoint_dir(&paths.out, done))?;
             save_bpk(&model, &staged.path().join("model.bpk"))?;
             let p = staged.path().join("optimizer.bpk");
@@ -402,7 +405,7 @@ pub fn train(
                 .map_err(|e| Error::format(&p, format!("{e:?}")))?;
             crate::io::write_json(&staged.path().join("state.json"), &state)?;
             staged.commit()?;
-            save_bpk(&model.valid(), &paths.out.join("model.bpk"))?;
+            save_bpk(&inference, &paths.out.join("model.bpk"))?;
             write_metrics(&paths.out, &state.metrics)?;
             for old in std::fs::read_dir(&paths.out).at(&paths.out)?.flatten() {
                 let name = old.file_name().to_string_lossy().to_string();

@@ -19,6 +19,26 @@ use crate::matterport::{self, Viewpoint};
 use crate::views::VIEWS_PER_VIEWPOINT;
 pub use features::{ViewFeatures, ViewpointFeatures};
 
+/// How a condition's two directions (from A towards B, and from B towards A) combine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Directions {
+    /// Both directions must pass (the thesis's Algorithms 1 and 2).
+    #[default]
+    Both,
+    /// One direction is enough.
+    Either,
+}
+
+impl Directions {
+    fn pass(self, ok: [bool; 2]) -> bool {
+        match self {
+            Directions::Both => ok[0] && ok[1],
+            Directions::Either => ok[0] || ok[1],
+        }
+    }
+}
+
 /// The mapper's settings (`configs/mapper.json`); the defaults are the thesis's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -27,14 +47,16 @@ pub struct MapperConfig {
     pub max_distance: f64,
     /// Condition 2 (Algorithm 1): require the object similarity.
     pub use_objects: bool,
-    /// Object similarity needed in both directions.
+    /// Object similarity needed (`object_directions` says in which directions).
     pub object_threshold: f64,
+    pub object_directions: Directions,
     /// Condition 3 (Algorithm 2): require the SIFT similarity.
     pub use_sift: bool,
     /// Lowe's ratio for the SIFT matches.
     pub sift_ratio: f32,
-    /// More than this many good matches means similar.
+    /// More than this many good matches means similar (`sift_directions` says in which).
     pub sift_min_matches: usize,
+    pub sift_directions: Directions,
     /// Width and height of the views the features are computed on.
     pub view_width: u32,
     pub view_height: u32,
@@ -46,9 +68,11 @@ impl Default for MapperConfig {
             max_distance: 2.25,
             use_objects: true,
             object_threshold: 0.5,
+            object_directions: Directions::Both,
             use_sift: true,
             sift_ratio: 0.7,
             sift_min_matches: 20,
+            sift_directions: Directions::Both,
             view_width: 640,
             view_height: 480,
         }
@@ -157,9 +181,14 @@ pub fn decide(
             } else {
                 [0, 0]
             };
-            let objects_ok =
-                !config.use_objects || objects.iter().all(|&s| s >= config.object_threshold);
-            let sift_ok = !config.use_sift || sift.iter().all(|&n| n > config.sift_min_matches);
+            let objects_ok = !config.use_objects
+                || config
+                    .object_directions
+                    .pass(objects.map(|s| s >= config.object_threshold));
+            let sift_ok = !config.use_sift
+                || config
+                    .sift_directions
+                    .pass(sift.map(|n| n > config.sift_min_matches));
             PairDecision {
                 a,
                 b,
@@ -226,6 +255,43 @@ mod tests {
         assert_eq!(view_index(deg(90.0)), 2);
         assert_eq!(view_index(deg(350.0)), 0);
         assert_eq!(view_index(deg(-90.0)), 6);
+    }
+
+    #[test]
+    fn one_direction_is_enough_when_asked() {
+        // B is 1 m north of A: the forward views are 0, the reverse views 4. The objects agree
+        // looking north and disagree looking south.
+        let vp = |id: &str, y: f64| Viewpoint {
+            image_id: id.into(),
+            pose: Viewpoint::upright_pose([0.0, y, 1.5], 0.0),
+            included: true,
+            visible: vec![false; 2],
+            unobstructed: vec![false; 2],
+            height: 1.5,
+        };
+        let features = |south: u32| ViewpointFeatures {
+            views: (0..VIEWS_PER_VIEWPOINT)
+                .map(|i| ViewFeatures {
+                    classes: vec![if i == 4 { south } else { 1 }],
+                    boxes: vec![[0.0, 0.0, 1.0, 1.0]],
+                    descriptors: Vec::new(),
+                })
+                .collect(),
+        };
+        let vps = [vp("a", 0.0), vp("b", 1.0)];
+        let feats = [features(1), features(2)];
+        let mut config = MapperConfig {
+            use_sift: false,
+            ..MapperConfig::default()
+        };
+        let d = decide(&vps, &feats, &config);
+        assert_eq!(d.len(), 1);
+        assert_eq!(d[0].objects, [1.0, 0.0]);
+        assert!(!d[0].navigable, "the thesis wants both directions");
+        config.object_directions = Directions::Either;
+        assert!(decide(&vps, &feats, &config)[0].navigable);
+        config.max_distance = 0.5;
+        assert!(decide(&vps, &feats, &config).is_empty(), "1 m is too far");
     }
 
     #[test]

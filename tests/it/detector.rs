@@ -35,6 +35,7 @@ fn tiny() -> ResNetConfig {
         layers: [1, 1, 1, 1],
         width_per_group: 8,
         expansion: 1,
+        norm: Default::default(),
     }
 }
 
@@ -683,6 +684,8 @@ mod cli_training {
         model.rpn_pre_nms_top_n_train = 100;
         model.rpn_post_nms_top_n_train = 50;
         model.box_batch_size_per_image = 32;
+        // Trained from scratch, as torchvision does it: batch statistics, kept as running averages.
+        model.backbone.norm = wayfinder::detector::backbone::Norm::Batch;
         let run = serde_json::json!({
             "model": model,
             "train": {"batch_size": 2, "steps": steps, "lr": 0.01, "momentum": 0.9, "weight_decay": 1e-4,
@@ -736,6 +739,32 @@ mod cli_training {
             rows(&whole),
             rows(&parts),
             "same seed, same losses, resumed or not"
+        );
+        // The weights, batch norm's running statistics among them, resume too.
+        let cfg_model = MaskRcnnConfig::load(&whole.join("config.json")).unwrap();
+        let load = |p: &std::path::Path| {
+            let m = wayfinder::detector::trainer::load_bpk(
+                &cfg_model,
+                &p.join("model.bpk"),
+                &Device::flex(),
+            )
+            .unwrap();
+            let bn = &m.backbone.body.layer1[0].bn2;
+            let v = |t: Tensor<1>| t.into_data().try_into_vec_as::<f32>().unwrap();
+            (
+                v(bn.running_mean.value_sync()),
+                v(bn.running_var.value_sync()),
+                v(bn.weight.val()),
+            )
+        };
+        let (mean, var, weight) = load(&whole);
+        assert!(
+            mean.iter().any(|&m| m != 0.0) && var.iter().any(|&v| v != 1.0),
+            "the running statistics moved"
+        );
+        assert!(
+            (mean, var, weight) == load(&parts),
+            "the resumed run ends with the same model"
         );
         assert!(image::open(whole.join("curves.png")).is_ok());
         let out = run_ok(&[

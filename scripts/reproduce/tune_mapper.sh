@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Chooses the mapper's own rule (configs/mapper_ours.json) on generated houses and scores it on
+# houses it was not chosen on: seed 100 (the houses of mapping_5_1.sh) tunes, seed 300 tests.
+# Every candidate pair up to 3.5 m is decided once with its features kept (`map --decisions`), then
+# scripts/tune_mapper_rule.py searches the rule family and prints the best rules on both sets.
+#   BIN=target/release/wayfinder HOUSES=5 scripts/reproduce/tune_mapper.sh
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin="${BIN:-target/release/wayfinder}"
+out="${OUT:-results/mapping/tune}"
+houses="${HOUSES:-5}"
+mkdir -p "$out"
+printf '{"max_distance": 3.5}\n' > "$out/all.config.json"
+for set in tune:100 test:300; do
+  name="${set%:*}"; seed="${set#*:}"
+  world="$out/world-$seed"
+  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses"
+  mkdir -p "$out/$name"
+  for scan in $(cat "$world/scans.txt"); do
+    "$bin" map --scans "$world" --scan "$scan" --config "$out/all.config.json" --objects annotations \
+      --out "$world/$scan.graph.json" --decisions "$out/$name/$scan.dec.json" >/dev/null
+  done
+done
+python3 scripts/tune_mapper_rule.py --tune "$out/tune" "$out/world-100" --test "$out/test" "$out/world-300" | tee "$out/rules.txt"
