@@ -26,6 +26,12 @@ def main():
     torch.manual_seed(0)
     h, w = map(int, a.size.split("x"))
     backbone = resnet_fpn_backbone(backbone_name="resnet101", weights=None, trainable_layers=3)
+    # Random weights with frozen identity batch norm overflow through 33 blocks: damp every residual
+    # branch (bn3.weight = 0.2), as `wayfinder bench detector` does, so the heads see real boxes.
+    with torch.no_grad():
+        for name, buf in backbone.body.named_buffers():
+            if name.endswith("bn3.weight"):
+                buf.fill_(0.2)
     model = MaskRCNN(backbone, num_classes=44, min_size=min(h, w), max_size=max(h, w), box_score_thresh=0.0).eval()
     image = torch.rand(3, h, w)
     if a.train:

@@ -242,6 +242,14 @@ pub fn detect(args: &DetectArgs, device: DeviceChoice) -> Result<()> {
     Ok(())
 }
 
+/// A random model for the benchmarks, its residual branches damped (bn3 = 0.2, as
+/// scripts/bench_maskrcnn_torch.py does) so that its activations stay finite.
+fn damped(cfg: &MaskRcnnConfig, dev: &burn::tensor::Device) -> crate::detector::MaskRcnn {
+    let mut model = cfg.init(dev);
+    model.backbone.body = model.backbone.body.damp_residuals(0.2);
+    model
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -264,7 +272,7 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
     }
     let dev = device.device()?;
     dev.seed(0);
-    let model = cfg.init(&dev);
+    let model = damped(&cfg, &dev);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let img = Chw {
         data: (0..3 * h * w).map(|_| rng.random::<f32>()).collect(),
@@ -365,7 +373,8 @@ fn bench_train(
     use rand::{Rng, SeedableRng};
     let dev = device.device()?.autodiff();
     dev.seed(0);
-    let mut model = crate::detector::trainer::freeze_layers(cfg.init(&dev), cfg.trainable_layers);
+    let mut model =
+        crate::detector::trainer::freeze_layers(damped(cfg, &dev), cfg.trainable_layers);
     let mut optim = SgdConfig::new()
         .with_momentum(Some(MomentumConfig {
             momentum: 0.9,

@@ -256,6 +256,28 @@ impl ResNetConfig {
 }
 
 impl ResNetBody {
+    /// Scales every block's last normalisation (`bn3.weight`) to `w`. A randomly initialised body
+    /// with frozen identity batch norm doubles its activations' variance in every block (a
+    /// ResNet-101 overflows); benchmarks on random weights damp the residual branches so the heads
+    /// see real boxes (torchvision's `zero_init_residual` with `w = 0`).
+    pub fn damp_residuals(mut self, w: f32) -> Self {
+        for layer in [
+            &mut self.layer1,
+            &mut self.layer2,
+            &mut self.layer3,
+            &mut self.layer4,
+        ] {
+            for block in layer.iter_mut() {
+                let weight = &block.bn3.weight;
+                let (c, device, grad) =
+                    (weight.dims()[0], weight.device(), weight.is_require_grad());
+                block.bn3.weight =
+                    Param::from_tensor(Tensor::full([c], w, &device)).set_require_grad(grad);
+            }
+        }
+        self
+    }
+
     /// The outputs of `layer1` to `layer4` (strides 4, 8, 16, 32).
     pub fn forward(&self, x: Tensor<4>) -> [Tensor<4>; 4] {
         let mut h = self
