@@ -2,7 +2,10 @@
 # Trains the demo detector (configs/detector_demo.json: a small ResNet-FPN Mask R-CNN at 240x320) on
 # the views of generated houses (seeds 1000.., 320x240 views), evaluates it on houses it never saw
 # (seeds 2000..), and copies it to models/detector/. About 45-70 minutes on 2 cores; a killed run
-# continues from its last checkpoint when the script runs again.
+# continues from its last checkpoint when the script runs again. The last checkpoint (model, optimizer
+# and state) ships in models/detector/checkpoint-*/, so a later session can train on: raise `steps`
+# and the milestones in configs/detector_demo.json, then
+#   CONTINUE=1 scripts/train_demo_detector.sh
 #   HOUSES=12 scripts/train_demo_detector.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,9 +24,15 @@ for split in train test; do
   python3 scripts/merge_coco.py "$data/$split"
 done
 resume=()
+if [ -n "${CONTINUE:-}" ] && ! ls "$run"/checkpoint-* >/dev/null 2>&1; then
+  mkdir -p "$run"
+  cp -r models/detector/checkpoint-* "$run"/
+fi
 ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
 "$bin" "${threads[@]}" train-detector --config configs/detector_demo.json --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
 mkdir -p models/detector
 cp "$run/config.json" models/detector/config.json
 cp "$run/model.bpk" "$run/metrics.csv" "$run/curves.png" models/detector/
+rm -rf models/detector/checkpoint-*
+cp -r "$(ls -d "$run"/checkpoint-* | tail -1)" models/detector/
 "$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk --coco "$data/test/coco.json" --images "$data/test"
