@@ -60,11 +60,17 @@ impl BatchNorm2d {
         }
     }
 
+    /// The running mean and variance on `device`, with any pending update folded in.
+    fn running(&self, device: &Device) -> (Tensor<1>, Tensor<1>) {
+        (
+            self.running_mean.value_sync().to_device(device),
+            self.running_var.value_sync().to_device(device),
+        )
+    }
+
     /// The per-channel scale and shift of the running statistics.
     pub fn scale_shift(&self) -> (Tensor<1>, Tensor<1>) {
-        let device = self.weight.device();
-        let mean = self.running_mean.value_sync().to_device(&device);
-        let var = self.running_var.value_sync().to_device(&device);
+        let (mean, var) = self.running(&self.weight.device());
         let scale = self.weight.val() * (var + Self::EPS).sqrt().recip();
         let shift = self.bias.val() - mean * scale.clone();
         (scale, shift)
@@ -86,8 +92,7 @@ impl BatchNorm2d {
             let n = x_count as f64;
             let unbiased = r.variance * (n / (n - 1.0).max(1.0));
             let m = Self::MOMENTUM;
-            let mean = self.running_mean.value_sync().to_device(&device);
-            let var = self.running_var.value_sync().to_device(&device);
+            let (mean, var) = self.running(&device);
             self.running_mean
                 .update((mean * (1.0 - m) + r.mean * m).detach());
             self.running_var
