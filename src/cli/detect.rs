@@ -419,7 +419,8 @@ fn bench_train(
         cfg.max_size,
         32,
     );
-    let mut times = Vec::new();
+    // Per repetition: forward (to the summed loss), backward, optimiser step, whole step.
+    let mut times: [Vec<f64>; 4] = Default::default();
     for i in 0..=repeat.max(1) {
         let t = Instant::now();
         let l = model.losses(
@@ -430,19 +431,29 @@ fn bench_train(
             &target,
             crate::detector::train::Sampling::Random(&mut rng),
         );
-        let grads = GradientsParams::from_grads(l.total().backward(), &model);
+        let total = l.total();
+        let _ = total.to_data();
+        let forward = t.elapsed().as_secs_f64();
+        let grads = total.backward();
+        let backward = t.elapsed().as_secs_f64();
+        let grads = GradientsParams::from_grads(grads, &model);
         model = optim.step(0.001, model, grads);
         let _ = model.rpn.head.conv.weight.val().into_data();
+        let step = t.elapsed().as_secs_f64();
         if i > 0 {
-            times.push(t.elapsed().as_secs_f64());
+            let parts = [forward, backward - forward, step - backward, step];
+            for (v, p) in times.iter_mut().zip(parts) {
+                v.push(p);
+            }
         }
     }
+    let [forward, backward, optimiser, step] = times.map(|v| median(v) * 1e3);
     println!(
-        "mask r-cnn training step ({}, {h}x{w}, trainable_layers {}, {} threads): {:.0} ms",
+        "mask r-cnn training step ({}, {h}x{w}, trainable_layers {}, {} threads): {step:.0} ms \
+         (forward {forward:.0}, backward {backward:.0}, optimiser {optimiser:.0})",
         device.name(),
         cfg.trainable_layers,
         rayon::current_num_threads(),
-        median(times) * 1e3
     );
     Ok(())
 }

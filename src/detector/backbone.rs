@@ -14,6 +14,8 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use super::conv::conv2d;
+
 /// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
 /// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
 /// weights_backbone=None)`).
@@ -184,12 +186,12 @@ pub struct Bottleneck {
 impl Bottleneck {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let identity = match &self.downsample {
-            Some(d) => d.bn.forward(d.conv.forward(x.clone())),
+            Some(d) => d.bn.forward(conv2d(&d.conv, x.clone())),
             None => x.clone(),
         };
-        let out = relu(self.bn1.forward(self.conv1.forward(x)));
-        let out = relu(self.bn2.forward(self.conv2.forward(out)));
-        let out = self.bn3.forward(self.conv3.forward(out));
+        let out = relu(self.bn1.forward(conv2d(&self.conv1, x)));
+        let out = relu(self.bn2.forward(conv2d(&self.conv2, out)));
+        let out = self.bn3.forward(conv2d(&self.conv3, out));
         relu(out + identity)
     }
 }
@@ -287,7 +289,7 @@ impl ResNetBody {
     pub fn forward(&self, x: Tensor<4>) -> [Tensor<4>; 4] {
         let mut h = self
             .maxpool
-            .forward(relu(self.bn1.forward(self.conv1.forward(x))));
+            .forward(relu(self.bn1.forward(conv2d(&self.conv1, x))));
         let mut outs = Vec::with_capacity(4);
         for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
             for block in layer {
@@ -343,17 +345,17 @@ impl Fpn {
     /// coarsest output subsampled by 2).
     pub fn forward(&self, feats: &[Tensor<4>]) -> Vec<Tensor<4>> {
         let n = feats.len();
-        let mut last_inner = self.inner_blocks[n - 1].forward(feats[n - 1].clone());
-        let mut results = vec![self.layer_blocks[n - 1].forward(last_inner.clone())];
+        let mut last_inner = conv2d(&self.inner_blocks[n - 1], feats[n - 1].clone());
+        let mut results = vec![conv2d(&self.layer_blocks[n - 1], last_inner.clone())];
         for i in (0..n - 1).rev() {
-            let lateral = self.inner_blocks[i].forward(feats[i].clone());
+            let lateral = conv2d(&self.inner_blocks[i], feats[i].clone());
             let [_, _, h, w] = lateral.dims();
             let top_down = interpolate(
                 last_inner,
                 InterpolateOptions::new(InterpolateMode::Nearest).with_output_size([h, w]),
             );
             last_inner = lateral + top_down;
-            results.insert(0, self.layer_blocks[i].forward(last_inner.clone()));
+            results.insert(0, conv2d(&self.layer_blocks[i], last_inner.clone()));
         }
         let coarsest = results[n - 1].clone();
         // torchvision's LastLevelMaxPool: max_pool2d(kernel 1, stride 2), i.e. every other pixel.

@@ -6,6 +6,7 @@
 
 pub mod backbone;
 pub mod boxes;
+pub mod conv;
 pub mod data;
 pub mod roi_align;
 pub mod rpn;
@@ -23,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use self::backbone::{Backbone, ResNetConfig};
 use self::boxes::{Box4, batched_nms, big_enough, clip, decode};
+use self::conv::conv2d;
 use self::rpn::{ProposalSettings, RpnHead};
 use crate::error::{Error, Result};
 
@@ -268,10 +270,10 @@ impl MaskRcnn {
     pub fn mask_logits(&self, x: Tensor<4>) -> Tensor<4> {
         let mut h = x;
         for conv in &self.roi_heads.mask_head {
-            h = relu(conv.forward(h));
+            h = relu(conv2d(conv, h));
         }
         let p = &self.roi_heads.mask_predictor;
-        p.mask_fcn_logits.forward(relu(p.conv5_mask.forward(h)))
+        conv2d(&p.mask_fcn_logits, relu(p.conv5_mask.forward(h)))
     }
 
     /// The box head's class logits and box regression for RoI features.

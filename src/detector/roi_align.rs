@@ -61,15 +61,21 @@ pub fn roi_align(
     let mut kinds = grids.clone();
     kinds.sort_unstable();
     kinds.dedup();
+    // Training takes the row-gathering form, whose backward is cheap; inference the sampler.
+    let pool = if device.is_autodiff() {
+        roi_align_rows
+    } else {
+        roi_align_grid
+    };
     if kinds.len() == 1 {
-        return roi_align_grid(features, boxes, scale, out, kinds[0]);
+        return pool(features, boxes, scale, out, kinds[0]);
     }
     let mut parts = Vec::new();
     let mut order = Vec::new();
     for g in kinds {
         let idx: Vec<usize> = (0..boxes.len()).filter(|&i| grids[i] == g).collect();
         let b: Vec<Box4> = idx.iter().map(|&i| boxes[i]).collect();
-        parts.push(roi_align_grid(features.clone(), &b, scale, out, g));
+        parts.push(pool(features.clone(), &b, scale, out, g));
         order.extend(idx);
     }
     reorder(Tensor::cat(parts, 0), &order)
@@ -145,6 +151,90 @@ fn roi_align_grid(
         .forward(samples)
 }
 
+/// torchvision's bilinear interpolation at `(y, x)` on an `h x w` map: the four corners' flat
+/// indices and weights, or `None` when the point lies outside `[-1, size]` and contributes zero.
+fn bilinear_corners(mut y: f32, mut x: f32, h: usize, w: usize) -> Option<[(usize, f32); 4]> {
+    if y < -1.0 || y > h as f32 || x < -1.0 || x > w as f32 {
+        return None;
+    }
+    y = y.max(0.0);
+    x = x.max(0.0);
+    let (mut y0, mut x0) = (y as usize, x as usize);
+    let (y1, x1);
+    if y0 >= h - 1 {
+        y0 = h - 1;
+        y1 = h - 1;
+        y = y0 as f32;
+    } else {
+        y1 = y0 + 1;
+    }
+    if x0 >= w - 1 {
+        x0 = w - 1;
+        x1 = w - 1;
+        x = x0 as f32;
+    } else {
+        x1 = x0 + 1;
+    }
+    let (ly, lx) = (y - y0 as f32, x - x0 as f32);
+    let (hy, hx) = (1.0 - ly, 1.0 - lx);
+    Some([
+        (y0 * w + x0, hy * hx),
+        (y0 * w + x1, hy * lx),
+        (y1 * w + x0, ly * hx),
+        (y1 * w + x1, ly * lx),
+    ])
+}
+
+/// [`roi_align_grid`] for training: every bin is a weighted sum of rows of the feature map seen as
+/// `[H * W, C]` (four corners per sample point, the average folded into the weights), taken with
+/// `select`. Its backward is one row-wise `select_add`, where `grid_sample_2d`'s backward is four
+/// element-wise scatters that made RoIAlign a fifth of a training step on `flex`.
+fn roi_align_rows(
+    features: Tensor<4>,
+    boxes: &[Box4],
+    scale: f32,
+    out: usize,
+    (gh, gw): (usize, usize),
+) -> Tensor<4> {
+    let [_, c, h, w] = features.dims();
+    let device = features.device();
+    let r = boxes.len();
+    let k = gh * gw * 4;
+    let mut index = Vec::with_capacity(r * out * out * k);
+    let mut weight = Vec::with_capacity(r * out * out * k);
+    let count = (gh * gw) as f32;
+    for b in boxes {
+        let (x1, y1) = (b[0] * scale, b[1] * scale);
+        let roi_w = (b[2] * scale - x1).max(1.0);
+        let roi_h = (b[3] * scale - y1).max(1.0);
+        let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
+        for py in 0..out {
+            for px in 0..out {
+                for iy in 0..gh {
+                    let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / gh as f32;
+                    for ix in 0..gw {
+                        let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / gw as f32;
+                        let corners = bilinear_corners(y, x, h, w).unwrap_or([(0, 0.0); 4]);
+                        for (i, wt) in corners {
+                            index.push(i as i64);
+                            weight.push(wt / count);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let bins = r * out * out;
+    let rows = features.reshape([c, h * w]).transpose();
+    let index = Tensor::<1, Int>::from_data(TensorData::new(index, [bins * k]), &device);
+    let weight = Tensor::<3>::from_data(TensorData::new(weight, [bins, 1, k]), &device);
+    let picked = rows.select(0, index).reshape([bins, k, c]);
+    weight
+        .matmul(picked)
+        .reshape([r, out, out, c])
+        .permute([0, 3, 1, 2])
+}
+
 /// torchvision's RoIAlign of one box on a single-channel host plane (`h x w`, row-major), as its
 /// CPU kernel computes it: used for training targets (ground-truth masks onto proposals).
 pub fn roi_align_plane(
@@ -162,34 +252,8 @@ pub fn roi_align_plane(
     let roi_h = (b[3] * scale - y1).max(1.0);
     let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
     let count = (gh * gw).max(1) as f32;
-    let sample = |mut y: f32, mut x: f32| -> f32 {
-        if y < -1.0 || y > h as f32 || x < -1.0 || x > w as f32 {
-            return 0.0;
-        }
-        y = y.max(0.0);
-        x = x.max(0.0);
-        let (mut y0, mut x0) = (y as usize, x as usize);
-        let (y1i, x1i);
-        if y0 >= h - 1 {
-            y0 = h - 1;
-            y1i = h - 1;
-            y = y0 as f32;
-        } else {
-            y1i = y0 + 1;
-        }
-        if x0 >= w - 1 {
-            x0 = w - 1;
-            x1i = w - 1;
-            x = x0 as f32;
-        } else {
-            x1i = x0 + 1;
-        }
-        let (ly, lx) = (y - y0 as f32, x - x0 as f32);
-        let (hy, hx) = (1.0 - ly, 1.0 - lx);
-        hy * hx * plane[y0 * w + x0]
-            + hy * lx * plane[y0 * w + x1i]
-            + ly * hx * plane[y1i * w + x0]
-            + ly * lx * plane[y1i * w + x1i]
+    let sample = |y: f32, x: f32| -> f32 {
+        bilinear_corners(y, x, h, w).map_or(0.0, |cs| cs.iter().map(|&(i, wt)| wt * plane[i]).sum())
     };
     let mut res = vec![0f32; out * out];
     for py in 0..out {
@@ -251,4 +315,42 @@ pub fn multi_scale_roi_align(
         0,
         Tensor::<1, Int>::from_data(TensorData::new(inverse, [n]), &device),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Device, Distribution};
+
+    /// The training form (row gathering, on autodiff) gives the sampler's numbers, for boxes inside,
+    /// across the border and wholly outside, with fixed and adaptive sampling.
+    #[test]
+    fn row_gathering_equals_the_sampler() {
+        let cpu = Device::default();
+        cpu.seed(5);
+        let x = Tensor::<4>::random([1, 3, 9, 12], Distribution::Normal(0.0, 1.0), &cpu);
+        let ad = cpu.clone().autodiff();
+        let xa = Tensor::<4>::from_data(x.to_data(), &ad);
+        let boxes: Vec<Box4> = vec![
+            [4.0, 4.0, 30.0, 20.0],
+            [-10.0, -6.0, 12.0, 9.0],
+            [40.0, 30.0, 52.0, 44.0],
+            [100.0, 100.0, 120.0, 110.0],
+            [8.0, 2.0, 9.0, 2.5],
+        ];
+        for sampling in [2, -1] {
+            let want = roi_align(x.clone(), &boxes, 0.25, 7, sampling);
+            let got = roi_align(xa.clone(), &boxes, 0.25, 7, sampling);
+            let want = want.into_data().try_into_vec_as::<f32>().unwrap();
+            let got = got.into_data().try_into_vec_as::<f32>().unwrap();
+            assert_eq!(want.len(), got.len());
+            let diff = want
+                .iter()
+                .zip(&got)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            assert!(diff < 1e-5, "sampling {sampling}: {diff}");
+            assert!(got.iter().any(|&v| v != 0.0));
+        }
+    }
 }

@@ -5,6 +5,8 @@
 use burn::module::Module;
 use burn::nn::Initializer;
 use burn::nn::conv::Conv2d;
+
+use super::conv::conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
@@ -97,10 +99,10 @@ impl RpnHead {
         levels
             .iter()
             .map(|x| {
-                let t = relu(self.conv.forward(x.clone()));
+                let t = relu(conv2d(&self.conv, x.clone()));
                 (
-                    self.cls_logits.forward(t.clone()),
-                    self.bbox_pred.forward(t),
+                    conv2d(&self.cls_logits, t.clone()),
+                    conv2d(&self.bbox_pred, t),
                 )
             })
             .collect()

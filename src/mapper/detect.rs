@@ -113,6 +113,12 @@ pub fn detect_scan(
         ..Dataset::default()
     };
     let (w, h) = detector.view_size;
+    // Boxes under the mapper's threshold are dropped before NMS, so the mask head runs only on the
+    // detections kept. The same detections come out: a lower-scoring box never suppresses a higher.
+    let config = MaskRcnnConfig {
+        box_score_thresh: detector.config.box_score_thresh.max(detector.score_thresh),
+        ..detector.config.clone()
+    };
     for v in &included {
         let skybox = Skybox::load(scans, scan, &v.image_id)?;
         for i in 0..VIEWS_PER_VIEWPOINT {
@@ -126,10 +132,7 @@ pub fn detect_scan(
                 viewpoint: Some(v.image_id.clone()),
                 heading_index: Some(i as u32),
             });
-            for det in detector
-                .model
-                .detect(detector.config, &Chw::from_rgb(&image))
-            {
+            for det in detector.model.detect(&config, &Chw::from_rgb(&image)) {
                 if det.score < detector.score_thresh {
                     continue;
                 }
