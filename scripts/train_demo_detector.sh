@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Trains the demo detector (configs/detector_demo.json: a small ResNet-FPN Mask R-CNN at 240x320) on
 # the views of generated houses (seeds 1000.., 320x240 views), evaluates it on houses it never saw
-# (seeds 2000..), and copies it to models/detector/. About 45-70 minutes on 2 cores; a killed run
+# (seeds 2000..), and copies it to models/detector/. About 86 minutes on 2 cores; a killed run
 # continues from its last checkpoint when the script runs again. The last checkpoint (model, optimizer
 # and state) ships in models/detector/checkpoint-*/, so a later session can train on: raise `steps`
 # and the milestones in configs/detector_demo.json, then
