@@ -92,9 +92,9 @@ pub struct DemoArgs {
     /// The mapper's settings (default: configs/mapper.json's values, the thesis's rule).
     #[arg(long)]
     pub map_config: Option<PathBuf>,
-    /// Where the mapper and the guide take the views' objects from: the generated house's
-    /// annotations (the oracle), or a detector (`--detector`).
-    #[arg(long, value_enum, default_value_t = ObjectSource::Annotations)]
+    /// Where the mapper and the guide take the views' objects from: a detector (`--detector`, the
+    /// shipped one by default) or the generated house's annotations (the oracle).
+    #[arg(long, value_enum, default_value_t = ObjectSource::Detector)]
     pub objects: ObjectSource,
     /// The detector folder (config.json and model.bpk).
     #[arg(long, default_value = "models/detector")]
@@ -184,10 +184,9 @@ pub struct MapArgs {
     /// Scan id.
     #[arg(long)]
     pub scan: String,
-    /// Object source: the scan's annotations (the oracle of generated houses) or a detector (for a
-    /// real scan, which has no annotations). The annotations stay the default while the shipped demo
-    /// detector is undertrained.
-    #[arg(long, value_enum, default_value_t = ObjectSource::Annotations)]
+    /// Object source: a detector (the shipped demo detector by default; a real scan has no
+    /// annotations) or the scan's annotations (the oracle of generated houses, for experiments).
+    #[arg(long, value_enum, default_value_t = ObjectSource::Detector)]
     pub objects: ObjectSource,
     /// The detector folder for `--objects detector`: config.json and model.bpk (ours) or
     /// model.safetensors / model.pth (torchvision's key names).
