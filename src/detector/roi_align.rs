@@ -95,6 +95,39 @@ fn reorder(stacked: Tensor<4>, order: &[usize]) -> Tensor<4> {
     )
 }
 
+/// A box's bins on a feature map at `scale` (torchvision: the box scaled, at least 1 pixel a side,
+/// `out` bins a side) and the coordinates of their sample points.
+struct Bins {
+    x1: f32,
+    y1: f32,
+    bin_w: f32,
+    bin_h: f32,
+}
+
+impl Bins {
+    fn of(b: &Box4, scale: f32, out: usize) -> Self {
+        let (x1, y1) = (b[0] * scale, b[1] * scale);
+        let roi_w = (b[2] * scale - x1).max(1.0);
+        let roi_h = (b[3] * scale - y1).max(1.0);
+        Self {
+            x1,
+            y1,
+            bin_w: roi_w / out as f32,
+            bin_h: roi_h / out as f32,
+        }
+    }
+
+    /// Row of sample `iy` of `gh` in bin row `py`.
+    fn y(&self, py: usize, iy: usize, gh: usize) -> f32 {
+        self.y1 + py as f32 * self.bin_h + (iy as f32 + 0.5) * self.bin_h / gh as f32
+    }
+
+    /// Column of sample `ix` of `gw` in bin column `px`.
+    fn x(&self, px: usize, ix: usize, gw: usize) -> f32 {
+        self.x1 + px as f32 * self.bin_w + (ix as f32 + 0.5) * self.bin_w / gw as f32
+    }
+}
+
 fn roi_align_grid(
     features: Tensor<4>,
     boxes: &[Box4],
@@ -116,17 +149,13 @@ fn roi_align_grid(
         }
     };
     for b in boxes {
-        let (x1, y1) = (b[0] * scale, b[1] * scale);
-        let (x2, y2) = (b[2] * scale, b[3] * scale);
-        let roi_w = (x2 - x1).max(1.0);
-        let roi_h = (y2 - y1).max(1.0);
-        let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
+        let bins = Bins::of(b, scale, out);
         for py in 0..out {
             for iy in 0..gh {
-                let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / gh as f32;
+                let y = bins.y(py, iy, gh);
                 for px in 0..out {
                     for ix in 0..gw {
-                        let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / gw as f32;
+                        let x = bins.x(px, ix, gw);
                         let inside = y >= -1.0 && y <= h as f32 && x >= -1.0 && x <= w as f32;
                         valid.push(if inside { 1.0f32 } else { 0.0 });
                         let xc = x.clamp(0.0, (w - 1) as f32);
@@ -204,16 +233,13 @@ fn roi_align_rows(
     let mut weight = Vec::with_capacity(r * out * out * k);
     let count = (gh * gw) as f32;
     for b in boxes {
-        let (x1, y1) = (b[0] * scale, b[1] * scale);
-        let roi_w = (b[2] * scale - x1).max(1.0);
-        let roi_h = (b[3] * scale - y1).max(1.0);
-        let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
+        let bins = Bins::of(b, scale, out);
         for py in 0..out {
             for px in 0..out {
                 for iy in 0..gh {
-                    let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / gh as f32;
+                    let y = bins.y(py, iy, gh);
                     for ix in 0..gw {
-                        let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / gw as f32;
+                        let x = bins.x(px, ix, gw);
                         let corners = bilinear_corners(y, x, h, w).unwrap_or([(0, 0.0); 4]);
                         for (i, wt) in corners {
                             index.push(i as i64);
@@ -224,11 +250,11 @@ fn roi_align_rows(
             }
         }
     }
-    let bins = r * out * out;
+    let n_bins = r * out * out;
     let rows = features.reshape([c, h * w]).transpose();
-    let index = Tensor::<1, Int>::from_data(TensorData::new(index, [bins * k]), &device);
-    let weight = Tensor::<3>::from_data(TensorData::new(weight, [bins, 1, k]), &device);
-    let picked = rows.select(0, index).reshape([bins, k, c]);
+    let index = Tensor::<1, Int>::from_data(TensorData::new(index, [n_bins * k]), &device);
+    let weight = Tensor::<3>::from_data(TensorData::new(weight, [n_bins, 1, k]), &device);
+    let picked = rows.select(0, index).reshape([n_bins, k, c]);
     weight
         .matmul(picked)
         .reshape([r, out, out, c])
@@ -247,10 +273,7 @@ pub fn roi_align_plane(
     sampling: i32,
 ) -> Vec<f32> {
     let (gh, gw) = grid_of(b, scale, out, sampling);
-    let (x1, y1) = (b[0] * scale, b[1] * scale);
-    let roi_w = (b[2] * scale - x1).max(1.0);
-    let roi_h = (b[3] * scale - y1).max(1.0);
-    let (bin_w, bin_h) = (roi_w / out as f32, roi_h / out as f32);
+    let bins = Bins::of(b, scale, out);
     let count = (gh * gw).max(1) as f32;
     let sample = |y: f32, x: f32| -> f32 {
         bilinear_corners(y, x, h, w).map_or(0.0, |cs| cs.iter().map(|&(i, wt)| wt * plane[i]).sum())
@@ -260,9 +283,9 @@ pub fn roi_align_plane(
         for px in 0..out {
             let mut sum = 0.0;
             for iy in 0..gh {
-                let y = y1 + py as f32 * bin_h + (iy as f32 + 0.5) * bin_h / gh as f32;
+                let y = bins.y(py, iy, gh);
                 for ix in 0..gw {
-                    let x = x1 + px as f32 * bin_w + (ix as f32 + 0.5) * bin_w / gw as f32;
+                    let x = bins.x(px, ix, gw);
                     sum += sample(y, x);
                 }
             }
