@@ -44,7 +44,7 @@ pub fn im2col_conv(
         x
     };
     let cols = if kh == 1 && kw == 1 {
-        let x = if sh == 1 && sw == 1 && ho == hp && wo == wp {
+        let x = if sh == 1 && sw == 1 {
             x
         } else {
             x.slice(s![.., .., 0..(ho - 1) * sh + 1;sh as isize, 0..(wo - 1) * sw + 1;sw as isize])

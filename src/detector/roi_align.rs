@@ -31,11 +31,10 @@ fn grid_of(b: &Box4, scale: f32, out: usize, sampling: i32) -> (usize, usize) {
     if sampling > 0 {
         return (sampling as usize, sampling as usize);
     }
-    let roi_w = (b[2] * scale - b[0] * scale).max(1.0);
-    let roi_h = (b[3] * scale - b[1] * scale).max(1.0);
+    let bins = Bins::of(b, scale, out);
     (
-        (roi_h / out as f32).ceil().max(1.0) as usize,
-        (roi_w / out as f32).ceil().max(1.0) as usize,
+        bins.bin_h.ceil().max(1.0) as usize,
+        bins.bin_w.ceil().max(1.0) as usize,
     )
 }
 
