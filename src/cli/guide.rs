@@ -70,6 +70,16 @@ pub struct EvalGuideArgs {
     /// Write every query's guidance here (JSON).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Where the keywords come from: the views' annotations (`views_coco.json`, the oracle) or the
+    /// detections that `map --objects detector` wrote (`views_detected.json`). Either way an
+    /// instruction is checked against the annotations.
+    #[arg(long, value_enum, default_value_t = crate::cli::ObjectSource::Annotations)]
+    pub objects: crate::cli::ObjectSource,
+    /// The graph to walk, `{scan}` standing for the scan id (e.g. `out/{scan}_map.json`, as `map`
+    /// or `demo` wrote it); default: each scan's own navigation graph. On a predicted graph the
+    /// routes are also checked against the scan's own graph.
+    #[arg(long)]
+    pub map: Option<String>,
 }
 
 /// A shipped model path: as given, or under the crate's folder when run from elsewhere.
@@ -245,7 +255,57 @@ struct EvalRecord {
     guidance: Guidance,
     named: Vec<String>,
     all_visible: bool,
+    /// Every step of the route is an edge of the scan's own graph.
+    traversable: bool,
     seconds: f64,
+}
+
+/// One scan as eval-guide reads it: the graph walked, the scan's own graph, the objects keywords
+/// are chosen from and the annotated objects instructions are checked against.
+struct EvalScan {
+    graph: Vec<Viewpoint>,
+    truth: Vec<Viewpoint>,
+    objects: ObjectMap,
+    annotated: ObjectMap,
+    spec: ViewSpec,
+}
+
+fn load_eval_scan(args: &EvalGuideArgs, scans: &ScansDir, scan: &str) -> Result<EvalScan> {
+    let truth = scans.viewpoints(scan)?;
+    let graph = match &args.map {
+        Some(template) => {
+            let path = PathBuf::from(template.replace("{scan}", scan));
+            let graph = matterport::read_connectivity(&path)?;
+            crate::mapper::check_same_viewpoints(&graph, &truth, &path)?;
+            graph
+        }
+        None => truth.clone(),
+    };
+    let (annotated, spec) = load_objects(&args.scans, scan, None)?;
+    let objects = match args.objects {
+        crate::cli::ObjectSource::Annotations => annotated.clone(),
+        crate::cli::ObjectSource::Detector => {
+            let path = args
+                .scans
+                .join(scan)
+                .join(crate::mapper::detect::DETECTIONS_FILE);
+            if !path.is_file() {
+                return Err(Error::Missing {
+                    path,
+                    what: "the scan's detections (`wayfinder map --objects detector` writes them)"
+                        .into(),
+                });
+            }
+            objects_from_annotations(&path)?
+        }
+    };
+    Ok(EvalScan {
+        graph,
+        truth,
+        objects,
+        annotated,
+        spec,
+    })
 }
 
 pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
@@ -262,19 +322,26 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
         ));
     }
     let translator = Translator::load(&resolve_shipped(&args.nmt), &device.device()?)?;
+    let loaded: Vec<EvalScan> = ids
+        .iter()
+        .map(|scan| load_eval_scan(args, &scans, scan))
+        .collect::<Result<_>>()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let mut records = Vec::new();
-    let (mut visible_ok, mut latencies) = (0usize, Vec::new());
+    let (mut visible_ok, mut traversable_ok, mut latencies) = (0usize, 0usize, Vec::new());
     let bar = crate::cli::progress(args.pairs as u64, "queries");
     for k in 0..args.pairs {
         let scan = &ids[k % ids.len()];
-        let viewpoints = scans.viewpoints(scan)?;
-        let (objects, spec) = load_objects(&args.scans, scan, None)?;
-        let included: Vec<usize> = (0..viewpoints.len())
-            .filter(|&i| viewpoints[i].included)
+        let s = &loaded[k % ids.len()];
+        // Starts with somewhere to go: an included viewpoint with an edge.
+        let included: Vec<usize> = (0..s.graph.len())
+            .filter(|&i| s.graph[i].included && s.graph[i].unobstructed.iter().any(|&e| e))
             .collect();
+        if included.is_empty() {
+            continue;
+        }
         let from = included[rng.random_range(0..included.len())];
-        let reachable: Vec<usize> = hops_from(&viewpoints, from)
+        let reachable: Vec<usize> = hops_from(&s.graph, from)
             .iter()
             .enumerate()
             .filter(|(i, d)| *i != from && d.is_some())
@@ -286,12 +353,12 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
         let to = reachable[rng.random_range(0..reachable.len())];
         let q = Query {
             scan,
-            viewpoints: &viewpoints,
-            objects: &objects,
+            viewpoints: &s.graph,
+            objects: &s.objects,
             from,
             to,
             weight: EdgeWeight::Hops,
-            spec,
+            spec: s.spec,
             seed: args.seed.wrapping_add(k as u64),
         };
         let t = Instant::now();
@@ -303,18 +370,23 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
             }
         };
         let seconds = t.elapsed().as_secs_f64();
-        // Everything the path's viewpoints see, in any of their 8 views.
+        // Everything the path's viewpoints truly see (the annotations), in any of their 8 views.
         let seen: std::collections::HashSet<u32> = g
             .path
             .iter()
             .flat_map(|vp| (0..crate::views::VIEWS_PER_VIEWPOINT).map(move |v| (vp.clone(), v)))
-            .flat_map(|key| objects.get(&key).cloned().unwrap_or_default())
+            .flat_map(|key| s.annotated.get(&key).cloned().unwrap_or_default())
             .map(|(c, _)| c)
             .collect();
         let words = crate::nmt::r2r::tokenize(&g.instruction);
         let named = named_classes(&words);
         let all_visible = named.iter().all(|c| seen.contains(c));
+        let index = |id: &str| s.truth.iter().position(|v| v.image_id == id);
+        let traversable = g.path.windows(2).all(|w| {
+            matches!((index(&w[0]), index(&w[1])), (Some(a), Some(b)) if s.truth[a].unobstructed.get(b) == Some(&true))
+        });
         visible_ok += usize::from(all_visible);
+        traversable_ok += usize::from(traversable);
         latencies.push(seconds);
         records.push(EvalRecord {
             named: named
@@ -323,6 +395,7 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
                 .collect(),
             guidance: g,
             all_visible,
+            traversable,
             seconds,
         });
         bar.inc(1);
@@ -333,11 +406,17 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
     }
     latencies.sort_by(f64::total_cmp);
     let median = latencies[latencies.len() / 2];
+    let source = match args.objects {
+        crate::cli::ObjectSource::Annotations => "annotations",
+        crate::cli::ObjectSource::Detector => "detections",
+    };
     println!(
-        "{} queries over {} scan(s): {:.1}% of instructions name only objects visible along the path; guide latency median {:.0} ms (max {:.0} ms)",
+        "{} queries over {} scan(s), keywords from the {source}: {:.1}% of instructions name only objects visible along the path; {}/{} routes walk only true edges; guide latency median {:.0} ms (max {:.0} ms)",
         records.len(),
         ids.len(),
         100.0 * visible_ok as f64 / records.len() as f64,
+        traversable_ok,
+        records.len(),
         median * 1e3,
         latencies.last().copied().unwrap_or(0.0) * 1e3
     );

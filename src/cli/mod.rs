@@ -89,7 +89,8 @@ pub struct DemoArgs {
     /// The house generator's settings (default: configs/world.json's values).
     #[arg(long)]
     pub world_config: Option<PathBuf>,
-    /// The mapper's settings (default: configs/mapper.json's values, the thesis's rule).
+    /// The mapper's settings (default: our rule, configs/mapper_ours.json's values;
+    /// configs/mapper.json is the thesis's, which leaves the default house in pieces).
     #[arg(long)]
     pub map_config: Option<PathBuf>,
     /// Where the mapper and the guide take the views' objects from: a detector (`--detector`, the
@@ -487,7 +488,18 @@ fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
         decisions: None,
         no_cache: false,
     };
-    map_cmd(&map, device)?;
+    let rule: crate::mapper::MapperConfig = match &args.map_config {
+        Some(p) => crate::io::read_json(p)?,
+        None => crate::mapper::MapperConfig::ours(),
+    };
+    println!(
+        "mapping with {}",
+        match &args.map_config {
+            Some(p) => format!("the rule of {}", p.display()),
+            None => "our rule (configs/mapper_ours.json; the thesis's: --map-config configs/mapper.json)".into(),
+        }
+    );
+    map_with(&map, &rule, device)?;
     eval_map_cmd(&EvalMapArgs {
         pred: Some(map.out.clone()),
         truth,
@@ -700,11 +712,20 @@ fn bench_sift(args: &BenchSiftArgs) -> Result<()> {
 }
 
 fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
-    use crate::mapper::{self, MapperConfig};
-    let config: MapperConfig = match &args.config {
+    let config: crate::mapper::MapperConfig = match &args.config {
         Some(p) => crate::io::read_json(p)?,
-        None => MapperConfig::default(),
+        None => crate::mapper::MapperConfig::default(),
     };
+    map_with(args, &config, device)
+}
+
+/// `map` with its settings read: `args.config` is not looked at.
+fn map_with(
+    args: &MapArgs,
+    config: &crate::mapper::MapperConfig,
+    device: DeviceChoice,
+) -> Result<()> {
+    use crate::mapper;
     let scans = ScansDir::new(&args.scans);
     let viewpoints = scans.viewpoints(&args.scan)?;
     if viewpoints.is_empty() {
@@ -763,12 +784,12 @@ fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
         &args.scan,
         &viewpoints,
         &objects,
-        &config,
+        config,
         cache.as_deref(),
         &bar,
     )?;
     bar.finish_and_clear();
-    let decisions = mapper::decide(&viewpoints, &features, &config);
+    let decisions = mapper::decide(&viewpoints, &features, config);
     let graph = mapper::to_connectivity(&viewpoints, &decisions);
     matterport::write_connectivity(&args.out, &graph)?;
     let edges = decisions.iter().filter(|d| d.navigable).count();

@@ -79,6 +79,22 @@ impl Default for MapperConfig {
     }
 }
 
+impl MapperConfig {
+    /// Our rule (`configs/mapper_ours.json`): 2.75 m, and in either direction more than 10 SIFT
+    /// matches and an object similarity of at least 0.34, chosen on other houses than it is scored
+    /// on (`scripts/reproduce/tune_mapper.sh`). The demo maps with it.
+    pub fn ours() -> Self {
+        Self {
+            max_distance: 2.75,
+            object_threshold: 0.34,
+            object_directions: Directions::Either,
+            sift_min_matches: 10,
+            sift_directions: Directions::Either,
+            ..Self::default()
+        }
+    }
+}
+
 /// The view index (0..8) facing `heading` (radians, 0 = +y, turning right).
 pub fn view_index(heading: f64) -> usize {
     let step = std::f64::consts::TAU / VIEWS_PER_VIEWPOINT as f64;
@@ -245,6 +261,17 @@ pub fn check_same_viewpoints(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shipped_configs_are_the_built_in_rules() {
+        let read = |name: &str| -> MapperConfig {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(name);
+            crate::io::read_json(&path).unwrap()
+        };
+        assert_eq!(read("configs/mapper.json"), MapperConfig::default());
+        assert_eq!(read("configs/mapper_ours.json"), MapperConfig::ours());
+        assert_ne!(MapperConfig::ours(), MapperConfig::default());
+    }
 
     #[test]
     fn view_index_rounds_to_the_nearest_heading() {

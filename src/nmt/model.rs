@@ -321,8 +321,16 @@ impl Seq2Seq {
     }
 
     /// Beam search for one source: the hypothesis of the highest mean log-probability per word
-    /// (counting the final `<EOS>`), at most `max_len` words.
-    pub fn beam(&self, source: &[usize], width: usize, max_len: usize) -> Vec<usize> {
+    /// (counting the final `<EOS>`), at most `max_len` words. With `end_after`, a hypothesis ends
+    /// (`<EOS>`) only right after that word: every R2R instruction ends with a full stop, and
+    /// without it the mean log-probability favours stopping early after a dangling "and".
+    pub fn beam(
+        &self,
+        source: &[usize],
+        width: usize,
+        max_len: usize,
+        end_after: Option<usize>,
+    ) -> Vec<usize> {
         let width = width.max(1);
         let enc = self.encode(&Padded::new(vec![source.to_vec()]));
         let v = self.vocab_size();
@@ -332,6 +340,12 @@ impl Seq2Seq {
         let mut finished: Vec<(Vec<usize>, f64)> = Vec::new();
         let score = |words: &[usize], lp: f64| lp / (words.len() + 1) as f64;
         for _ in 0..=max_len {
+            // Every live hypothesis has as many words as steps taken: at `max_len` they are all
+            // finished, cut where greedy decoding cuts.
+            if live.first().is_some_and(|(w, _)| w.len() >= max_len) {
+                finished.append(&mut live);
+                break;
+            }
             let k = live.len();
             let enc_k = repeat_encoded(&enc, k);
             let last: Vec<i64> = live
@@ -357,13 +371,9 @@ impl Seq2Seq {
             let mut rows = Vec::new();
             for (bi, w, total) in candidates {
                 let words = &live[bi].0;
-                if w == EOS || words.len() == max_len {
-                    if w == EOS {
+                if w == EOS {
+                    if end_after.is_none_or(|t| words.last() == Some(&t)) {
                         finished.push((words.clone(), total));
-                    } else {
-                        let mut ws = words.clone();
-                        ws.push(w);
-                        finished.push((ws, total));
                     }
                 } else if next_live.len() < width {
                     let mut ws = words.clone();
@@ -383,16 +393,21 @@ impl Seq2Seq {
                 .iter()
                 .map(|(w, lp)| score(w, *lp))
                 .fold(f64::NEG_INFINITY, f64::max);
-            if next_live.is_empty() || (finished.len() >= width && best_finished >= best_live) {
+            let stop =
+                next_live.is_empty() || (finished.len() >= width && best_finished >= best_live);
+            // The hypotheses still alive are this step's, not the last step's shorter ones.
+            live = next_live;
+            if stop {
                 break;
             }
             let device = self.device();
             let n = rows.len();
             let index = Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), &device);
             h = next.select(0, index);
-            live = next_live;
         }
-        finished.extend(live);
+        if finished.is_empty() {
+            finished = live;
+        }
         finished
             .into_iter()
             .max_by(|a, b| score(&a.0, a.1).total_cmp(&score(&b.0, b.1)))

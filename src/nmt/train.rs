@@ -246,7 +246,7 @@ impl Translator {
         } else {
             phrases
                 .iter()
-                .map(|p| self.model.beam(p, d.beam, d.max_len))
+                .map(|p| self.model.beam(p, d.beam, d.max_len, self.vocab.get(".")))
                 .collect()
         };
         ids.into_iter()

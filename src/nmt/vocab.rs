@@ -65,7 +65,12 @@ impl Vocab {
 
     /// The index of a word, `<UNK>`'s for an unknown one.
     pub fn id(&self, word: &str) -> usize {
-        self.index.get(word).copied().unwrap_or(UNK)
+        self.get(word).unwrap_or(UNK)
+    }
+
+    /// The id of a word of the vocabulary.
+    pub fn get(&self, word: &str) -> Option<usize> {
+        self.index.get(word).copied()
     }
 }
 

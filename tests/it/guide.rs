@@ -219,6 +219,51 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
         report.contains("name only objects visible") && report.contains("latency"),
         "{report}"
     );
+    // On the scan's own graph, given as a map, every route walks true edges.
+    let own = format!("{scans}/connectivity/{{scan}}_connectivity.json");
+    let report = run_ok(&[
+        "eval-guide",
+        "--scans",
+        scans,
+        "--nmt",
+        &model,
+        "--pairs",
+        "5",
+        "--map",
+        &own,
+    ]);
+    let answered: usize = report.split(' ').next().unwrap().parse().unwrap();
+    assert!(
+        report.contains(&format!(
+            "{answered}/{answered} routes walk only true edges"
+        )),
+        "{report}"
+    );
+    // A map without edges answers nothing; keywords from detections need the detections file.
+    fail(
+        &[
+            "eval-guide",
+            "--scans",
+            scans,
+            "--nmt",
+            &model,
+            "--map",
+            empty_path.to_str().unwrap(),
+        ],
+        "no query could be answered",
+    );
+    fail(
+        &[
+            "eval-guide",
+            "--scans",
+            scans,
+            "--nmt",
+            &model,
+            "--objects",
+            "detector",
+        ],
+        "views_detected.json",
+    );
 }
 
 #[test]

@@ -334,15 +334,26 @@ fn encoder_decoders_match_pytorch_logits_losses_and_gradients() {
 }
 
 #[test]
-fn beam_of_width_one_is_greedy_and_wider_beams_score_at_least_as_well() {
+fn beam_of_width_one_is_greedy_and_beams_return_finished_hypotheses() {
     for case in reference().models {
         let model = load(&case, &Device::flex());
         for (source, greedy) in case.sources.iter().zip(&case.greedy) {
-            let beam1 = model.beam(source, 1, case.greedy_max_len);
+            let beam1 = model.beam(source, 1, case.greedy_max_len, None);
             assert_eq!(&beam1, greedy, "{}", case.name);
-            let beam4 = model.beam(source, 4, case.greedy_max_len);
+            let beam4 = model.beam(source, 4, case.greedy_max_len, None);
             assert!(beam4.len() <= case.greedy_max_len);
             assert!(!beam4.iter().any(|&w| w < 2), "no <PAD>/<UNK>/<EOS> inside");
+            // With an end word, what comes back is a finished hypothesis: it ends with that word
+            // (then <EOS>) or runs to the length limit, never a beam cut short mid-search.
+            for end in [greedy.last().copied().unwrap_or(2), 2, 3] {
+                let ended = model.beam(source, 4, case.greedy_max_len, Some(end));
+                assert!(
+                    ended.last() == Some(&end) || ended.len() == case.greedy_max_len,
+                    "{}: {ended:?} ends neither with {end} nor at {}",
+                    case.name,
+                    case.greedy_max_len
+                );
+            }
         }
     }
 }
