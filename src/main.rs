@@ -3,6 +3,7 @@
 use clap::Parser;
 
 fn main() -> anyhow::Result<()> {
+    wayfinder::keep_freed_memory();
     let cli = wayfinder::cli::Cli::parse();
     wayfinder::cli::run(cli)?;
     Ok(())

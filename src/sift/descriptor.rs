@@ -15,7 +15,7 @@ pub fn describe(
 ) -> Vec<Descriptor> {
     keypoints
         .par_iter()
-        .map(|kp| {
+        .map_init(Scratch::default, |scratch, kp| {
             let (octave, layer, scale) = kp.unpack_octave();
             let img = &space.gauss[(octave - space.first_octave) as usize][layer];
             let mut angle = 360.0 - kp.angle;
@@ -29,14 +29,71 @@ pub fn describe(
                 angle,
                 kp.size * scale * 0.5,
                 params,
+                scratch,
             )
         })
         .collect()
 }
 
+/// A thread's buffers, reused from one descriptor to the next.
+#[derive(Default)]
+pub struct Scratch {
+    samples: Vec<f32>,
+    hist: Vec<f32>,
+    raw: Vec<f32>,
+}
+
+/// The columns `j` in `[lo, hi]` whose rotated coordinates `(j cos - i sin + half, j sin + i cos +
+/// half)` both lie strictly inside `(-1, d)`, computed as the sample loop computes them: for a
+/// fixed row each coordinate is a monotone function of `j` (so is its float rounding), so the
+/// columns inside form one run, found from the real-number bounds widened by one and then trimmed
+/// with the exact test. `None` when the row has none.
+fn inside_run(
+    i: isize,
+    (lo, hi): (isize, isize),
+    cos_t: f32,
+    sin_t: f32,
+    half: f32,
+    d: f32,
+) -> Option<(isize, isize)> {
+    let inside = |j: isize| {
+        let c_rot = j as f32 * cos_t - i as f32 * sin_t;
+        let r_rot = j as f32 * sin_t + i as f32 * cos_t;
+        let (rbin, cbin) = (r_rot + half, c_rot + half);
+        rbin > -1.0 && rbin < d && cbin > -1.0 && cbin < d
+    };
+    // j * a + b in (-1 - half, d - half): the real interval of j, widened by one either side.
+    let (mut a_lo, mut a_hi) = (lo as f64, hi as f64);
+    for (a, b) in [
+        (cos_t as f64, -(i as f64) * sin_t as f64),
+        (sin_t as f64, i as f64 * cos_t as f64),
+    ] {
+        let (l, h) = ((-1.0 - half as f64 - b), (d as f64 - half as f64 - b));
+        if a == 0.0 {
+            // The coordinate does not depend on j: all columns pass or none, as trimming finds.
+            continue;
+        }
+        let (t0, t1) = if a > 0.0 {
+            (l / a, h / a)
+        } else {
+            (h / a, l / a)
+        };
+        a_lo = a_lo.max(t0.floor() - 1.0);
+        a_hi = a_hi.min(t1.ceil() + 1.0);
+    }
+    let (mut j0, mut j1) = (a_lo as isize, a_hi as isize);
+    while j0 <= j1 && !inside(j0) {
+        j0 += 1;
+    }
+    while j1 >= j0 && !inside(j1) {
+        j1 -= 1;
+    }
+    (j0 <= j1).then_some((j0, j1))
+}
+
 super::simd::multiversion!(
     /// One descriptor at `(x, y)` of `img`, orientation `ori` (degrees), scale `scl`.
-    pub fn descriptor(img: &Plane, x: f32, y: f32, ori: f32, scl: f32, params: &SiftParams) -> Descriptor => descriptor_body
+    pub fn descriptor(img: &Plane, x: f32, y: f32, ori: f32, scl: f32, params: &SiftParams, scratch: &mut Scratch) -> Descriptor => descriptor_body
 );
 
 #[inline(always)]
@@ -47,6 +104,7 @@ fn descriptor_body(
     ori: f32,
     scl: f32,
     params: &SiftParams,
+    scratch: &mut Scratch,
 ) -> Descriptor {
     let d = params.n_hist;
     let n = params.n_ori;
@@ -62,44 +120,52 @@ fn descriptor_body(
     let (w, h) = (img.width as isize, img.height as isize);
     let half = d as f32 / 2.0 - 0.5;
 
-    // Gather the samples inside the rotated window (gradients, bins, Gaussian exponents).
+    // Gather the samples inside the rotated window (gradients, bins, Gaussian exponents), row by
+    // row over the run of columns inside it, in the order of a scan of the whole square.
     let cap = ((2 * radius + 1) * (2 * radius + 1)) as usize;
-    let mut buf = vec![0.0f32; 5 * cap];
-    let (gx, rest) = buf.split_at_mut(cap);
+    scratch.samples.resize(5 * cap, 0.0);
+    let (gx, rest) = scratch.samples.split_at_mut(cap);
     let (gy, rest) = rest.split_at_mut(cap);
     let (ex, rest) = rest.split_at_mut(cap);
     let (rb, cb) = rest.split_at_mut(cap);
     let mut len = 0;
+    // Columns with 0 < c < w - 1.
+    let cols = ((1 - px).max(-radius), (w - 2 - px).min(radius));
     for i in -radius..=radius {
         let r = py + i;
         if r <= 0 || r >= h - 1 {
             continue;
         }
+        let Some((j0, j1)) = inside_run(i, cols, cos_t, sin_t, half, d as f32) else {
+            continue;
+        };
+        let n = (j1 - j0 + 1) as usize;
+        let c0 = (px + j0) as usize;
         let (up, mid, down) = (
-            img.row(r as usize - 1),
-            img.row(r as usize),
-            img.row(r as usize + 1),
+            &img.row(r as usize - 1)[c0..c0 + n],
+            &img.row(r as usize)[c0 - 1..c0 + n + 1],
+            &img.row(r as usize + 1)[c0..c0 + n],
         );
-        for j in -radius..=radius {
-            let c = px + j;
-            if c <= 0 || c >= w - 1 {
-                continue;
-            }
-            let c_rot = j as f32 * cos_t - i as f32 * sin_t;
-            let r_rot = j as f32 * sin_t + i as f32 * cos_t;
-            let rbin = r_rot + half;
-            let cbin = c_rot + half;
-            if rbin <= -1.0 || rbin >= d as f32 || cbin <= -1.0 || cbin >= d as f32 {
-                continue;
-            }
-            let cu = c as usize;
-            gx[len] = mid[cu + 1] - mid[cu - 1];
-            gy[len] = up[cu] - down[cu];
-            ex[len] = (c_rot * c_rot + r_rot * r_rot) * exp_scale;
-            rb[len] = rbin;
-            cb[len] = cbin;
-            len += 1;
+        let fi = i as f32;
+        let run = len..len + n;
+        for (k, ((((gx, gy), ex), rb), cb)) in gx[run.clone()]
+            .iter_mut()
+            .zip(&mut gy[run.clone()])
+            .zip(&mut ex[run.clone()])
+            .zip(&mut rb[run.clone()])
+            .zip(&mut cb[run])
+            .enumerate()
+        {
+            let fj = (j0 + k as isize) as f32;
+            let c_rot = fj * cos_t - fi * sin_t;
+            let r_rot = fj * sin_t + fi * cos_t;
+            *gx = mid[k + 2] - mid[k];
+            *gy = up[k] - down[k];
+            *ex = (c_rot * c_rot + r_rot * r_rot) * exp_scale;
+            *rb = r_rot + half;
+            *cb = c_rot + half;
         }
+        len += n;
     }
     // Weights, magnitudes and orientation bins, vectorised: ex becomes the weighted magnitude and
     // gx the orientation bin.
@@ -114,7 +180,9 @@ fn descriptor_body(
 
     let stride_o = n + 2;
     let stride_c = (d + 2) * stride_o;
-    let mut hist = vec![0.0f32; (d + 2) * (d + 2) * (n + 2)];
+    let hist = &mut scratch.hist;
+    hist.clear();
+    hist.resize((d + 2) * (d + 2) * (n + 2), 0.0);
     for k in 0..len {
         let (rbin, cbin, obin, mag) = (rb[k], cb[k], ob[k], mag[k]);
         let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
@@ -153,7 +221,9 @@ fn descriptor_body(
         hist[idx + stride_c + stride_o + 1] += v_rco111;
     }
     // Wrap the orientation bins and copy the inner cells out.
-    let mut raw = vec![0.0f32; d * d * n];
+    let raw = &mut scratch.raw;
+    raw.clear();
+    raw.resize(d * d * n, 0.0);
     for i in 0..d {
         for j in 0..d {
             let idx = ((i + 1) * (d + 2) + (j + 1)) * stride_o;
@@ -162,7 +232,7 @@ fn descriptor_body(
             raw[(i * d + j) * n..(i * d + j + 1) * n].copy_from_slice(&hist[idx..idx + n]);
         }
     }
-    quantise(&mut raw, params.descr_clip)
+    quantise(raw, params.descr_clip)
 }
 
 /// Normalise, clip at `clip` of the norm, renormalise to 512 and saturate to u8.
@@ -180,4 +250,42 @@ fn quantise(raw: &mut [f32], clip: f32) -> Descriptor {
         *o = (v * factor).round_ties_even().clamp(0.0, 255.0) as u8;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_run_inside_the_window_is_what_a_scan_of_the_square_finds() {
+        let (d, half) = (4.0f32, 1.5f32);
+        let mut rows = 0;
+        for deg in (0..360).step_by(7).chain([0, 90, 180, 270]) {
+            for hist_width in [1.7f32, 3.9, 6.2] {
+                let (s, c) = (deg as f32).to_radians().sin_cos();
+                let (cos_t, sin_t) = (c / hist_width, s / hist_width);
+                let radius = (hist_width * std::f32::consts::SQRT_2 * 2.5).round() as isize;
+                for cols in [(-radius, radius), (-radius + 3, radius - 5), (2, 1)] {
+                    for i in -radius..=radius {
+                        let scan: Vec<isize> = (cols.0..=cols.1)
+                            .filter(|&j| {
+                                let c_rot = j as f32 * cos_t - i as f32 * sin_t;
+                                let r_rot = j as f32 * sin_t + i as f32 * cos_t;
+                                let (rb, cb) = (r_rot + half, c_rot + half);
+                                rb > -1.0 && rb < d && cb > -1.0 && cb < d
+                            })
+                            .collect();
+                        let run = inside_run(i, cols, cos_t, sin_t, half, d);
+                        let want = (!scan.is_empty()).then(|| (scan[0], *scan.last().unwrap()));
+                        assert_eq!(run, want, "{deg} deg, width {hist_width}, row {i}");
+                        if let Some((a, b)) = run {
+                            assert_eq!((b - a + 1) as usize, scan.len(), "one run");
+                            rows += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(rows > 1000);
+    }
 }

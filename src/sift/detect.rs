@@ -32,103 +32,154 @@ fn prefilter_threshold(params: &SiftParams) -> f32 {
 }
 
 /// Every pixel of layers 1..=n_spo that is at least as large (or small) as its 26 neighbours and
-/// beyond the prefilter threshold.
+/// beyond the prefilter threshold, in (octave, layer, row, column) order.
 ///
 /// "At least as large as all 26 neighbours" is "equal to the maximum of the 3x3x3 cube around it",
-/// and that maximum is the largest of three 3x3 maxima, a separable filter computed once per DoG
-/// layer: a few vector operations per pixel instead of 26 comparisons.
+/// and that maximum is the largest of three 3x3 maxima. Row by row, the 3x3 maxima and minima of
+/// every DoG layer are computed into small row buffers (a vertical then a horizontal 3-tap pass,
+/// in cache) and the centre layers' pixels compared with them: a few vector operations per pixel
+/// instead of 26 comparisons, and no image-sized buffers. Rows are shared among threads.
 pub fn extrema(space: &ScaleSpace, params: &SiftParams) -> Vec<Candidate> {
     let threshold = prefilter_threshold(params);
     let b = params.border;
     let n_spo = params.n_spo;
-    space
-        .dog
-        .par_iter()
-        .enumerate()
-        .flat_map_iter(|(o, dogs)| {
-            let (w, h) = (dogs[0].width, dogs[0].height);
-            let mut out = Vec::new();
-            if w <= 2 * b || h <= 2 * b {
-                return out.into_iter();
-            }
-            let boxes: Vec<(Plane, Plane)> = dogs.iter().map(max_min_3x3).collect();
-            let mut flags = vec![0u8; w];
-            for layer in 1..=n_spo {
-                let cube = [&boxes[layer - 1], &boxes[layer], &boxes[layer + 1]];
-                for r in b..h - b {
-                    flag_row(&dogs[layer], cube, r, threshold, &mut flags);
-                    for (c, &f) in flags.iter().enumerate().take(w - b).skip(b) {
-                        if f != 0 {
-                            out.push(Candidate {
-                                octave: o,
-                                layer,
-                                row: r,
-                                col: c,
-                            });
+    let mut out: Vec<Candidate> = Vec::new();
+    for (o, dogs) in space.dog.iter().enumerate() {
+        let (w, h) = (dogs[0].width, dogs[0].height);
+        if w <= 2 * b || h <= 2 * b {
+            continue;
+        }
+        let rows_per_task = ((h - 2 * b) / (4 * rayon::current_num_threads())).max(8);
+        let starts: Vec<usize> = (b..h - b).step_by(rows_per_task).collect();
+        let found: Vec<Vec<Candidate>> = starts
+            .par_iter()
+            .map(|&r0| {
+                let r1 = (r0 + rows_per_task).min(h - b);
+                let mut rows = CubeRows::new(dogs.len(), w);
+                let mut flags = vec![0u8; w];
+                let mut found = Vec::new();
+                for r in r0..r1 {
+                    for (l, dog) in dogs.iter().enumerate() {
+                        rows.compute(l, dog, r);
+                    }
+                    for (layer, dog) in dogs.iter().enumerate().take(n_spo + 1).skip(1) {
+                        flag_row(dog, &rows, layer, r, threshold, &mut flags);
+                        for (c, &f) in flags.iter().enumerate().take(w - b).skip(b) {
+                            if f != 0 {
+                                found.push(Candidate {
+                                    octave: o,
+                                    layer,
+                                    row: r,
+                                    col: c,
+                                });
+                            }
                         }
                     }
                 }
-            }
-            out.into_iter()
-        })
-        .collect()
+                found
+            })
+            .collect();
+        let start = out.len();
+        out.extend(found.into_iter().flatten());
+        out[start..].sort_unstable_by_key(|c| (c.layer, c.row, c.col));
+    }
+    out
+}
+
+/// One row of the 3x3 maxima and minima of every DoG layer of an octave.
+struct CubeRows {
+    width: usize,
+    /// Layer `l`'s maxima at `[2 l w..(2 l + 1) w]`, its minima right after.
+    data: Vec<f32>,
+    /// The vertical 3-maxima and minima of the row being computed.
+    vertical: Vec<f32>,
+}
+
+impl CubeRows {
+    fn new(layers: usize, width: usize) -> Self {
+        Self {
+            width,
+            data: vec![0.0; 2 * layers * width],
+            vertical: vec![0.0; 2 * width],
+        }
+    }
+
+    /// Computes layer `l`'s row `r` of 3x3 maxima and minima from its DoG plane.
+    fn compute(&mut self, l: usize, dog: &Plane, r: usize) {
+        let w = self.width;
+        let (mx, mn) = self.data[2 * l * w..(2 * l + 2) * w].split_at_mut(w);
+        let (vx, vn) = self.vertical.split_at_mut(w);
+        max_min_row(dog, r, vx, vn, mx, mn);
+    }
+
+    fn max(&self, l: usize) -> &[f32] {
+        &self.data[2 * l * self.width..(2 * l + 1) * self.width]
+    }
+
+    fn min(&self, l: usize) -> &[f32] {
+        &self.data[(2 * l + 1) * self.width..(2 * l + 2) * self.width]
+    }
 }
 
 super::simd::multiversion!(
-    /// The 3x3 maximum and minimum of every interior pixel (the outermost ring is left at 0).
-    fn max_min_3x3(p: &Plane) -> (Plane, Plane) => max_min_3x3_body
+    /// The 3x3 maximum and minimum around every interior pixel of row `r` (0 < r < height - 1) into
+    /// `mx` and `mn` (their first and last entries are left alone), through the vertical 3-maxima
+    /// and minima in `vx` and `vn`.
+    fn max_min_row(p: &Plane, r: usize, vx: &mut [f32], vn: &mut [f32], mx: &mut [f32], mn: &mut [f32]) => max_min_row_body
 );
 
 #[inline(always)]
-fn max_min_3x3_body(p: &Plane) -> (Plane, Plane) {
-    let (w, h) = (p.width, p.height);
-    let (mut hmax, mut hmin) = (Plane::new(w, h), Plane::new(w, h));
-    for y in 0..h {
-        let row = p.row(y);
-        let (a, m, c) = (&row[..w - 2], &row[1..w - 1], &row[2..]);
-        let hx = &mut hmax.data[y * w + 1..(y + 1) * w - 1];
-        for (((o, &a), &m), &c) in hx.iter_mut().zip(a).zip(m).zip(c) {
-            *o = a.max(m).max(c);
-        }
-        let hn = &mut hmin.data[y * w + 1..(y + 1) * w - 1];
-        for (((o, &a), &m), &c) in hn.iter_mut().zip(a).zip(m).zip(c) {
-            *o = a.min(m).min(c);
-        }
+fn max_min_row_body(
+    p: &Plane,
+    r: usize,
+    vx: &mut [f32],
+    vn: &mut [f32],
+    mx: &mut [f32],
+    mn: &mut [f32],
+) {
+    let w = p.width;
+    let (a, m, c) = (p.row(r - 1), p.row(r), p.row(r + 1));
+    for ((((x, n), &a), &m), &c) in vx.iter_mut().zip(vn.iter_mut()).zip(a).zip(m).zip(c) {
+        *x = a.max(m).max(c);
+        *n = a.min(m).min(c);
     }
-    let (mut vmax, mut vmin) = (Plane::new(w, h), Plane::new(w, h));
-    for y in 1..h - 1 {
-        for (src, dst, is_max) in [(&hmax, &mut vmax, true), (&hmin, &mut vmin, false)] {
-            let (a, m, c) = (src.row(y - 1), src.row(y), src.row(y + 1));
-            let out = &mut dst.data[y * w..(y + 1) * w];
-            for (((o, &a), &m), &c) in out.iter_mut().zip(a).zip(m).zip(c) {
-                *o = if is_max {
-                    a.max(m).max(c)
-                } else {
-                    a.min(m).min(c)
-                };
-            }
-        }
+    let inner = 1..w - 1;
+    for (((o, &a), &m), &c) in mx[inner.clone()]
+        .iter_mut()
+        .zip(&vx[..w - 2])
+        .zip(&vx[1..w - 1])
+        .zip(&vx[2..])
+    {
+        *o = a.max(m).max(c);
     }
-    (vmax, vmin)
+    for (((o, &a), &m), &c) in mn[inner]
+        .iter_mut()
+        .zip(&vn[..w - 2])
+        .zip(&vn[1..w - 1])
+        .zip(&vn[2..])
+    {
+        *o = a.min(m).min(c);
+    }
 }
 
 super::simd::multiversion!(
-    /// Flags (`flags[c] != 0`) the pixels of row `r` of `cur` beyond `threshold` that equal the
-    /// maximum (or minimum) of their 3x3x3 cube, given the 3x3 maxima and minima of the three layers.
-    fn flag_row(cur: &Plane, cube: [&(Plane, Plane); 3], r: usize, threshold: f32, flags: &mut [u8]) => flag_row_body
+    /// Flags (`flags[c] != 0`) the pixels of row `r` of `cur` (DoG layer `layer`) beyond
+    /// `threshold` that equal the maximum (or minimum) of their 3x3x3 cube.
+    fn flag_row(cur: &Plane, rows: &CubeRows, layer: usize, r: usize, threshold: f32, flags: &mut [u8]) => flag_row_body
 );
 
 #[inline(always)]
 fn flag_row_body(
     cur: &Plane,
-    cube: [&(Plane, Plane); 3],
+    rows: &CubeRows,
+    layer: usize,
     r: usize,
     threshold: f32,
     flags: &mut [u8],
 ) {
     let v = cur.row(r);
-    let (x0, x1, x2) = (cube[0].0.row(r), cube[1].0.row(r), cube[2].0.row(r));
-    let (n0, n1, n2) = (cube[0].1.row(r), cube[1].1.row(r), cube[2].1.row(r));
+    let (x0, x1, x2) = (rows.max(layer - 1), rows.max(layer), rows.max(layer + 1));
+    let (n0, n1, n2) = (rows.min(layer - 1), rows.min(layer), rows.min(layer + 1));
     for (c, f) in flags.iter_mut().enumerate().take(v.len()) {
         let mx = x0[c].max(x1[c]).max(x2[c]);
         let mn = n0[c].min(n1[c]).min(n2[c]);
@@ -393,4 +444,72 @@ pub fn orientations(space: &ScaleSpace, refined: &[Refined], params: &SiftParams
             out.into_iter()
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extrema_are_the_pixels_beyond_the_threshold_at_least_as_large_or_small_as_all_26() {
+        // Two octaves of 5 DoG layers of pseudo-random values with plateaus (ties count).
+        let params = SiftParams::default();
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) % 9) as f32 - 4.0
+        };
+        let dog: Vec<Vec<Plane>> = [(70usize, 45usize), (35, 22)]
+            .iter()
+            .map(|&(w, h)| {
+                (0..params.n_spo + 2)
+                    .map(|_| Plane {
+                        width: w,
+                        height: h,
+                        data: (0..w * h).map(|_| next()).collect(),
+                    })
+                    .collect()
+            })
+            .collect();
+        let space = ScaleSpace {
+            gauss: Vec::new(),
+            dog,
+            first_octave: -1,
+        };
+        let threshold = prefilter_threshold(&params);
+        let b = params.border;
+        let mut want = Vec::new();
+        for (o, dogs) in space.dog.iter().enumerate() {
+            let (w, h) = (dogs[0].width, dogs[0].height);
+            for layer in 1..=params.n_spo {
+                for row in b..h - b {
+                    for col in b..w - b {
+                        let v = dogs[layer].at(col, row);
+                        let cube = (layer - 1..=layer + 1).flat_map(|l| {
+                            (row - 1..=row + 1)
+                                .flat_map(move |r| (col - 1..=col + 1).map(move |c| (l, r, c)))
+                        });
+                        let (mut ge, mut le) = (true, true);
+                        for (l, r, c) in cube {
+                            let n = dogs[l].at(c, r);
+                            ge &= v >= n;
+                            le &= v <= n;
+                        }
+                        if (v > threshold && ge) || (v < -threshold && le) {
+                            want.push(Candidate {
+                                octave: o,
+                                layer,
+                                row,
+                                col,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        assert!(want.len() > 20, "{} extrema", want.len());
+        assert_eq!(extrema(&space, &params), want);
+    }
 }

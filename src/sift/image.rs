@@ -3,6 +3,8 @@
 //! `resize(INTER_NEAREST)`, and separable Gaussian blur with `getGaussianKernel`'s kernel size
 //! (`round(8 sigma + 1) | 1`) and reflect-101 borders.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 /// A single-channel f32 image, row-major.
@@ -144,32 +146,55 @@ fn reflect101(i: isize, n: usize) -> usize {
     i as usize
 }
 
+/// A `width x height` plane whose rows are written, in parallel bands of `rows_per_task`, by
+/// `fill(first_row, band)`, which must write every element of its band.
+fn plane_from_rows(
+    width: usize,
+    height: usize,
+    rows_per_task: usize,
+    fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync,
+) -> Plane {
+    let n = width * height;
+    let mut data: Vec<f32> = Vec::with_capacity(n);
+    data.spare_capacity_mut()[..n]
+        .par_chunks_mut(rows_per_task * width)
+        .enumerate()
+        .for_each(|(i, band)| fill(i * rows_per_task, band));
+    // SAFETY: the `n` elements were all initialised by `fill`, which writes every element of each
+    // band (the blur passes below write each output once), and `n` is within the capacity.
+    unsafe { data.set_len(n) };
+    Plane {
+        width,
+        height,
+        data,
+    }
+}
+
 /// Separable Gaussian blur with reflect-101 borders, rows shared among threads.
 pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
     let k = gaussian_kernel(sigma);
     let (w, h) = (src.width, src.height);
     let rows_per_task = (h / (4 * rayon::current_num_threads())).max(16);
-    let mut tmp = Plane::new(w, h);
-    tmp.data
-        .par_chunks_mut(rows_per_task * w)
-        .enumerate()
-        .for_each(|(i, out)| blur_rows_horizontal(src, &k, i * rows_per_task, out));
-    let mut out = Plane::new(w, h);
-    out.data
-        .par_chunks_mut(rows_per_task * w)
-        .enumerate()
-        .for_each(|(i, dst)| blur_rows_vertical(&tmp, &k, i * rows_per_task, dst));
-    out
+    let tmp = plane_from_rows(w, h, rows_per_task, |y0, out| {
+        blur_rows_horizontal(src, &k, y0, out)
+    });
+    plane_from_rows(w, h, rows_per_task, |y0, dst| {
+        blur_rows_vertical(&tmp, &k, y0, dst)
+    })
 }
+
+/// Outputs computed together, in registers: the passes sum each output's taps in the same order
+/// as one tap at a time over the row would, so blocking changes no bit.
+const LANES: usize = 32;
 
 crate::sift::simd::multiversion!(
     /// The horizontal pass into `out`, the rows of `src` from `y0` on. The kernel is symmetric:
     /// `k[r] c + sum_i k[r + i] (c[-i] + c[+i])`, summed as OpenCV's symmetric row filter does.
-    fn blur_rows_horizontal(src: &Plane, k: &[f32], y0: usize, out: &mut [f32]) => blur_rows_horizontal_body
+    fn blur_rows_horizontal(src: &Plane, k: &[f32], y0: usize, out: &mut [MaybeUninit<f32>]) => blur_rows_horizontal_body
 );
 
 #[inline(always)]
-fn blur_rows_horizontal_body(src: &Plane, k: &[f32], y0: usize, out: &mut [f32]) {
+fn blur_rows_horizontal_body(src: &Plane, k: &[f32], y0: usize, out: &mut [MaybeUninit<f32>]) {
     let w = src.width;
     let r = k.len() / 2;
     let (centre, side) = (k[r], &k[r + 1..]);
@@ -181,43 +206,80 @@ fn blur_rows_horizontal_body(src: &Plane, k: &[f32], y0: usize, out: &mut [f32])
             padded[i] = row[reflect101(i as isize - r as isize, w)];
             padded[r + w + i] = row[reflect101((w + i) as isize, w)];
         }
-        for (o, &c) in out.iter_mut().zip(&padded[r..r + w]) {
-            *o = centre * c;
-        }
-        for (i, &kv) in side.iter().enumerate() {
-            let (left, right) = (
-                &padded[r - i - 1..r - i - 1 + w],
-                &padded[r + i + 1..r + i + 1 + w],
-            );
-            for ((o, &a), &b) in out.iter_mut().zip(left).zip(right) {
-                *o += kv * (a + b);
+        let tap = |x: usize| {
+            let mut acc = centre * padded[r + x];
+            for (i, &kv) in side.iter().enumerate() {
+                acc += kv * (padded[r + x - i - 1] + padded[r + x + i + 1]);
             }
+            acc
+        };
+        let full = w / LANES * LANES;
+        for x0 in (0..full).step_by(LANES) {
+            let mut acc = [0.0f32; LANES];
+            let c = &padded[r + x0..r + x0 + LANES];
+            for (a, &c) in acc.iter_mut().zip(c) {
+                *a = centre * c;
+            }
+            for (i, &kv) in side.iter().enumerate() {
+                let left = &padded[r + x0 - i - 1..r + x0 - i - 1 + LANES];
+                let right = &padded[r + x0 + i + 1..r + x0 + i + 1 + LANES];
+                for ((a, &l), &rt) in acc.iter_mut().zip(left).zip(right) {
+                    *a += kv * (l + rt);
+                }
+            }
+            for (o, a) in out[x0..x0 + LANES].iter_mut().zip(acc) {
+                o.write(a);
+            }
+        }
+        for (x, o) in out.iter_mut().enumerate().skip(full) {
+            o.write(tap(x));
         }
     }
 }
 
 crate::sift::simd::multiversion!(
     /// The vertical pass into `dst`, output rows from `y0` on, summed like the horizontal one.
-    fn blur_rows_vertical(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [f32]) => blur_rows_vertical_body
+    fn blur_rows_vertical(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUninit<f32>]) => blur_rows_vertical_body
 );
 
 #[inline(always)]
-fn blur_rows_vertical_body(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [f32]) {
+fn blur_rows_vertical_body(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUninit<f32>]) {
     let (w, h) = (tmp.width, tmp.height);
     let r = k.len() / 2;
     let (centre, side) = (k[r], &k[r + 1..]);
+    let mut pairs: Vec<(&[f32], &[f32])> = Vec::with_capacity(r);
     for (dy, dst) in dst.chunks_exact_mut(w).enumerate() {
         let y = y0 + dy;
-        for (o, &c) in dst.iter_mut().zip(tmp.row(y)) {
-            *o = centre * c;
-        }
-        for (i, &kv) in side.iter().enumerate() {
-            let d = i as isize + 1;
-            let up = tmp.row(reflect101(y as isize - d, h));
-            let down = tmp.row(reflect101(y as isize + d, h));
-            for ((o, &a), &b) in dst.iter_mut().zip(up).zip(down) {
-                *o += kv * (a + b);
+        let mid = tmp.row(y);
+        pairs.clear();
+        pairs.extend((1..=r as isize).map(|d| {
+            (
+                tmp.row(reflect101(y as isize - d, h)),
+                tmp.row(reflect101(y as isize + d, h)),
+            )
+        }));
+        let full = w / LANES * LANES;
+        for x0 in (0..full).step_by(LANES) {
+            let mut acc = [0.0f32; LANES];
+            for (a, &c) in acc.iter_mut().zip(&mid[x0..x0 + LANES]) {
+                *a = centre * c;
             }
+            for (&kv, &(up, down)) in side.iter().zip(&pairs) {
+                let (up, down) = (&up[x0..x0 + LANES], &down[x0..x0 + LANES]);
+                for ((a, &u), &d) in acc.iter_mut().zip(up).zip(down) {
+                    *a += kv * (u + d);
+                }
+            }
+            for (o, a) in dst[x0..x0 + LANES].iter_mut().zip(acc) {
+                o.write(a);
+            }
+        }
+        for (x, o) in dst.iter_mut().enumerate().skip(full) {
+            let mut acc = centre * mid[x];
+            for (&kv, &(up, down)) in side.iter().zip(&pairs) {
+                acc += kv * (up[x] + down[x]);
+            }
+            o.write(acc);
         }
     }
 }
@@ -247,6 +309,57 @@ mod tests {
         assert_eq!((u.width, u.height), (4, 2));
         assert_eq!(u.row(0), &[0.0, 1.0, 3.0, 4.0]);
         assert_eq!(u.row(1), &[0.0, 1.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn blocked_blur_equals_the_tap_by_tap_sum_bit_for_bit() {
+        // Widths below, at and above the 32-output blocks, a kernel wider than some images.
+        for (w, h, sigma) in [
+            (75usize, 41usize, 1.9f32),
+            (32, 9, 1.2),
+            (7, 40, 3.1),
+            (1, 5, 0.8),
+        ] {
+            let src = Plane {
+                width: w,
+                height: h,
+                data: (0..w * h)
+                    .map(|i| ((i * 7919) % 255) as f32 * 0.37)
+                    .collect(),
+            };
+            let k = gaussian_kernel(sigma);
+            let r = k.len() / 2;
+            // Each pass: centre tap, then k[r + i] (a + b) for i = 1, 2, ... in order.
+            let pass = |p: &Plane, horizontal: bool| {
+                let mut out = Plane::new(w, h);
+                for y in 0..h {
+                    for x in 0..w {
+                        let at = |d: isize| {
+                            if horizontal {
+                                p.at(reflect101(x as isize + d, w), y)
+                            } else {
+                                p.at(x, reflect101(y as isize + d, h))
+                            }
+                        };
+                        let mut acc = k[r] * at(0);
+                        for i in 1..=r {
+                            acc += k[r + i] * (at(-(i as isize)) + at(i as isize));
+                        }
+                        out.data[y * w + x] = acc;
+                    }
+                }
+                out
+            };
+            let want = pass(&pass(&src, true), false);
+            let got = gaussian_blur(&src, sigma);
+            assert!(
+                got.data
+                    .iter()
+                    .zip(&want.data)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w}x{h} sigma {sigma}"
+            );
+        }
     }
 
     #[test]
