@@ -156,7 +156,7 @@ fn descriptor_body(
             .zip(&mut cb[run])
             .enumerate()
         {
-            let fj = (j0 + k as isize) as f32;
+            let fj = (j0 as i32 + k as i32) as f32;
             let c_rot = fj * cos_t - fi * sin_t;
             let r_rot = fj * sin_t + fi * cos_t;
             *gx = mid[k + 2] - mid[k];

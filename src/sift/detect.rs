@@ -363,16 +363,20 @@ fn orientation_histogram_body(
             img.row(y as usize),
             img.row(y as usize + 1),
         );
-        for j in -radius..=radius {
-            let x = col as isize + j;
-            if x <= 0 || x >= w - 1 {
-                continue;
-            }
-            let xu = x as usize;
-            gx.push(mid[xu + 1] - mid[xu - 1]);
-            gy.push(up[xu] - down[xu]);
-            ex.push(((i * i + j * j) as f32) * expf_scale);
+        // The columns 0 < x < w - 1 of the window, as one run.
+        let (j0, j1) = ((1 - col as isize).max(-radius), (w - 2 - col as isize).min(radius));
+        if j0 > j1 {
+            continue;
         }
+        let (x0, x1) = ((col as isize + j0) as usize, (col as isize + j1) as usize);
+        gx.extend(
+            mid[x0 + 1..=x1 + 1]
+                .iter()
+                .zip(&mid[x0 - 1..=x1 - 1])
+                .map(|(a, b)| a - b),
+        );
+        gy.extend(up[x0..=x1].iter().zip(&down[x0..=x1]).map(|(a, b)| a - b));
+        ex.extend((j0..=j1).map(|j| ((i * i + j * j) as f32) * expf_scale));
     }
     // ex becomes the weighted magnitude and gx the orientation in degrees.
     simd::weigh_gradients(&mut gx, &gy, &mut ex, 0.0, 1.0);

@@ -104,18 +104,16 @@ impl Plane {
         out
     }
 
-    /// `self - other`, pixel by pixel.
+    /// `self - other`, pixel by pixel (bands of rows shared among threads).
     pub fn minus(&self, other: &Plane) -> Plane {
-        Plane {
-            width: self.width,
-            height: self.height,
-            data: self
-                .data
-                .iter()
-                .zip(&other.data)
-                .map(|(a, b)| a - b)
-                .collect(),
-        }
+        let w = self.width;
+        let rows_per_task = (self.height / (4 * rayon::current_num_threads())).max(16);
+        plane_from_rows(w, self.height, rows_per_task, |y0, band| {
+            let (a, b) = (&self.data[y0 * w..], &other.data[y0 * w..]);
+            for ((o, &a), &b) in band.iter_mut().zip(a).zip(b) {
+                o.write(a - b);
+            }
+        })
     }
 }
 
