@@ -364,7 +364,10 @@ fn orientation_histogram_body(
             img.row(y as usize + 1),
         );
         // The columns 0 < x < w - 1 of the window, as one run.
-        let (j0, j1) = ((1 - col as isize).max(-radius), (w - 2 - col as isize).min(radius));
+        let (j0, j1) = (
+            (1 - col as isize).max(-radius),
+            (w - 2 - col as isize).min(radius),
+        );
         if j0 > j1 {
             continue;
         }
