@@ -177,8 +177,40 @@ pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
         blur_rows_horizontal(src, &k, y0, out)
     });
     plane_from_rows(w, h, rows_per_task, |y0, dst| {
-        blur_rows_vertical(&tmp, &k, y0, dst)
+        blur_rows_vertical(&tmp, &k, y0, dst, None)
     })
+}
+
+/// The blur of `src` and its difference from `src` (`blurred - src`, the next DoG layer), written
+/// in the same pass.
+pub fn gaussian_blur_and_difference(src: &Plane, sigma: f32) -> (Plane, Plane) {
+    let k = gaussian_kernel(sigma);
+    let (w, h) = (src.width, src.height);
+    let rows_per_task = (h / (4 * rayon::current_num_threads())).max(16);
+    let tmp = plane_from_rows(w, h, rows_per_task, |y0, out| {
+        blur_rows_horizontal(src, &k, y0, out)
+    });
+    let n = w * h;
+    let (mut blurred, mut diff): (Vec<f32>, Vec<f32>) =
+        (Vec::with_capacity(n), Vec::with_capacity(n));
+    blurred.spare_capacity_mut()[..n]
+        .par_chunks_mut(rows_per_task * w)
+        .zip(diff.spare_capacity_mut()[..n].par_chunks_mut(rows_per_task * w))
+        .enumerate()
+        .for_each(|(i, (dst, diff))| {
+            blur_rows_vertical(&tmp, &k, i * rows_per_task, dst, Some((src, diff)))
+        });
+    // SAFETY: the vertical pass writes every element of both bands (see `plane_from_rows`).
+    unsafe {
+        blurred.set_len(n);
+        diff.set_len(n);
+    }
+    let plane = |data| Plane {
+        width: w,
+        height: h,
+        data,
+    };
+    (plane(blurred), plane(diff))
 }
 
 /// Outputs computed together, in registers: the passes sum each output's taps in the same order
@@ -196,58 +228,61 @@ fn blur_rows_horizontal_body(src: &Plane, k: &[f32], y0: usize, out: &mut [Maybe
     let w = src.width;
     let r = k.len() / 2;
     let (centre, side) = (k[r], &k[r + 1..]);
-    let mut padded = vec![0.0f32; w + 2 * r];
-    for (dy, out) in out.chunks_exact_mut(w).enumerate() {
+    // A block's inputs: its LANES outputs and r more either side, borders reflected.
+    let mut edge = vec![0.0f32; LANES + 2 * r];
+    for (dy, out) in out.chunks_mut(w).enumerate() {
         let row = src.row(y0 + dy);
-        padded[r..r + w].copy_from_slice(row);
-        for i in 0..r {
-            padded[i] = row[reflect101(i as isize - r as isize, w)];
-            padded[r + w + i] = row[reflect101((w + i) as isize, w)];
-        }
-        let tap = |x: usize| {
-            let mut acc = centre * padded[r + x];
-            for (i, &kv) in side.iter().enumerate() {
-                acc += kv * (padded[r + x - i - 1] + padded[r + x + i + 1]);
-            }
-            acc
-        };
-        let full = w / LANES * LANES;
-        for x0 in (0..full).step_by(LANES) {
+        for x0 in (0..w).step_by(LANES) {
+            let n = LANES.min(w - x0);
+            let win: &[f32] = if x0 >= r && x0 + LANES + r <= w {
+                &row[x0 - r..x0 + LANES + r]
+            } else {
+                for (t, e) in edge.iter_mut().enumerate() {
+                    *e = row[reflect101((x0 + t) as isize - r as isize, w)];
+                }
+                &edge
+            };
             let mut acc = [0.0f32; LANES];
-            let c = &padded[r + x0..r + x0 + LANES];
-            for (a, &c) in acc.iter_mut().zip(c) {
+            for (a, &c) in acc.iter_mut().zip(&win[r..r + LANES]) {
                 *a = centre * c;
             }
             for (i, &kv) in side.iter().enumerate() {
-                let left = &padded[r + x0 - i - 1..r + x0 - i - 1 + LANES];
-                let right = &padded[r + x0 + i + 1..r + x0 + i + 1 + LANES];
+                let left = &win[r - i - 1..r - i - 1 + LANES];
+                let right = &win[r + i + 1..r + i + 1 + LANES];
                 for ((a, &l), &rt) in acc.iter_mut().zip(left).zip(right) {
                     *a += kv * (l + rt);
                 }
             }
-            for (o, a) in out[x0..x0 + LANES].iter_mut().zip(acc) {
+            for (o, a) in out[x0..x0 + n].iter_mut().zip(acc) {
                 o.write(a);
             }
-        }
-        for (x, o) in out.iter_mut().enumerate().skip(full) {
-            o.write(tap(x));
         }
     }
 }
 
 crate::sift::simd::multiversion!(
     /// The vertical pass into `dst`, output rows from `y0` on, summed like the horizontal one.
-    fn blur_rows_vertical(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUninit<f32>]) => blur_rows_vertical_body
+    /// With `diff = Some((src, out))`, also writes `blurred - src` into `out`.
+    fn blur_rows_vertical(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUninit<f32>], diff: Option<(&Plane, &mut [MaybeUninit<f32>])>) => blur_rows_vertical_body
 );
 
 #[inline(always)]
-fn blur_rows_vertical_body(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUninit<f32>]) {
+fn blur_rows_vertical_body(
+    tmp: &Plane,
+    k: &[f32],
+    y0: usize,
+    dst: &mut [MaybeUninit<f32>],
+    mut diff: Option<(&Plane, &mut [MaybeUninit<f32>])>,
+) {
     let (w, h) = (tmp.width, tmp.height);
     let r = k.len() / 2;
     let (centre, side) = (k[r], &k[r + 1..]);
     let mut pairs: Vec<(&[f32], &[f32])> = Vec::with_capacity(r);
     for (dy, dst) in dst.chunks_exact_mut(w).enumerate() {
         let y = y0 + dy;
+        let diff_row = diff
+            .as_mut()
+            .map(|(src, out)| (src.row(y), &mut out[dy * w..(dy + 1) * w]));
         let mid = tmp.row(y);
         pairs.clear();
         pairs.extend((1..=r as isize).map(|d| {
@@ -278,6 +313,13 @@ fn blur_rows_vertical_body(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUn
                 acc += kv * (up[x] + down[x]);
             }
             o.write(acc);
+        }
+        if let Some((src, out)) = diff_row {
+            // SAFETY: every element of `dst` was written just above.
+            let blurred = unsafe { &*(dst as *const [MaybeUninit<f32>] as *const [f32]) };
+            for ((o, &b), &s) in out.iter_mut().zip(blurred).zip(src) {
+                o.write(b - s);
+            }
         }
     }
 }

@@ -16,7 +16,6 @@ pub mod image;
 pub mod matching;
 mod simd;
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -152,6 +151,7 @@ pub fn scale_space(input: &Plane, params: &SiftParams) -> ScaleSpace {
         *v = (total * total - prev * prev).sqrt();
     }
     let mut gauss: Vec<Vec<Plane>> = Vec::with_capacity(n_octaves);
+    let mut dog: Vec<Vec<Plane>> = Vec::with_capacity(n_octaves);
     for o in 0..n_octaves {
         let first = if o == 0 {
             base.clone()
@@ -162,20 +162,16 @@ pub fn scale_space(input: &Plane, params: &SiftParams) -> ScaleSpace {
             break;
         }
         let mut layers = vec![first];
+        let mut diffs = Vec::with_capacity(n_layers - 1);
         for s in 1..n_layers {
-            let next = image::gaussian_blur(&layers[s - 1], sig[s]);
+            // The blur and the DoG layer `gauss[s] - gauss[s - 1]` in one pass.
+            let (next, diff) = image::gaussian_blur_and_difference(&layers[s - 1], sig[s]);
             layers.push(next);
+            diffs.push(diff);
         }
         gauss.push(layers);
+        dog.push(diffs);
     }
-    let dog = gauss
-        .par_iter()
-        .map(|layers| {
-            (0..n_layers - 1)
-                .map(|s| layers[s + 1].minus(&layers[s]))
-                .collect()
-        })
-        .collect();
     ScaleSpace {
         gauss,
         dog,
