@@ -322,8 +322,10 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
         ));
     }
     let translator = Translator::load(&resolve_shipped(&args.nmt), &device.device()?)?;
+    // The scans the pairs visit (pair k is in scan k mod n).
     let loaded: Vec<EvalScan> = ids
         .iter()
+        .take(args.pairs)
         .map(|scan| load_eval_scan(args, &scans, scan))
         .collect::<Result<_>>()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
@@ -331,8 +333,8 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
     let (mut visible_ok, mut traversable_ok, mut latencies) = (0usize, 0usize, Vec::new());
     let bar = crate::cli::progress(args.pairs as u64, "queries");
     for k in 0..args.pairs {
-        let scan = &ids[k % ids.len()];
-        let s = &loaded[k % ids.len()];
+        let scan = &ids[k % loaded.len()];
+        let s = &loaded[k % loaded.len()];
         // Starts with somewhere to go: an included viewpoint with an edge.
         let included: Vec<usize> = (0..s.graph.len())
             .filter(|&i| s.graph[i].included && s.graph[i].unobstructed.iter().any(|&e| e))
@@ -413,7 +415,7 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
     println!(
         "{} queries over {} scan(s), keywords from the {source}: {:.1}% of instructions name only objects visible along the path; {}/{} routes walk only true edges; guide latency median {:.0} ms (max {:.0} ms)",
         records.len(),
-        ids.len(),
+        loaded.len(),
         100.0 * visible_ok as f64 / records.len() as f64,
         traversable_ok,
         records.len(),

@@ -358,12 +358,25 @@ impl Seq2Seq {
                 .try_into_vec_as::<f32>()
                 .unwrap_or_default();
             let mut candidates: Vec<(usize, usize, f64)> = Vec::with_capacity(k * width);
-            for (bi, (_, total)) in live.iter().enumerate() {
+            for (bi, (words, total)) in live.iter().enumerate() {
                 let row = &logp[bi * v..(bi + 1) * v];
+                // `<EOS>` is no candidate where the hypothesis may not end yet.
+                let may_end = end_after.is_none_or(|t| words.last() == Some(&t));
+                let score = |w: usize| {
+                    if w == EOS && !may_end {
+                        f32::NEG_INFINITY
+                    } else {
+                        row[w]
+                    }
+                };
                 let mut order: Vec<usize> = (0..v).collect();
-                order.select_nth_unstable_by(width.min(v) - 1, |&a, &b| row[b].total_cmp(&row[a]));
+                order.select_nth_unstable_by(width.min(v) - 1, |&a, &b| {
+                    score(b).total_cmp(&score(a))
+                });
                 for &w in &order[..width.min(v)] {
-                    candidates.push((bi, w, total + row[w] as f64));
+                    if w != EOS || may_end {
+                        candidates.push((bi, w, total + row[w] as f64));
+                    }
                 }
             }
             candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
@@ -372,9 +385,7 @@ impl Seq2Seq {
             for (bi, w, total) in candidates {
                 let words = &live[bi].0;
                 if w == EOS {
-                    if end_after.is_none_or(|t| words.last() == Some(&t)) {
-                        finished.push((words.clone(), total));
-                    }
+                    finished.push((words.clone(), total));
                 } else if next_live.len() < width {
                     let mut ws = words.clone();
                     ws.push(w);

@@ -69,8 +69,9 @@ fn inside_run(
         (sin_t as f64, i as f64 * cos_t as f64),
     ] {
         let (l, h) = ((-1.0 - half as f64 - b), (d as f64 - half as f64 - b));
-        if a == 0.0 {
-            // The coordinate does not depend on j: all columns pass or none, as trimming finds.
+        if a.abs() < 1e-6 {
+            // The coordinate (nearly) does not depend on j: its rounding could then outweigh the
+            // slope, so no bound is taken from it and trimming the ends finds the run exactly.
             continue;
         }
         let (t0, t1) = if a > 0.0 {

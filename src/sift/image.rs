@@ -103,18 +103,6 @@ impl Plane {
         }
         out
     }
-
-    /// `self - other`, pixel by pixel (bands of rows shared among threads).
-    pub fn minus(&self, other: &Plane) -> Plane {
-        let w = self.width;
-        let rows_per_task = (self.height / (4 * rayon::current_num_threads())).max(16);
-        plane_from_rows(w, self.height, rows_per_task, |y0, band| {
-            let (a, b) = (&self.data[y0 * w..], &other.data[y0 * w..]);
-            for ((o, &a), &b) in band.iter_mut().zip(a).zip(b) {
-                o.write(a - b);
-            }
-        })
-    }
 }
 
 /// OpenCV's Gaussian kernel for a float image: `2 round(4 sigma) + 1`-ish taps (`round(8 sigma + 1) | 1`),

@@ -193,9 +193,12 @@ pub fn detect_and_compute(
             min_side(params)
         )));
     }
-    if params.n_hist * params.n_hist * params.n_ori != 128 || params.n_spo == 0 {
+    if params.n_hist * params.n_hist * params.n_ori != 128
+        || params.n_spo == 0
+        || params.border == 0
+    {
         return Err(Error::Invalid(
-            "SIFT needs n_hist^2 * n_ori = 128 and n_spo >= 1".into(),
+            "SIFT needs n_hist^2 * n_ori = 128, n_spo >= 1 and border >= 1".into(),
         ));
     }
     let space = scale_space(input, params);

@@ -346,13 +346,15 @@ fn beam_of_width_one_is_greedy_and_beams_return_finished_hypotheses() {
             // With an end word, what comes back is a finished hypothesis: it ends with that word
             // (then <EOS>) or runs to the length limit, never a beam cut short mid-search.
             for end in [greedy.last().copied().unwrap_or(2), 2, 3] {
-                let ended = model.beam(source, 4, case.greedy_max_len, Some(end));
-                assert!(
-                    ended.last() == Some(&end) || ended.len() == case.greedy_max_len,
-                    "{}: {ended:?} ends neither with {end} nor at {}",
-                    case.name,
-                    case.greedy_max_len
-                );
+                for width in [1, 4] {
+                    let ended = model.beam(source, width, case.greedy_max_len, Some(end));
+                    assert!(
+                        ended.last() == Some(&end) || ended.len() == case.greedy_max_len,
+                        "{} width {width}: {ended:?} ends neither with {end} nor at {}",
+                        case.name,
+                        case.greedy_max_len
+                    );
+                }
             }
         }
     }
