@@ -158,26 +158,27 @@ fn plane_from_rows(
 
 /// Separable Gaussian blur with reflect-101 borders, rows shared among threads.
 pub fn gaussian_blur(src: &Plane, sigma: f32) -> Plane {
-    let k = gaussian_kernel(sigma);
-    let (w, h) = (src.width, src.height);
-    let rows_per_task = (h / (4 * rayon::current_num_threads())).max(16);
-    let tmp = plane_from_rows(w, h, rows_per_task, |y0, out| {
-        blur_rows_horizontal(src, &k, y0, out)
-    });
-    plane_from_rows(w, h, rows_per_task, |y0, dst| {
+    let (k, rows_per_task, tmp) = horizontal_pass(src, sigma);
+    plane_from_rows(src.width, src.height, rows_per_task, |y0, dst| {
         blur_rows_vertical(&tmp, &k, y0, dst, None)
     })
+}
+
+/// The kernel of `sigma`, the rows per parallel band and the blur's horizontal pass over `src`.
+fn horizontal_pass(src: &Plane, sigma: f32) -> (Vec<f32>, usize, Plane) {
+    let k = gaussian_kernel(sigma);
+    let rows_per_task = (src.height / (4 * rayon::current_num_threads())).max(16);
+    let tmp = plane_from_rows(src.width, src.height, rows_per_task, |y0, out| {
+        blur_rows_horizontal(src, &k, y0, out)
+    });
+    (k, rows_per_task, tmp)
 }
 
 /// The blur of `src` and its difference from `src` (`blurred - src`, the next DoG layer), written
 /// in the same pass.
 pub fn gaussian_blur_and_difference(src: &Plane, sigma: f32) -> (Plane, Plane) {
-    let k = gaussian_kernel(sigma);
+    let (k, rows_per_task, tmp) = horizontal_pass(src, sigma);
     let (w, h) = (src.width, src.height);
-    let rows_per_task = (h / (4 * rayon::current_num_threads())).max(16);
-    let tmp = plane_from_rows(w, h, rows_per_task, |y0, out| {
-        blur_rows_horizontal(src, &k, y0, out)
-    });
     let n = w * h;
     let (mut blurred, mut diff): (Vec<f32>, Vec<f32>) =
         (Vec::with_capacity(n), Vec::with_capacity(n));
@@ -387,6 +388,27 @@ mod tests {
                     .all(|(a, b)| a.to_bits() == b.to_bits()),
                 "{w}x{h} sigma {sigma}"
             );
+        }
+    }
+
+    #[test]
+    fn the_blur_with_its_difference_is_the_blur_and_the_difference() {
+        for (w, h) in [(70usize, 37usize), (5, 3)] {
+            let src = Plane {
+                width: w,
+                height: h,
+                data: (0..w * h).map(|i| ((i * 613) % 97) as f32 * 1.3).collect(),
+            };
+            let (blurred, diff) = gaussian_blur_and_difference(&src, 1.7);
+            assert_eq!(blurred, gaussian_blur(&src, 1.7));
+            let want: Vec<f32> = blurred
+                .data
+                .iter()
+                .zip(&src.data)
+                .map(|(b, s)| b - s)
+                .collect();
+            assert_eq!((diff.width, diff.height), (w, h));
+            assert_eq!(diff.data, want);
         }
     }
 
