@@ -488,17 +488,18 @@ fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
         decisions: None,
         no_cache: false,
     };
-    let rule: crate::mapper::MapperConfig = match &args.map_config {
-        Some(p) => crate::io::read_json(p)?,
-        None => crate::mapper::MapperConfig::ours(),
+    let (rule, name): (crate::mapper::MapperConfig, String) = match &args.map_config {
+        Some(p) => (
+            crate::io::read_json(p)?,
+            format!("the rule of {}", p.display()),
+        ),
+        None => (
+            crate::mapper::MapperConfig::ours(),
+            "our rule (configs/mapper_ours.json; the thesis's: --map-config configs/mapper.json)"
+                .into(),
+        ),
     };
-    println!(
-        "mapping with {}",
-        match &args.map_config {
-            Some(p) => format!("the rule of {}", p.display()),
-            None => "our rule (configs/mapper_ours.json; the thesis's: --map-config configs/mapper.json)".into(),
-        }
-    );
+    println!("mapping with {name}");
     map_with(&map, &rule, device)?;
     eval_map_cmd(&EvalMapArgs {
         pred: Some(map.out.clone()),

@@ -206,32 +206,15 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
     );
 
     // eval-guide measures the instructions and the latency.
-    let report = run_ok(&[
-        "eval-guide",
-        "--scans",
-        scans,
-        "--nmt",
-        &model,
-        "--pairs",
-        "5",
-    ]);
+    let eval_guide: &[&str] = &["eval-guide", "--scans", scans, "--nmt", &model];
+    let report = run_ok(&[eval_guide, &["--pairs", "5"]].concat());
     assert!(
         report.contains("name only objects visible") && report.contains("latency"),
         "{report}"
     );
     // On the scan's own graph, given as a map, every route walks true edges.
     let own = format!("{scans}/connectivity/{{scan}}_connectivity.json");
-    let report = run_ok(&[
-        "eval-guide",
-        "--scans",
-        scans,
-        "--nmt",
-        &model,
-        "--pairs",
-        "5",
-        "--map",
-        &own,
-    ]);
+    let report = run_ok(&[eval_guide, &["--pairs", "5", "--map", &own]].concat());
     let answered: usize = report.split(' ').next().unwrap().parse().unwrap();
     assert!(
         report.contains(&format!(
@@ -241,27 +224,11 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
     );
     // A map without edges answers nothing; keywords from detections need the detections file.
     fail(
-        &[
-            "eval-guide",
-            "--scans",
-            scans,
-            "--nmt",
-            &model,
-            "--map",
-            empty_path.to_str().unwrap(),
-        ],
+        &[eval_guide, &["--map", empty_path.to_str().unwrap()]].concat(),
         "no query could be answered",
     );
     fail(
-        &[
-            "eval-guide",
-            "--scans",
-            scans,
-            "--nmt",
-            &model,
-            "--objects",
-            "detector",
-        ],
+        &[eval_guide, &["--objects", "detector"]].concat(),
         "views_detected.json",
     );
 }
