@@ -23,7 +23,11 @@ echo "objects,map,summary" > "$out/eval.csv"
 for objects in annotations detector; do
   for map in own thesis ours; do
     args=(eval-guide --scans "$world" --objects "$objects" --pairs 30 --seed 0 --out "$out/eval.$objects.$map.json")
-    [ "$map" != own ] && args+=(--map "$maps/{scan}.$map.$objects.json")
+    # Our rule uses no objects: one map for both sources.
+    case "$map" in
+      thesis) args+=(--map "$maps/{scan}.thesis.$objects.json") ;;
+      ours) args+=(--map "$maps/{scan}.ours.none.json") ;;
+    esac
     summary=$("$bin" "${args[@]}" 2>/dev/null | tail -1)
     echo "$objects,$map,\"$summary\"" >> "$out/eval.csv"
     echo "$objects / $map: $summary"

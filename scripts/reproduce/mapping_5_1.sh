@@ -2,16 +2,20 @@
 # Thesis section 5.1 on generated houses: the mapper's rules against the ground truth, with the
 # objects from the views' annotations (the oracle) and from the shipped detector (models/detector;
 # its detections are cached per scan in views_detected.json).
-#   BIN=target/release/wayfinder HOUSES=5 [SOURCES="annotations detector"] scripts/reproduce/mapping_5_1.sh
-# Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.<objects>.json, <scan>.thesis.<objects>.png}.
+#   BIN=target/release/wayfinder HOUSES=5 [SOURCES="annotations detector"] [SEED=100] scripts/reproduce/mapping_5_1.sh
+# Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.<objects>.json, and pictures of the
+# thesis's, the tuned thesis's and our rule's maps}.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping}"
 houses="${HOUSES:-5}"
+# Seed 100: the houses our rule was tuned on (tune_mapper.sh); OUT=results/mapping/heldout SEED=300
+# scores the rules on the houses held out from the tuning.
+seed="${SEED:-100}"
 mkdir -p "$out"
 if [ ! -f "$out/world/scans.txt" ]; then
-  "$bin" world --out "$out/world" --seed 100 --houses "$houses"
+  "$bin" world --out "$out/world" --seed "$seed" --houses "$houses"
 fi
 rule() { # name max_distance use_objects use_sift [extra settings]
   printf '{"max_distance": %s, "use_objects": %s, "use_sift": %s%s}\n' "$2" "$3" "$4" "${5:+, $5}" > "$out/$1.config.json"
@@ -20,12 +24,17 @@ rule distance 2.25 false false
 rule distance+objects 2.25 true false
 rule distance+sift 2.25 false true
 rule thesis 2.25 true true
-rule distance-2.75m 2.75 false false
-# Ours (configs/mapper_ours.json): chosen by scripts/tune_mapper_rule.py on other houses (seed 100
-# tuned, seed 300 held out): 2.75 m, and in either direction more than 10 SIFT matches and an object
-# similarity of at least 0.34.
+# Our free-floor test (src/mapper/floor.rs) alone beside the distance, and added to the thesis's rule.
+rule distance+floor 2.25 false false '"use_floor": true'
+rule thesis+floor 2.25 true true '"use_floor": true'
+# The thesis's conditions with their thresholds tuned (our rule before the free-floor test): 2.75 m,
+# in either direction more than 10 SIFT matches and an object similarity of at least 0.34.
+rule thesis-tuned 2.75 true true '"object_threshold": 0.34, "object_directions": "either", "sift_min_matches": 10, "sift_directions": "either"'
+rule distance-3.5m 3.5 false false
+# Ours (configs/mapper_ours.json), chosen by scripts/reproduce/tune_mapper.sh on other houses (seed
+# 100 tuned, seed 300 held out): 3.5 m and the free-floor test; no object or SIFT condition.
 cp configs/mapper_ours.json "$out/ours.config.json"
-rules="distance distance+objects distance+sift thesis distance-2.75m ours"
+rules="distance distance+objects distance+sift thesis distance+floor thesis+floor thesis-tuned distance-3.5m ours"
 sources="annotations"
 [ -f models/detector/model.bpk ] && sources="annotations detector"
 # SOURCES="annotations" leaves the detector out.
@@ -34,7 +43,7 @@ sources="${SOURCES:-$sources}"
 runs=()
 for r in $rules; do
   case "$r" in
-    *objects*|thesis|ours) for s in $sources; do runs+=("$r/$s"); done ;;
+    *objects*|thesis*) for s in $sources; do runs+=("$r/$s"); done ;;
     *) runs+=("$r/-") ;;
   esac
 done
@@ -42,7 +51,7 @@ for scan in $(cat "$out/world/scans.txt"); do
   truth="$out/world/connectivity/${scan}_connectivity.json"
   for run in "${runs[@]}"; do
     r="${run%/*}"; s="${run#*/}"; name="$r.${s/-/none}"
-    png=(); case "$r" in thesis|ours) png=(--png "$out/$scan.$name.png") ;; esac
+    png=(); case "$r" in thesis|thesis-tuned|ours) png=(--png "$out/$scan.$name.png") ;; esac
     objects=(--objects annotations); [ "$s" = detector ] && objects=(--objects detector)
     "$bin" map --scans "$out/world" --scan "$scan" --config "$out/$r.config.json" "${objects[@]}" --out "$out/$scan.$name.json" "${png[@]}" >/dev/null
     "$bin" eval-map --pred "$out/$scan.$name.json" --truth "$truth" --paths 30 --seed 0 --json > "$out/$scan.$name.scores.json"

@@ -10,7 +10,7 @@ bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/tune}"
 houses="${HOUSES:-5}"
 mkdir -p "$out"
-printf '{"max_distance": 3.5}\n' > "$out/all.config.json"
+printf '{"max_distance": 3.5, "use_floor": true, "floor_max_mismatch": 1.0}\n' > "$out/all.config.json"
 for set in tune:100 test:300; do
   name="${set%:*}"; seed="${set#*:}"
   world="$out/world-$seed"

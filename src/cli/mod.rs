@@ -43,6 +43,9 @@ pub enum Command {
     Map(MapArgs),
     /// Score a predicted graph against the ground truth.
     EvalMap(EvalMapArgs),
+    /// Our free-floor test of two viewpoints: the share of differing points, and a picture of both
+    /// floor maps with the walk.
+    FloorPair(FloorPairArgs),
     /// Train the part-of-speech tagger (averaged perceptron) on UD English EWT.
     TrainTagger(TrainTaggerArgs),
     /// Train the instruction generator (GRU encoder-decoder) on R2R.
@@ -175,6 +178,25 @@ pub enum ObjectSource {
     /// Mask R-CNN on every view (`--detector`); the detections are written to
     /// `{scan}/views_detected.json` and reused while the detector and the scan are unchanged.
     Detector,
+}
+
+#[derive(Debug, Args)]
+pub struct FloorPairArgs {
+    /// Scans folder (Matterport layout).
+    #[arg(long)]
+    pub scans: PathBuf,
+    /// Scan id.
+    #[arg(long)]
+    pub scan: String,
+    /// The two viewpoints: ids, or indices in the connectivity file.
+    #[arg(num_args = 2, required = true)]
+    pub viewpoints: Vec<String>,
+    /// Mapper settings (JSON; default: our rule, configs/mapper_ours.json's values).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The picture: both floor maps (north up), the walk's points green where they agree, red where not.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -356,6 +378,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Views(args) => views_cmd(&args),
         Command::Map(args) => map_cmd(&args, cli.device),
         Command::EvalMap(args) => eval_map_cmd(&args),
+        Command::FloorPair(args) => floor_pair(&args),
         Command::TrainTagger(args) => train_tagger(&args),
         Command::TrainNmt(args) => nmt::train(&args, cli.device),
         Command::Translate(args) => nmt::translate(&args, cli.device),
@@ -490,7 +513,7 @@ fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
     };
     let (rule, name): (crate::mapper::MapperConfig, String) = match &args.map_config {
         Some(p) => (
-            crate::io::read_json(p)?,
+            crate::mapper::MapperConfig::read(p)?,
             format!("the rule of {}", p.display()),
         ),
         None => (
@@ -714,7 +737,7 @@ fn bench_sift(args: &BenchSiftArgs) -> Result<()> {
 
 fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
     let config: crate::mapper::MapperConfig = match &args.config {
-        Some(p) => crate::io::read_json(p)?,
+        Some(p) => crate::mapper::MapperConfig::read(p)?,
         None => crate::mapper::MapperConfig::default(),
     };
     map_with(args, &config, device)
@@ -875,7 +898,9 @@ fn distance_rule_graph(truth: &[matterport::Viewpoint], d: f64) -> Vec<matterpor
             distance: (xy[a][0] - xy[b][0]).hypot(xy[a][1] - xy[b][1]),
             objects: [0.0; 2],
             sift: [0; 2],
+            floor: None,
             navigable: truth[a].included && truth[b].included,
+            joined: false,
         })
         .collect();
     crate::mapper::to_connectivity(truth, &decisions)
@@ -947,6 +972,63 @@ fn eval_map_cmd(args: &EvalMapArgs) -> Result<()> {
     Ok(())
 }
 
+fn floor_pair(args: &FloorPairArgs) -> Result<()> {
+    use crate::mapper::floor::{self, FloorMap};
+    let config = match &args.config {
+        Some(p) => crate::mapper::MapperConfig::read(p)?,
+        None => crate::mapper::MapperConfig::ours(),
+    };
+    let scans = ScansDir::new(&args.scans);
+    let viewpoints = scans.viewpoints(&args.scan)?;
+    let find = |name: &str| -> Result<&matterport::Viewpoint> {
+        viewpoints
+            .iter()
+            .find(|v| v.image_id == name)
+            .or_else(|| name.parse::<usize>().ok().and_then(|i| viewpoints.get(i)))
+            .ok_or_else(|| {
+                Error::format(
+                    scans.connectivity_path(&args.scan),
+                    format!(
+                        "no viewpoint `{name}` (an id or an index below {})",
+                        viewpoints.len()
+                    ),
+                )
+            })
+    };
+    let (va, vb) = (find(&args.viewpoints[0])?, find(&args.viewpoints[1])?);
+    let map = |v: &matterport::Viewpoint| -> Result<FloorMap> {
+        let sky = Skybox::load(&scans, &args.scan, &v.image_id)?;
+        Ok(FloorMap::project(
+            &sky,
+            v,
+            config.floor_radius(),
+            config.floor_cell,
+        ))
+    };
+    let (ma, mb) = (map(va)?, map(vb)?);
+    let (pa, pb) = (va.position(), vb.position());
+    let (a, b) = ([pa[0], pa[1]], [pb[0], pb[1]]);
+    let settings = config.floor();
+    let m = floor::mismatch(&ma, &mb, a, b, &settings);
+    println!(
+        "{} -> {}: {:.2} m, {} test points, {:.1}% differ ({} at most {:.1}%)",
+        va.image_id,
+        vb.image_id,
+        (a[0] - b[0]).hypot(a[1] - b[1]),
+        floor::walk_points(a, b, &settings).len(),
+        100.0 * m,
+        if m <= config.floor_max_mismatch {
+            "passes:"
+        } else {
+            "fails:"
+        },
+        100.0 * config.floor_max_mismatch
+    );
+    crate::io::write_image(&args.out, &floor::pair_picture(&ma, &mb, a, b, &settings))?;
+    println!("picture -> {}", args.out.display());
+    Ok(())
+}
+
 fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
     use std::time::Instant;
     let config = crate::mapper::MapperConfig::default();
@@ -1011,7 +1093,18 @@ fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
         })
         .collect::<Result<_>>()?;
     let sift_time = t.elapsed().as_secs_f64();
-    let features: Vec<crate::mapper::ViewpointFeatures> = viewpoints
+    // Our free-floor test's maps, timed apart (the thesis's rule does not use them).
+    let ours = crate::mapper::MapperConfig::ours();
+    let t = Instant::now();
+    let floors: Vec<crate::mapper::floor::FloorMap> = viewpoints
+        .par_iter()
+        .zip(&skyboxes)
+        .map(|(v, sky)| {
+            crate::mapper::floor::FloorMap::project(sky, v, ours.floor_radius(), ours.floor_cell)
+        })
+        .collect();
+    let floor_time = t.elapsed().as_secs_f64();
+    let mut features: Vec<crate::mapper::ViewpointFeatures> = viewpoints
         .iter()
         .zip(descriptors)
         .map(|(v, ds)| crate::mapper::ViewpointFeatures::assemble(v, &objects, ds))
@@ -1019,6 +1112,18 @@ fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
     let t = Instant::now();
     let decisions = crate::mapper::decide(&viewpoints, &features, &config);
     let matching = t.elapsed().as_secs_f64();
+    for (f, m) in features.iter_mut().zip(floors) {
+        f.floor = Some(m);
+    }
+    let floor_config = crate::mapper::MapperConfig {
+        use_objects: false,
+        use_sift: false,
+        use_floor: true,
+        ..ours
+    };
+    let t = Instant::now();
+    let floor_decisions = crate::mapper::decide(&viewpoints, &features, &floor_config);
+    let floor_test = t.elapsed().as_secs_f64();
     println!(
         "{} viewpoints, {} candidate pairs, threads={}; per viewpoint: load skybox {:.1} ms, cut 8 views {:.1} ms, objects (annotations) {:.2} ms, SIFT of 8 views {:.1} ms, matching {:.1} ms{detection}",
         viewpoints.len(),
@@ -1029,6 +1134,12 @@ fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
         objects_time / n * 1e3,
         sift_time / n * 1e3,
         matching / n * 1e3
+    );
+    println!(
+        "our free-floor test: floor maps {:.1} ms per viewpoint, {} pairs tested in {:.2} ms per viewpoint",
+        floor_time / n * 1e3,
+        floor_decisions.len(),
+        floor_test / n * 1e3
     );
     Ok(())
 }

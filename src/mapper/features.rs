@@ -10,6 +10,7 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 use super::MapperConfig;
+use super::floor::{self, FloorMap};
 use crate::coco::Dataset;
 use crate::error::{Error, IoContext, Result};
 use crate::matterport::{SKYBOX_FACES, ScansDir, Viewpoint};
@@ -25,10 +26,11 @@ pub struct ViewFeatures {
     pub descriptors: Vec<Descriptor>,
 }
 
-/// The 8 views of one viewpoint.
+/// The 8 views of one viewpoint, and its floor map when the free-floor test is used.
 #[derive(Clone, Debug, Default)]
 pub struct ViewpointFeatures {
     pub views: Vec<ViewFeatures>,
+    pub floor: Option<FloorMap>,
 }
 
 impl ViewpointFeatures {
@@ -49,7 +51,7 @@ impl ViewpointFeatures {
                 }
             })
             .collect();
-        Self { views }
+        Self { views, floor: None }
     }
 }
 
@@ -173,36 +175,76 @@ fn write_cache(path: &Path, key: u64, views: &[Vec<Descriptor>]) -> Result<()> {
     crate::io::write_atomic(path, &bytes)
 }
 
-/// The SIFT descriptors of a viewpoint's 8 views, from the cache or computed.
-fn sift_of_viewpoint(
+/// The SIFT descriptors of a viewpoint's 8 views.
+fn sift_of_skybox(
+    skybox: &Skybox,
+    v: &Viewpoint,
+    config: &MapperConfig,
+    params: &SiftParams,
+) -> Result<Vec<Vec<Descriptor>>> {
+    (0..VIEWS_PER_VIEWPOINT)
+        .map(|i| {
+            let spec = ViewSpec::r2r(i).with_size(config.view_width, config.view_height);
+            let plane = Plane::from_rgb(&skybox.view(v, &spec));
+            sift::detect_and_compute(&plane, params).map(|(_, d)| d)
+        })
+        .collect()
+}
+
+/// One viewpoint's SIFT descriptors (when the config uses SIFT) and floor map (when it uses the
+/// free-floor test), each from the cache or computed; the skybox is read only when one is missing.
+fn viewpoint_features(
     scans: &ScansDir,
     scan: &str,
     v: &Viewpoint,
     config: &MapperConfig,
     cache: Option<&Path>,
-) -> Result<Vec<Vec<Descriptor>>> {
+) -> Result<(Vec<Vec<Descriptor>>, Option<FloorMap>)> {
     let params = SiftParams::default();
-    let key = cache_key(scans, scan, &v.image_id, config, &params);
-    let cache_file: Option<PathBuf> = cache.map(|d| d.join(format!("{}.sift", v.image_id)));
-    if let Some(hit) = cache_file.as_deref().and_then(|p| read_cache(p, key)) {
-        return Ok(hit);
+    let file =
+        |ext: &str| -> Option<PathBuf> { cache.map(|d| d.join(format!("{}.{ext}", v.image_id))) };
+    let (sift_file, floor_file) = (file("sift"), file("floor"));
+    let sift_key = cache_key(scans, scan, &v.image_id, config, &params);
+    let (radius, cell) = (config.floor_radius(), config.floor_cell);
+    let floor_key = floor::cache_key(
+        |h| hash_skyboxes(scans, scan, &v.image_id, h),
+        v,
+        radius,
+        cell,
+    );
+    let mut descriptors = match &sift_file {
+        Some(p) if config.use_sift => read_cache(p, sift_key),
+        _ => None,
+    };
+    let mut floor_map = match &floor_file {
+        Some(p) if config.use_floor => floor::read_cache(p, floor_key, cell),
+        _ => None,
+    };
+    let need_sift = config.use_sift && descriptors.is_none();
+    let need_floor = config.use_floor && floor_map.is_none();
+    if need_sift || need_floor {
+        let skybox = Skybox::load(scans, scan, &v.image_id)?;
+        if need_sift {
+            let d = sift_of_skybox(&skybox, v, config, &params)?;
+            if let Some(p) = &sift_file {
+                write_cache(p, sift_key, &d)?;
+            }
+            descriptors = Some(d);
+        }
+        if need_floor {
+            let m = FloorMap::project(&skybox, v, radius, cell);
+            if let Some(p) = &floor_file {
+                floor::write_cache(p, floor_key, &m)?;
+            }
+            floor_map = Some(m);
+        }
     }
-    let skybox = Skybox::load(scans, scan, &v.image_id)?;
-    let views = (0..VIEWS_PER_VIEWPOINT)
-        .map(|i| {
-            let spec = ViewSpec::r2r(i).with_size(config.view_width, config.view_height);
-            let plane = Plane::from_rgb(&skybox.view(v, &spec));
-            sift::detect_and_compute(&plane, &params).map(|(_, d)| d)
-        })
-        .collect::<Result<Vec<_>>>()?;
-    if let Some(p) = &cache_file {
-        write_cache(p, key, &views)?;
-    }
-    Ok(views)
+    let descriptors = descriptors.unwrap_or_else(|| vec![Vec::new(); VIEWS_PER_VIEWPOINT]);
+    Ok((descriptors, floor_map))
 }
 
-/// Features of every viewpoint: objects from `objects`, SIFT (when the config uses it) computed in
-/// parallel and cached under `cache`.
+/// Features of every viewpoint: objects from `objects`, SIFT and floor maps (when the config uses
+/// them) computed in parallel and cached under `cache`.
 pub fn compute(
     scans: &ScansDir,
     scan: &str,
@@ -218,14 +260,16 @@ pub fn compute(
     viewpoints
         .par_iter()
         .map(|v| {
-            // Excluded viewpoints take no part in the graph (the simulator's rule): no SIFT for them.
-            let descriptors = if config.use_sift && v.included {
-                sift_of_viewpoint(scans, scan, v, config, cache)?
+            // Excluded viewpoints take no part in the graph (the simulator's rule): no features.
+            let (descriptors, floor) = if v.included {
+                viewpoint_features(scans, scan, v, config, cache)?
             } else {
-                vec![Vec::new(); VIEWS_PER_VIEWPOINT]
+                (vec![Vec::new(); VIEWS_PER_VIEWPOINT], None)
             };
             progress.inc(1);
-            Ok(ViewpointFeatures::assemble(v, objects, descriptors))
+            let mut f = ViewpointFeatures::assemble(v, objects, descriptors);
+            f.floor = floor;
+            Ok(f)
         })
         .collect()
 }

@@ -9,6 +9,7 @@
 pub mod detect;
 pub mod eval;
 pub mod features;
+pub mod floor;
 
 use std::collections::HashMap;
 
@@ -57,6 +58,25 @@ pub struct MapperConfig {
     /// More than this many good matches means similar (`sift_directions` says in which).
     pub sift_min_matches: usize,
     pub sift_directions: Directions,
+    /// Our condition 4 (not the thesis's): the floor along the walk looks the same from both ends
+    /// (`floor::mismatch` at most `floor_max_mismatch`). See `mapper::floor`.
+    pub use_floor: bool,
+    /// The largest share of test points where the two floor maps may differ.
+    pub floor_max_mismatch: f64,
+    /// A point differs when a colour channel differs by more than this fraction of 255.
+    pub floor_tolerance: f64,
+    /// Half the width of the walking body (m): test points on the centre line and this far aside.
+    pub floor_half_width: f64,
+    /// Distance between test points along the walk (m).
+    pub floor_step: f64,
+    /// Floor left untested at each end (m), under the cameras.
+    pub floor_margin: f64,
+    /// Side of a floor-map cell (m); points are compared as the mean of 3x3 cells.
+    pub floor_cell: f64,
+    /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
+    /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
+    /// the free-floor test, least distance) until no candidate pair joins two pieces.
+    pub connect_components: bool,
     /// Width and height of the views the features are computed on.
     pub view_width: u32,
     pub view_height: u32,
@@ -73,6 +93,14 @@ impl Default for MapperConfig {
             sift_ratio: 0.7,
             sift_min_matches: 20,
             sift_directions: Directions::Both,
+            use_floor: false,
+            floor_max_mismatch: 0.01,
+            floor_tolerance: 0.1,
+            floor_half_width: 0.12,
+            floor_step: 0.05,
+            floor_margin: 0.25,
+            floor_cell: 0.04,
+            connect_components: false,
             view_width: 640,
             view_height: 480,
         }
@@ -80,18 +108,83 @@ impl Default for MapperConfig {
 }
 
 impl MapperConfig {
-    /// Our rule (`configs/mapper_ours.json`): 2.75 m, and in either direction more than 10 SIFT
-    /// matches and an object similarity of at least 0.34, chosen on other houses than it is scored
-    /// on (`scripts/reproduce/tune_mapper.sh`). The demo maps with it.
+    /// Our rule (`configs/mapper_ours.json`): within 3.5 m and the free-floor test passed (at most
+    /// 1% of the walk's test points differ), without the object and SIFT conditions, which add
+    /// nothing to it on the tuning houses; a graph left in pieces is joined (`connect_components`). Chosen on other houses than it is scored on
+    /// (`scripts/reproduce/tune_mapper.sh`). The demo maps with it.
     pub fn ours() -> Self {
         Self {
-            max_distance: 2.75,
-            object_threshold: 0.34,
-            object_directions: Directions::Either,
-            sift_min_matches: 10,
-            sift_directions: Directions::Either,
+            max_distance: 3.5,
+            use_objects: false,
+            use_sift: false,
+            use_floor: true,
+            floor_max_mismatch: 0.01,
+            connect_components: true,
             ..Self::default()
         }
+    }
+
+    /// Reads and checks a mapper config file.
+    pub fn read(path: &std::path::Path) -> Result<Self> {
+        let config: Self = crate::io::read_json(path)?;
+        config.check(path)?;
+        Ok(config)
+    }
+
+    /// Checks the settings, naming the first bad one (`what` names the file they came from).
+    pub fn check(&self, what: &std::path::Path) -> Result<()> {
+        let positive = [
+            ("max_distance", self.max_distance),
+            ("floor_step", self.floor_step),
+            ("floor_cell", self.floor_cell),
+        ];
+        let non_negative = [
+            ("object_threshold", self.object_threshold),
+            ("floor_max_mismatch", self.floor_max_mismatch),
+            ("floor_tolerance", self.floor_tolerance),
+            ("floor_half_width", self.floor_half_width),
+            ("floor_margin", self.floor_margin),
+        ];
+        for (key, v) in positive {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(Error::format(
+                    what,
+                    format!("`{key}` must be positive, not {v}"),
+                ));
+            }
+        }
+        for (key, v) in non_negative {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(Error::format(
+                    what,
+                    format!("`{key}` must be >= 0, not {v}"),
+                ));
+            }
+        }
+        if self.view_width == 0 || self.view_height == 0 {
+            return Err(Error::format(
+                what,
+                "`view_width` and `view_height` must be positive",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The free-floor test's settings.
+    pub fn floor(&self) -> floor::FloorSettings {
+        floor::FloorSettings {
+            cell: self.floor_cell,
+            step: self.floor_step,
+            margin: self.floor_margin,
+            half_width: self.floor_half_width,
+            tolerance: self.floor_tolerance,
+        }
+    }
+
+    /// How far around its viewpoint a floor map reaches: every test point of a walk up to
+    /// `max_distance` and the cells around it.
+    pub fn floor_radius(&self) -> f64 {
+        self.max_distance + self.floor_half_width + 2.0 * self.floor_cell
     }
 }
 
@@ -131,7 +224,11 @@ pub struct PairDecision {
     pub objects: [f64; 2],
     /// Good SIFT matches from A towards B and from B towards A.
     pub sift: [usize; 2],
+    /// The free-floor test's share of differing points, when the config uses it.
+    pub floor: Option<f64>,
     pub navigable: bool,
+    /// Navigable only to join the graph's pieces (`connect_components`).
+    pub joined: bool,
 }
 
 /// Candidate pairs (index pairs within `max_distance`) found through a uniform grid, so the cost
@@ -170,7 +267,7 @@ pub fn decide(
     use rayon::prelude::*;
     let pos: Vec<[f64; 3]> = viewpoints.iter().map(Viewpoint::position).collect();
     let xy: Vec<[f64; 2]> = pos.iter().map(|p| [p[0], p[1]]).collect();
-    candidate_pairs(&xy, config.max_distance)
+    let mut decisions = candidate_pairs(&xy, config.max_distance)
         .into_par_iter()
         .filter(|&(a, b)| viewpoints[a].included && viewpoints[b].included)
         .map(|(a, b)| {
@@ -205,16 +302,57 @@ pub fn decide(
                 || config
                     .sift_directions
                     .pass(sift.map(|n| n > config.sift_min_matches));
+            let floor = match (&fa.floor, &fb.floor) {
+                (Some(ma), Some(mb)) if config.use_floor => {
+                    Some(floor::mismatch(ma, mb, xy[a], xy[b], &config.floor()))
+                }
+                _ => None,
+            };
+            // Without its maps (not computed) the floor test cannot pass.
+            let floor_ok =
+                !config.use_floor || floor.is_some_and(|m| m <= config.floor_max_mismatch);
             PairDecision {
                 a,
                 b,
                 distance,
                 objects,
                 sift,
-                navigable: distance <= config.max_distance && objects_ok && sift_ok,
+                floor,
+                navigable: distance <= config.max_distance && objects_ok && sift_ok && floor_ok,
+                joined: false,
             }
         })
-        .collect()
+        .collect::<Vec<_>>();
+    if config.connect_components {
+        connect_components(viewpoints.len(), &mut decisions);
+    }
+    decisions
+}
+
+/// Joins the pieces of the graph of navigable decisions: the other candidate pairs, least floor
+/// mismatch first (then least distance), become navigable (and `joined`) where they join two
+/// pieces, as Kruskal's algorithm grows a spanning forest.
+pub fn connect_components(n: usize, decisions: &mut [PairDecision]) {
+    let mut pieces = petgraph::unionfind::UnionFind::<usize>::new(n);
+    for d in decisions.iter().filter(|d| d.navigable) {
+        pieces.union(d.a, d.b);
+    }
+    let mut order: Vec<usize> = (0..decisions.len())
+        .filter(|&k| !decisions[k].navigable)
+        .collect();
+    let key = |d: &PairDecision| (d.floor.unwrap_or(0.0), d.distance);
+    order.sort_by(|&x, &y| {
+        key(&decisions[x])
+            .partial_cmp(&key(&decisions[y]))
+            .expect("finite")
+    });
+    for k in order {
+        let d = &mut decisions[k];
+        if pieces.union(d.a, d.b) {
+            d.navigable = true;
+            d.joined = true;
+        }
+    }
 }
 
 /// The predicted graph in Matterport's format: poses and `included` copied, `unobstructed` from
@@ -304,6 +442,7 @@ mod tests {
                     descriptors: Vec::new(),
                 })
                 .collect(),
+            floor: None,
         };
         let vps = [vp("a", 0.0), vp("b", 1.0)];
         let feats = [features(1), features(2)];
@@ -328,6 +467,71 @@ mod tests {
         assert_eq!(object_similarity(&[8, 8], &[8, 8, 8]), 1.0);
         assert_eq!(object_similarity(&[], &[8]), 0.0);
         assert_eq!(object_similarity(&[1, 2], &[3]), 0.0);
+    }
+
+    #[test]
+    fn pieces_are_joined_by_the_least_mismatched_pairs_without_cycles() {
+        let d = |a, b, floor: f64, navigable| PairDecision {
+            a,
+            b,
+            distance: 1.0 + a as f64,
+            objects: [0.0; 2],
+            sift: [0; 2],
+            floor: Some(floor),
+            navigable,
+            joined: false,
+        };
+        // Pieces {0, 1} and {2, 3}, and 4 alone; candidates between them.
+        let mut ds = vec![
+            d(0, 1, 0.0, true),
+            d(2, 3, 0.0, true),
+            d(1, 2, 0.3, false),
+            d(0, 3, 0.2, false),
+            d(0, 2, 0.5, false),
+            d(3, 4, 0.9, false),
+        ];
+        connect_components(5, &mut ds);
+        let joined: Vec<(usize, usize)> =
+            ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
+        assert_eq!(joined, vec![(0, 3), (3, 4)]);
+        assert!(ds.iter().filter(|d| d.joined).all(|d| d.navigable));
+        assert_eq!(ds.iter().filter(|d| d.navigable).count(), 4);
+        // A connected graph gets nothing.
+        let mut ds = vec![d(0, 1, 0.0, true), d(0, 1, 0.5, false)];
+        connect_components(2, &mut ds);
+        assert!(!ds[1].navigable);
+    }
+
+    #[test]
+    fn bad_settings_name_their_key() {
+        let path = std::path::Path::new("mapper.json");
+        assert!(MapperConfig::ours().check(path).is_ok());
+        for (config, key) in [
+            (
+                MapperConfig {
+                    floor_cell: 0.0,
+                    ..MapperConfig::ours()
+                },
+                "floor_cell",
+            ),
+            (
+                MapperConfig {
+                    floor_tolerance: f64::NAN,
+                    ..MapperConfig::ours()
+                },
+                "floor_tolerance",
+            ),
+            (
+                MapperConfig {
+                    max_distance: -1.0,
+                    ..MapperConfig::default()
+                },
+                "max_distance",
+            ),
+        ] {
+            let e = config.check(path).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("mapper.json"), "{e}");
+        }
     }
 
     #[test]

@@ -113,6 +113,123 @@ fn thesis_rule_keeps_a_subset_of_the_distance_rule_and_caches_sift() {
 }
 
 #[test]
+fn the_free_floor_rule_drops_the_blocked_pairs_of_the_distance_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = tiny_house(dir.path());
+    let write = |name: &str, json: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, json).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let near = write(
+        "near.json",
+        r#"{"max_distance": 3.5, "use_objects": false, "use_sift": false}"#,
+    );
+    let ours = write(
+        "ours.json",
+        r#"{"max_distance": 3.5, "use_objects": false, "use_sift": false, "use_floor": true, "connect_components": true}"#,
+    );
+    let (a, b) = (
+        dir.path().join("near_map.json"),
+        dir.path().join("ours_map.json"),
+    );
+    map(dir.path(), &scan, &near, &a, None);
+    map(dir.path(), &scan, &ours, &b, None);
+    let truth = ScansDir::new(dir.path()).viewpoints(&scan).unwrap();
+    let score =
+        |p: &Path| eval::evaluate(&matterport::read_connectivity(p).unwrap(), &truth, 30, 1);
+    let (sn, so) = (score(&a), score(&b));
+    // Within 3.5 m a quarter of the pairs are blocked (precision 0.75); the floor test drops them
+    // and keeps most true ones (here: all 21 kept edges true, 21 of 24 true edges kept, even on
+    // 64-pixel faces).
+    assert!(sn.precision < 0.8, "distance alone: {sn:?}");
+    assert!(so.precision > 0.95 && so.recall > 0.8, "ours: {so:?}");
+    assert_eq!(so.connected_pairs_kept, 1.0);
+    assert_eq!(so.paths_traversable, so.paths);
+    // One floor map per viewpoint is cached (no SIFT: the rule does not use it).
+    let cache = dir.path().join(&scan).join("mapper_cache");
+    let floors = std::fs::read_dir(&cache)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "floor")
+        })
+        .count();
+    assert_eq!(floors, truth.len());
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), truth.len());
+    // `floor-pair` on the first true edge: a verdict and a picture.
+    let (i, j) = (0..truth.len())
+        .flat_map(|i| (0..truth.len()).map(move |j| (i, j)))
+        .find(|&(i, j)| truth[i].unobstructed[j])
+        .unwrap();
+    let png = dir.path().join("pair.png");
+    let o = wayfinder(&[
+        "floor-pair",
+        "--scans",
+        dir.path().to_str().unwrap(),
+        "--scan",
+        &scan,
+        &i.to_string(),
+        &truth[j].image_id,
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("% differ (pass") || text.contains("% differ (fail"),
+        "{text}"
+    );
+    assert!(image::open(&png).is_ok());
+    // An unknown viewpoint is named.
+    let o = wayfinder(&[
+        "floor-pair",
+        "--scans",
+        dir.path().to_str().unwrap(),
+        "--scan",
+        &scan,
+        "0",
+        "nowhere",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere"));
+}
+
+#[test]
+fn a_bad_mapper_setting_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = tiny_house(dir.path());
+    let cfg = dir.path().join("bad.json");
+    std::fs::write(&cfg, r#"{"use_floor": true, "floor_cell": 0}"#).unwrap();
+    let out = dir.path().join("p.json");
+    let o = wayfinder(&[
+        "map",
+        "--scans",
+        dir.path().to_str().unwrap(),
+        "--scan",
+        &scan,
+        "--config",
+        cfg.to_str().unwrap(),
+        "--objects",
+        "annotations",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("floor_cell") && err.contains("bad.json"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
 fn the_truth_scores_perfectly_and_an_empty_graph_scores_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let scan = tiny_house(dir.path());
