@@ -57,6 +57,13 @@ for scan in $(cat "$out/world/scans.txt"); do
     "$bin" eval-map --pred "$out/$scan.$name.json" --truth "$truth" --paths 30 --seed 0 --json > "$out/$scan.$name.scores.json"
   done
 done
+# What the free-floor test compares, for the pairs the README shows (seed 100's houses).
+if [ "$seed" = 100 ]; then
+  for pic in pass:OgfSg4uVwha:9:17 wall:OgfSg4uVwha:0:2 chair:S4EldXsCNW8:3:4 plant:rewHQomxsWz:19:26; do
+    IFS=: read -r name scan a b <<< "$pic"
+    "$bin" floor-pair --scans "$out/world" --scan "$scan" "$a" "$b" --out "$out/floor_$name.png"
+  done
+fi
 python3 - "$out" "${runs[@]}" <<'PY'
 import json, sys, glob, os
 out, runs = sys.argv[1], sys.argv[2:]

@@ -235,10 +235,11 @@ pub struct MapArgs {
     #[arg(long)]
     pub png: Option<PathBuf>,
     /// Also write every candidate pair's decision (JSON: the two viewpoint ids, their distance,
-    /// the object similarities and SIFT matches in both directions, navigable or not).
+    /// the object similarities and SIFT matches in both directions, the free-floor test's share of
+    /// differing points, navigable or not, and joined or not by `connect_components`).
     #[arg(long)]
     pub decisions: Option<PathBuf>,
-    /// Recompute the SIFT features instead of reading the cache.
+    /// Recompute the SIFT features and floor maps instead of reading the cache.
     #[arg(long)]
     pub no_cache: bool,
 }
@@ -1009,7 +1010,12 @@ fn floor_pair(args: &FloorPairArgs) -> Result<()> {
     let (pa, pb) = (va.position(), vb.position());
     let (a, b) = ([pa[0], pa[1]], [pb[0], pb[1]]);
     let settings = config.floor();
-    let m = floor::mismatch(&ma, &mb, a, b, &settings);
+    let m = if crate::mapper::same_floor(va, vb, &config) {
+        floor::mismatch(&ma, &mb, a, b, &settings)
+    } else {
+        println!("the two viewpoints stand on different floors");
+        1.0
+    };
     println!(
         "{} -> {}: {:.2} m, {} test points, {:.1}% differ ({} at most {:.1}%)",
         va.image_id,

@@ -203,9 +203,11 @@ fn viewpoint_features(
     let params = SiftParams::default();
     let file =
         |ext: &str| -> Option<PathBuf> { cache.map(|d| d.join(format!("{}.{ext}", v.image_id))) };
-    let (sift_file, floor_file) = (file("sift"), file("floor"));
-    let sift_key = cache_key(scans, scan, &v.image_id, config, &params);
     let (radius, cell) = (config.floor_radius(), config.floor_cell);
+    // Floor maps of different extents (rules with other distances) live side by side.
+    let floor_ext = format!("r{:.0}.floor", radius * 1000.0);
+    let (sift_file, floor_file) = (file("sift"), file(&floor_ext));
+    let sift_key = cache_key(scans, scan, &v.image_id, config, &params);
     let floor_key = floor::cache_key(
         |h| hash_skyboxes(scans, scan, &v.image_id, h),
         v,

@@ -110,7 +110,7 @@ impl FloorMap {
 pub fn walk_points(a: [f64; 2], b: [f64; 2], s: &FloorSettings) -> Vec<[f64; 2]> {
     let d = (b[0] - a[0]).hypot(b[1] - a[1]);
     let span = d - 2.0 * s.margin;
-    if span < 0.0 {
+    if span < 0.0 || d <= 0.0 {
         return Vec::new();
     }
     let u = [(b[0] - a[0]) / d, (b[1] - a[1]) / d];
@@ -239,8 +239,11 @@ pub(super) fn read_cache(path: &Path, key: u64, cell: f64) -> Option<FloorMap> {
     let (i0, j0) = (i64::from_le_bytes(word(12)), i64::from_le_bytes(word(20)));
     let w = u16::from_le_bytes(head[28..30].try_into().ok()?) as u32;
     let h = u16::from_le_bytes(head[30..32].try_into().ok()?) as u32;
+    if rest.len() != w as usize * h as usize * 3 {
+        return None;
+    }
     let rgb = RgbImage::from_raw(w, h, rest.to_vec())?;
-    (rest.len() == (w * h * 3) as usize).then_some(FloorMap { i0, j0, cell, rgb })
+    Some(FloorMap { i0, j0, cell, rgb })
 }
 
 /// Writes a floor map under `key`, atomically.
@@ -353,20 +356,66 @@ mod tests {
         assert_eq!(pic.get_pixel(2 * 4, 2 * 5).0, [0, 255, 0]);
     }
 
-    #[test]
-    fn a_plain_skybox_projects_to_a_plain_floor_whose_extent_covers_the_radius() {
+    fn face_coloured_skybox() -> Skybox {
         let faces = (0..6)
             .map(|k| RgbImage::from_pixel(8, 8, image::Rgb([10 * k as u8, 0, 0])))
             .collect();
-        let sky = Skybox::new(faces, Path::new("test")).unwrap();
-        let v = Viewpoint {
+        Skybox::new(faces, Path::new("test")).unwrap()
+    }
+
+    fn camera(position: [f64; 3], yaw: f64) -> Viewpoint {
+        Viewpoint {
             image_id: "v".into(),
-            pose: Viewpoint::upright_pose([1.05, 2.05, 1.5], 0.3),
+            pose: Viewpoint::upright_pose(position, yaw),
             included: true,
             visible: vec![],
             unobstructed: vec![],
             height: 1.5,
+        }
+    }
+
+    #[test]
+    fn floor_points_come_from_the_faces_that_look_at_them() {
+        // Heading 0 is world +y, turning right: the camera faces (sin, cos) of its yaw. 1 rad is
+        // far enough that a transposed rotation (turning the other way) would pick other faces.
+        let yaw = 1.0f64;
+        let (p, sky) = ([2.0, 3.0], face_coloured_skybox());
+        let m = FloorMap::project(&sky, &camera([p[0], p[1], 1.5], yaw), 3.5, 0.04);
+        let at = |heading: f64| {
+            let q = [p[0] + 3.0 * heading.sin(), p[1] + 3.0 * heading.cos()];
+            m.patch_mean(q).unwrap()[0]
         };
+        let half = std::f64::consts::FRAC_PI_2;
+        // Faces 3 (forward), 4 (right), 1 (behind), 2 (left); 5 (down) right under the camera.
+        assert_eq!(at(yaw), 30.0);
+        assert_eq!(at(yaw + half), 40.0);
+        assert_eq!(at(yaw + 2.0 * half), 10.0);
+        assert_eq!(at(yaw - half), 20.0);
+        assert_eq!(m.patch_mean([p[0] + 0.1, p[1]]).unwrap()[0], 50.0);
+    }
+
+    #[test]
+    fn a_cached_map_reads_back_only_under_its_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v.floor");
+        let m = FloorMap::project(
+            &face_coloured_skybox(),
+            &camera([1.0, 1.0, 1.5], 0.2),
+            1.0,
+            0.1,
+        );
+        write_cache(&path, 7, &m).unwrap();
+        assert_eq!(read_cache(&path, 7, 0.1), Some(m));
+        assert_eq!(read_cache(&path, 8, 0.1), None);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
+        assert_eq!(read_cache(&path, 7, 0.1), None);
+    }
+
+    #[test]
+    fn a_plain_skybox_projects_to_a_plain_floor_whose_extent_covers_the_radius() {
+        let sky = face_coloured_skybox();
+        let v = camera([1.05, 2.05, 1.5], 0.3);
         let m = FloorMap::project(&sky, &v, 1.0, 0.1);
         assert_eq!((m.i0, m.j0), (0, 10));
         assert_eq!((m.rgb.width(), m.rgb.height()), (21, 21));

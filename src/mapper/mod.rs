@@ -73,6 +73,9 @@ pub struct MapperConfig {
     pub floor_margin: f64,
     /// Side of a floor-map cell (m); points are compared as the mean of 3x3 cells.
     pub floor_cell: f64,
+    /// Two viewpoints whose floors (camera height minus `height`) differ by more than this (m)
+    /// stand on different floors: the free-floor test fails them (and they are never joined).
+    pub floor_max_step: f64,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -100,6 +103,7 @@ impl Default for MapperConfig {
             floor_step: 0.05,
             floor_margin: 0.25,
             floor_cell: 0.04,
+            floor_max_step: 0.25,
             connect_components: false,
             view_width: 640,
             view_height: 480,
@@ -110,7 +114,8 @@ impl Default for MapperConfig {
 impl MapperConfig {
     /// Our rule (`configs/mapper_ours.json`): within 3.5 m and the free-floor test passed (at most
     /// 1% of the walk's test points differ), without the object and SIFT conditions, which add
-    /// nothing to it on the tuning houses; a graph left in pieces is joined (`connect_components`). Chosen on other houses than it is scored on
+    /// nothing to it on the tuning houses; a graph left in pieces is joined (`connect_components`).
+    /// Tuned on the seed-100 houses and scored on those and on five held out
     /// (`scripts/reproduce/tune_mapper.sh`). The demo maps with it.
     pub fn ours() -> Self {
         Self {
@@ -144,6 +149,7 @@ impl MapperConfig {
             ("floor_tolerance", self.floor_tolerance),
             ("floor_half_width", self.floor_half_width),
             ("floor_margin", self.floor_margin),
+            ("floor_max_step", self.floor_max_step),
         ];
         for (key, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
@@ -160,6 +166,17 @@ impl MapperConfig {
                     format!("`{key}` must be >= 0, not {v}"),
                 ));
             }
+        }
+        // A floor map's side in cells (stored as 16 bits; and a sane allocation).
+        let side = 2.0 * self.floor_radius() / self.floor_cell + 2.0;
+        if self.use_floor && side > 16_384.0 {
+            return Err(Error::format(
+                what,
+                format!(
+                    "`floor_cell` {} makes floor maps {side:.0} cells wide (at most 16384): raise it or lower `max_distance`",
+                    self.floor_cell
+                ),
+            ));
         }
         if self.view_width == 0 || self.view_height == 0 {
             return Err(Error::format(
@@ -186,6 +203,13 @@ impl MapperConfig {
     pub fn floor_radius(&self) -> f64 {
         self.max_distance + self.floor_half_width + 2.0 * self.floor_cell
     }
+}
+
+/// True when `a` and `b` stand on one floor: their floors (camera height minus the camera's height
+/// above the floor) differ by at most `floor_max_step`.
+pub fn same_floor(a: &Viewpoint, b: &Viewpoint, config: &MapperConfig) -> bool {
+    let floor = |v: &Viewpoint| v.position()[2] - v.height;
+    (floor(a) - floor(b)).abs() <= config.floor_max_step
 }
 
 /// The view index (0..8) facing `heading` (radians, 0 = +y, turning right).
@@ -330,21 +354,23 @@ pub fn decide(
 }
 
 /// Joins the pieces of the graph of navigable decisions: the other candidate pairs, least floor
-/// mismatch first (then least distance), become navigable (and `joined`) where they join two
-/// pieces, as Kruskal's algorithm grows a spanning forest.
+/// mismatch first (then least distance; without the free-floor test, by distance alone), become
+/// navigable (and `joined`) where they join two pieces, as Kruskal's algorithm grows a spanning
+/// forest. Pairs where every point differs (walled off, or on different floors) are never joined.
 pub fn connect_components(n: usize, decisions: &mut [PairDecision]) {
     let mut pieces = petgraph::unionfind::UnionFind::<usize>::new(n);
     for d in decisions.iter().filter(|d| d.navigable) {
         pieces.union(d.a, d.b);
     }
+    let mismatch = |d: &PairDecision| d.floor.unwrap_or(0.0);
     let mut order: Vec<usize> = (0..decisions.len())
-        .filter(|&k| !decisions[k].navigable)
+        .filter(|&k| !decisions[k].navigable && mismatch(&decisions[k]) < 1.0)
         .collect();
-    let key = |d: &PairDecision| (d.floor.unwrap_or(0.0), d.distance);
     order.sort_by(|&x, &y| {
-        key(&decisions[x])
-            .partial_cmp(&key(&decisions[y]))
-            .expect("finite")
+        let (p, q) = (&decisions[x], &decisions[y]);
+        mismatch(p)
+            .total_cmp(&mismatch(q))
+            .then(p.distance.total_cmp(&q.distance))
     });
     for k in order {
         let d = &mut decisions[k];
