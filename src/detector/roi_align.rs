@@ -1,12 +1,14 @@
 //! RoIAlign (He et al. 2017) as torchvision's `roi_align` (`aligned=False`, fixed sampling ratio)
 //! and `MultiScaleRoIAlign`'s level assignment, built on `grid_sample_2d` so it runs on every backend
-//! and backpropagates into the features. The sample points are computed on the host (the boxes get
+//! (training backpropagates through an equal row-gathering form, and inference on `flex` pools on
+//! the host). The sample points are computed on the host (the boxes get
 //! no gradient, as in torchvision's training); each is bilinearly sampled with border clamping, and a
 //! point outside `[-1, size]` contributes zero, exactly as torchvision's kernel does.
 
 use burn::nn::pool::AvgPool2dConfig;
 use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
-use burn::tensor::{Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rayon::prelude::*;
 
 use super::boxes::Box4;
 
@@ -60,9 +62,12 @@ pub fn roi_align(
     let mut kinds = grids.clone();
     kinds.sort_unstable();
     kinds.dedup();
-    // Training takes the row-gathering form, whose backward is cheap; inference the sampler.
+    // Training takes the row-gathering form, whose backward is cheap; inference on `flex` pools on
+    // the host, and on other devices with the sampler, where the features already are.
     let pool = if device.is_autodiff() {
         roi_align_rows
+    } else if device == Device::flex() {
+        roi_align_host
     } else {
         roi_align_grid
     };
@@ -260,6 +265,56 @@ fn roi_align_rows(
         .permute([0, 3, 1, 2])
 }
 
+/// [`roi_align_grid`] for inference on a CPU device: the features copied out channels-last, so each
+/// sample's four corners are four runs of C values added with their weights, torchvision's kernel
+/// with the channel loop innermost; boxes in parallel. A fifth of `flex`'s inference time went to
+/// the sampler's gathers before.
+fn roi_align_host(
+    features: Tensor<4>,
+    boxes: &[Box4],
+    scale: f32,
+    out: usize,
+    (gh, gw): (usize, usize),
+) -> Tensor<4> {
+    let [_, c, h, w] = features.dims();
+    let device = features.device();
+    let hwc: Vec<f32> = features
+        .reshape([c, h * w])
+        .transpose()
+        .into_data()
+        .try_into_vec_as::<f32>()
+        .expect("f32 features");
+    let count = (gh * gw) as f32;
+    let mut pooled = vec![0f32; boxes.len() * c * out * out];
+    pooled
+        .par_chunks_mut(c * out * out)
+        .zip(boxes.par_iter())
+        .for_each(|(dst, b)| {
+            let bins = Bins::of(b, scale, out);
+            let mut acc = vec![0f32; c];
+            for py in 0..out {
+                for px in 0..out {
+                    acc.fill(0.0);
+                    for iy in 0..gh {
+                        let y = bins.y(py, iy, gh);
+                        for ix in 0..gw {
+                            let x = bins.x(px, ix, gw);
+                            for (i, wt) in bilinear_corners(y, x, h, w).into_iter().flatten() {
+                                for (a, v) in acc.iter_mut().zip(&hwc[i * c..(i + 1) * c]) {
+                                    *a += wt * v;
+                                }
+                            }
+                        }
+                    }
+                    for (ch, a) in acc.iter().enumerate() {
+                        dst[(ch * out + py) * out + px] = a / count;
+                    }
+                }
+            }
+        });
+    Tensor::<4>::from_data(TensorData::new(pooled, [boxes.len(), c, out, out]), &device)
+}
+
 /// torchvision's RoIAlign of one box on a single-channel host plane (`h x w`, row-major), as its
 /// CPU kernel computes it: used for training targets (ground-truth masks onto proposals).
 pub fn roi_align_plane(
@@ -342,13 +397,14 @@ pub fn multi_scale_roi_align(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Device, Distribution};
+    use burn::tensor::Distribution;
 
-    /// The training form (row gathering, on autodiff) gives the sampler's numbers, for boxes inside,
-    /// across the border and wholly outside, with fixed and adaptive sampling.
+    /// The training form (row gathering, on autodiff) and the host form (inference on `flex`) give
+    /// the sampler's numbers, for boxes inside, across the border and wholly outside, with fixed
+    /// and adaptive sampling.
     #[test]
-    fn row_gathering_equals_the_sampler() {
-        let cpu = Device::default();
+    fn row_gathering_and_host_pooling_equal_the_sampler() {
+        let cpu = Device::flex();
         cpu.seed(5);
         let x = Tensor::<4>::random([1, 3, 9, 12], Distribution::Normal(0.0, 1.0), &cpu);
         let ad = cpu.clone().autodiff();
@@ -360,19 +416,32 @@ mod tests {
             [100.0, 100.0, 120.0, 110.0],
             [8.0, 2.0, 9.0, 2.5],
         ];
+        let flat = |t: Tensor<4>| t.into_data().try_into_vec_as::<f32>().unwrap();
         for sampling in [2, -1] {
-            let want = roi_align(x.clone(), &boxes, 0.25, 7, sampling);
-            let got = roi_align(xa.clone(), &boxes, 0.25, 7, sampling);
-            let want = want.into_data().try_into_vec_as::<f32>().unwrap();
-            let got = got.into_data().try_into_vec_as::<f32>().unwrap();
-            assert_eq!(want.len(), got.len());
-            let diff = want
+            let grids: Vec<(usize, usize)> = boxes
                 .iter()
-                .zip(&got)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f32::max);
-            assert!(diff < 1e-5, "sampling {sampling}: {diff}");
-            assert!(got.iter().any(|&v| v != 0.0));
+                .map(|b| grid_of(b, 0.25, 7, sampling))
+                .collect();
+            // The sampler itself, box by box (each with its own grid).
+            let want: Vec<f32> = boxes
+                .iter()
+                .zip(&grids)
+                .flat_map(|(b, &g)| flat(roi_align_grid(x.clone(), &[*b], 0.25, 7, g)))
+                .collect();
+            for got in [
+                roi_align(xa.clone(), &boxes, 0.25, 7, sampling),
+                roi_align(x.clone(), &boxes, 0.25, 7, sampling),
+            ] {
+                let got = flat(got);
+                assert_eq!(want.len(), got.len());
+                let diff = want
+                    .iter()
+                    .zip(&got)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f32::max);
+                assert!(diff < 1e-5, "sampling {sampling}: {diff}");
+                assert!(got.iter().any(|&v| v != 0.0));
+            }
         }
     }
 }
