@@ -279,7 +279,7 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         height: h,
         width: w,
     };
-    let (data, padded, _) = crate::detector::transform::prepare(
+    let (data, padded, size) = crate::detector::transform::prepare(
         &img,
         cfg.image_mean,
         cfg.image_std,
@@ -313,6 +313,25 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         median(backbone) * 1e3,
         median(total) * 1e3
     );
+    // Where the time goes: each stage's median over the repetitions.
+    let mut stages: Vec<(&'static str, Vec<f64>)> = Vec::new();
+    for _ in 0..args.repeat.max(1) {
+        let mut t = Instant::now();
+        let mut k = 0;
+        model.trace_timed(&cfg, data.clone(), padded, size, &mut |name| {
+            if stages.len() <= k {
+                stages.push((name, Vec::new()));
+            }
+            stages[k].1.push(t.elapsed().as_secs_f64());
+            t = Instant::now();
+            k += 1;
+        });
+    }
+    let parts: Vec<String> = stages
+        .into_iter()
+        .map(|(name, times)| format!("{name} {:.0}", median(times) * 1e3))
+        .collect();
+    println!("  stages (ms): {}", parts.join(", "));
     Ok(())
 }
 

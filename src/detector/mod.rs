@@ -294,10 +294,29 @@ impl MaskRcnn {
         padded: [usize; 2],
         image_size: [usize; 2],
     ) -> Trace {
+        self.trace_timed(cfg, data, padded, image_size, &mut |_| {})
+    }
+
+    /// [`Self::trace`], calling `mark` with each stage's name as it ends (the device synchronised
+    /// first, so a timer around the calls measures the stage): backbone + FPN, RPN, box RoIAlign,
+    /// box head, postprocess, mask RoIAlign, mask head.
+    pub fn trace_timed(
+        &self,
+        cfg: &MaskRcnnConfig,
+        data: Vec<f32>,
+        padded: [usize; 2],
+        image_size: [usize; 2],
+        mark: &mut dyn FnMut(&'static str),
+    ) -> Trace {
         let device = self.device();
+        let mut stage = |name: &'static str| {
+            let _ = device.sync();
+            mark(name);
+        };
         let x =
             Tensor::<4>::from_data(TensorData::new(data, [1, 3, padded[0], padded[1]]), &device);
         let levels = self.backbone.forward(x);
+        stage("backbone + FPN");
         // RPN.
         let head = self.rpn.head.forward(&levels);
         let sizes: Vec<[usize; 2]> = levels.iter().map(|l| [l.dims()[2], l.dims()[3]]).collect();
@@ -314,6 +333,7 @@ impl MaskRcnn {
             min_size: 1e-3,
         };
         let (proposals, _) = rpn::proposals(&objectness, &deltas, &anchors, image_size, &settings);
+        stage("RPN");
         // Box head.
         let pooled = &levels[..levels.len() - 1];
         let box_features = roi_align::multi_scale_roi_align(
@@ -323,7 +343,9 @@ impl MaskRcnn {
             cfg.box_output_size,
             cfg.box_sampling_ratio as i32,
         );
+        stage("box RoIAlign");
         let (class_logits, box_regression) = self.box_outputs(box_features.clone());
+        stage("box head");
         let (boxes, scores, labels) = self.postprocess(
             cfg,
             &proposals,
@@ -331,6 +353,7 @@ impl MaskRcnn {
             box_regression.clone(),
             image_size,
         );
+        stage("postprocess");
         // Mask head.
         let mask_features = roi_align::multi_scale_roi_align(
             pooled,
@@ -339,7 +362,9 @@ impl MaskRcnn {
             cfg.mask_output_size,
             cfg.mask_sampling_ratio as i32,
         );
+        stage("mask RoIAlign");
         let mask_logits = self.mask_logits(mask_features.clone());
+        stage("mask head");
         Trace {
             padded_size: padded,
             image_size,
