@@ -295,28 +295,32 @@ mod tests {
         assert_eq!(m.patch_mean([-0.5, 0.5]), None);
     }
 
-    #[test]
-    fn mismatch_counts_the_points_where_the_maps_differ() {
+    /// A walk from `a` to `b` with test points at x = 0.45, 0.55, 0.65 (cells 4, 5, 6) on lanes
+    /// y = 0.45, 0.55, 0.65, a plain map, and the same map with the cells of column 6 (x in
+    /// [0.6, 0.7)) across every lane's neighbourhood 90 brighter in red: the points in cells 5 and 6
+    /// have 3 of their 9 cells there (a mean difference of 30 > 25.5), those in cell 4 none.
+    fn column_blocked() -> (FloorSettings, [f64; 2], [f64; 2], FloorMap, FloorMap) {
         let s = FloorSettings {
             step: 0.1,
             margin: 0.2,
             half_width: 0.1,
             ..settings()
         };
-        // Test points at x = 0.45, 0.55, 0.65 (cells 4, 5, 6) on lanes y = 0.45, 0.55, 0.65.
-        let (a, b) = ([0.25, 0.55], [0.85, 0.55]);
         let same = plain([100, 100, 100]);
+        let mut blocked = same.clone();
+        for y in 3..=7 {
+            blocked.rgb.put_pixel(6, y, image::Rgb([190, 100, 100]));
+        }
+        (s, [0.25, 0.55], [0.85, 0.55], same, blocked)
+    }
+
+    #[test]
+    fn mismatch_counts_the_points_where_the_maps_differ() {
+        let (s, a, b, same, blocked) = column_blocked();
         assert_eq!(mismatch(&same, &same.clone(), a, b, &s), 0.0);
         // A difference within the tolerance (25.5) is none.
         let close = plain([120, 100, 100]);
         assert_eq!(mismatch(&same, &close, a, b, &s), 0.0);
-        // Cells of column 6 (x in [0.6, 0.7)) across every lane's neighbourhood differ by 90: the
-        // points in cells 5 and 6 have 3 of their 9 cells in it (a mean difference of 30 > 25.5),
-        // those in cell 4 none.
-        let mut blocked = same.clone();
-        for y in 3..=7 {
-            blocked.put(6, y, [190, 100, 100]);
-        }
         let m = mismatch(&same, &blocked, a, b, &s);
         assert!((m - 6.0 / 9.0).abs() < 1e-12, "{m}");
         // A walk shorter than both margins tests nothing.
@@ -326,26 +330,9 @@ mod tests {
         assert!((off - 9.0 / 14.0).abs() < 1e-12, "{off}");
     }
 
-    impl FloorMap {
-        fn put(&mut self, x: u32, y: u32, c: [u8; 3]) {
-            self.rgb.put_pixel(x, y, image::Rgb(c));
-        }
-    }
-
     #[test]
     fn the_pair_picture_marks_the_differing_points() {
-        let s = FloorSettings {
-            step: 0.1,
-            margin: 0.2,
-            half_width: 0.1,
-            ..settings()
-        };
-        let (a, b) = ([0.25, 0.55], [0.85, 0.55]);
-        let same = plain([100, 100, 100]);
-        let mut blocked = same.clone();
-        for y in 3..=7 {
-            blocked.put(6, y, [190, 100, 100]);
-        }
+        let (s, a, b, same, blocked) = column_blocked();
         let pic = pair_picture(&same, &blocked, a, b, &s);
         assert_eq!(pic.dimensions(), (2 * 10 * 2 + 8, 20));
         let count = |c: [u8; 3]| pic.pixels().filter(|p| p.0 == c).count();
