@@ -101,6 +101,7 @@ fn reorder(stacked: Tensor<4>, order: &[usize]) -> Tensor<4> {
 
 /// A box's bins on a feature map at `scale` (torchvision: the box scaled, at least 1 pixel a side,
 /// `out` bins a side) and the coordinates of their sample points.
+#[derive(Clone, Copy)]
 struct Bins {
     x1: f32,
     y1: f32,
@@ -130,6 +131,27 @@ impl Bins {
     fn x(&self, px: usize, ix: usize, gw: usize) -> f32 {
         self.x1 + px as f32 * self.bin_w + (ix as f32 + 0.5) * self.bin_w / gw as f32
     }
+}
+
+/// The sample points of a box's `out x out` bins (`gh x gw` points each) on an `h x w` map, bin by
+/// bin (row-major) and within a bin row by row: each point's bin index and its bilinear corners
+/// (`None` outside the map). The order torchvision's kernel sums in.
+fn bin_samples(
+    b: &Box4,
+    scale: f32,
+    out: usize,
+    (gh, gw): (usize, usize),
+    (h, w): (usize, usize),
+) -> impl Iterator<Item = (usize, Option<[(usize, f32); 4]>)> {
+    let bins = Bins::of(b, scale, out);
+    (0..out * out).flat_map(move |bin| {
+        let (py, px) = (bin / out, bin % out);
+        (0..gh * gw).map(move |k| {
+            let (iy, ix) = (k / gw, k % gw);
+            let corners = bilinear_corners(bins.y(py, iy, gh), bins.x(px, ix, gw), h, w);
+            (bin, corners)
+        })
+    })
 }
 
 fn roi_align_grid(
@@ -237,20 +259,10 @@ fn roi_align_rows(
     let mut weight = Vec::with_capacity(r * out * out * k);
     let count = (gh * gw) as f32;
     for b in boxes {
-        let bins = Bins::of(b, scale, out);
-        for py in 0..out {
-            for px in 0..out {
-                for iy in 0..gh {
-                    let y = bins.y(py, iy, gh);
-                    for ix in 0..gw {
-                        let x = bins.x(px, ix, gw);
-                        let corners = bilinear_corners(y, x, h, w).unwrap_or([(0, 0.0); 4]);
-                        for (i, wt) in corners {
-                            index.push(i as i64);
-                            weight.push(wt / count);
-                        }
-                    }
-                }
+        for (_, corners) in bin_samples(b, scale, out, (gh, gw), (h, w)) {
+            for (i, wt) in corners.unwrap_or([(0, 0.0); 4]) {
+                index.push(i as i64);
+                weight.push(wt / count);
             }
         }
     }
@@ -285,32 +297,33 @@ fn roi_align_host(
         .try_into_vec_as::<f32>()
         .expect("f32 features");
     let count = (gh * gw) as f32;
-    let mut pooled = vec![0f32; boxes.len() * c * out * out];
+    let n_bins = out * out;
+    let mut pooled = vec![0f32; boxes.len() * c * n_bins];
     pooled
-        .par_chunks_mut(c * out * out)
+        .par_chunks_mut(c * n_bins)
         .zip(boxes.par_iter())
         .for_each(|(dst, b)| {
-            let bins = Bins::of(b, scale, out);
+            // One bin's channels summed contiguously, then written out strided.
             let mut acc = vec![0f32; c];
-            for py in 0..out {
-                for px in 0..out {
-                    acc.fill(0.0);
-                    for iy in 0..gh {
-                        let y = bins.y(py, iy, gh);
-                        for ix in 0..gw {
-                            let x = bins.x(px, ix, gw);
-                            for (i, wt) in bilinear_corners(y, x, h, w).into_iter().flatten() {
-                                for (a, v) in acc.iter_mut().zip(&hwc[i * c..(i + 1) * c]) {
-                                    *a += wt * v;
-                                }
-                            }
-                        }
-                    }
-                    for (ch, a) in acc.iter().enumerate() {
-                        dst[(ch * out + py) * out + px] = a / count;
+            let mut flush = |acc: &mut [f32], bin: usize| {
+                for (ch, a) in acc.iter_mut().enumerate() {
+                    dst[ch * n_bins + bin] = *a / count;
+                    *a = 0.0;
+                }
+            };
+            let mut current = 0;
+            for (bin, corners) in bin_samples(b, scale, out, (gh, gw), (h, w)) {
+                if bin != current {
+                    flush(&mut acc, current);
+                    current = bin;
+                }
+                for (i, wt) in corners.into_iter().flatten() {
+                    for (a, v) in acc.iter_mut().zip(&hwc[i * c..(i + 1) * c]) {
+                        *a += wt * v;
                     }
                 }
             }
+            flush(&mut acc, current);
         });
     Tensor::<4>::from_data(TensorData::new(pooled, [boxes.len(), c, out, out]), &device)
 }
@@ -326,25 +339,16 @@ pub fn roi_align_plane(
     out: usize,
     sampling: i32,
 ) -> Vec<f32> {
-    let (gh, gw) = grid_of(b, scale, out, sampling);
-    let bins = Bins::of(b, scale, out);
-    let count = (gh * gw).max(1) as f32;
-    let sample = |y: f32, x: f32| -> f32 {
-        bilinear_corners(y, x, h, w).map_or(0.0, |cs| cs.iter().map(|&(i, wt)| wt * plane[i]).sum())
-    };
+    let grid = grid_of(b, scale, out, sampling);
+    let count = (grid.0 * grid.1).max(1) as f32;
     let mut res = vec![0f32; out * out];
-    for py in 0..out {
-        for px in 0..out {
-            let mut sum = 0.0;
-            for iy in 0..gh {
-                let y = bins.y(py, iy, gh);
-                for ix in 0..gw {
-                    let x = bins.x(px, ix, gw);
-                    sum += sample(y, x);
-                }
-            }
-            res[py * out + px] = sum / count;
-        }
+    for (bin, corners) in bin_samples(b, scale, out, grid, (h, w)) {
+        res[bin] += corners.map_or(0.0, |cs| {
+            cs.iter().map(|&(i, wt)| wt * plane[i]).sum::<f32>()
+        });
+    }
+    for v in &mut res {
+        *v /= count;
     }
     res
 }
