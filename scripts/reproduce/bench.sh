@@ -14,6 +14,8 @@ mkdir -p "$out"
 {
   echo "# $(date -u +%F), $(nproc) cores, $threads threads, $bin"
   scripts/bench_sift.sh "$bin"
+  "$bin" --threads "$threads" bench gemm
+  python3 scripts/bench_gemm_torch.py --threads "$threads"
   "$bin" --threads "$threads" bench nmt --repeat 5
   python3 scripts/bench_nmt_torch.py --threads "$threads" --repeat 5
   "$bin" --threads "$threads" bench detector --size 480x640 --repeat 3

@@ -316,6 +316,20 @@ pub enum BenchCommand {
     Nmt(nmt::BenchNmtArgs),
     /// Mask R-CNN inference on one random image: backbone + FPN, and end to end.
     Detector(detect::BenchDetectorArgs),
+    /// f32 matrix products of this project's shapes: our kernel (crates/gemm) against the `gemm`
+    /// crate's, on one thread and on all.
+    Gemm(BenchGemmArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchGemmArgs {
+    /// Products as MxNxK, each optionally followed by t (lhs stored transposed) and/or u (rhs
+    /// stored transposed), e.g. 64x1536x512u. Default: the shapes of `scripts/bench_gemm_torch.py`.
+    #[arg(long, value_delimiter = ',')]
+    pub shapes: Vec<String>,
+    /// Timed repetitions (the fastest is reported).
+    #[arg(long, default_value_t = 7)]
+    pub repeat: usize,
 }
 
 #[derive(Debug, Args)]
@@ -392,6 +406,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Map(args)) => bench_map(&args, cli.device),
         Command::Bench(BenchCommand::Nmt(args)) => nmt::bench(&args, cli.device),
         Command::Bench(BenchCommand::Detector(args)) => detect::bench(&args, cli.device),
+        Command::Bench(BenchCommand::Gemm(args)) => bench_gemm(&args),
         Command::Detect(args) => detect::detect(&args, cli.device),
         Command::TrainDetector(args) => detect::train(&args, cli.device),
         Command::EvalDetector(args) => detect::eval(&args, cli.device),
@@ -709,6 +724,86 @@ fn median_ms<T>(repeat: usize, mut f: impl FnMut() -> T) -> f64 {
         .collect();
     times.sort_by(f64::total_cmp);
     times[times.len() / 2]
+}
+
+/// The products `bench gemm` times by default (`scripts/bench_gemm_torch.py` times the same): the
+/// instruction generator's step (batch 64, hidden 512, vocabulary 3000, and the transposed
+/// products of its backward) and ResNet convolutions as im2col products.
+pub const GEMM_SHAPES: &str = "1024x1024x1024,64x1536x512,64x1536x512u,512x1536x64t,1920x3000x512,1920x512x3000u,512x3000x1920t,256x19200x576u,256x196x2304u";
+
+fn bench_gemm(args: &BenchGemmArgs) -> Result<()> {
+    let shapes: Vec<String> = if args.shapes.is_empty() {
+        GEMM_SHAPES.split(',').map(str::to_string).collect()
+    } else {
+        args.shapes.clone()
+    };
+    println!(
+        "f32 products, GFLOP/s (best of {}); own kernel on this CPU: {}",
+        args.repeat,
+        gemm::own_f32_kernel()
+    );
+    for spec in &shapes {
+        let bad = || Error::Invalid(format!("bench gemm: {spec:?} is not MxNxK[t][u]"));
+        let dims: &str = spec.trim_end_matches(['t', 'u']);
+        let flags = &spec[dims.len()..];
+        let d: Vec<usize> = dims
+            .split('x')
+            .map(|v| v.parse().map_err(|_| bad()))
+            .collect::<Result<_>>()?;
+        let [m, n, k] = d[..] else { return Err(bad()) };
+        let (ta, tb) = (flags.contains('t'), flags.contains('u'));
+        let a: Vec<f32> = (0..m * k).map(|i| (i % 17) as f32 / 17.0 - 0.5).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i % 13) as f32 / 13.0 - 0.5).collect();
+        let mut c = vec![0f32; m * n];
+        let (a_cs, a_rs) = if ta { (m as isize, 1) } else { (1, k as isize) };
+        let (b_cs, b_rs) = if tb { (k as isize, 1) } else { (1, n as isize) };
+        let mut line = format!("{spec:>18}:");
+        for (threads, par) in [
+            (1, gemm::Parallelism::None),
+            (rayon::current_num_threads(), gemm::Parallelism::Rayon(0)),
+        ] {
+            for (name, own) in [("gemm crate", false), ("ours", true)] {
+                let mut best = f64::INFINITY;
+                for _ in 0..args.repeat.max(1) + 1 {
+                    let t = std::time::Instant::now();
+                    // SAFETY: the buffers hold the shapes the strides describe.
+                    unsafe {
+                        let f = if own {
+                            gemm::gemm::<f32>
+                        } else {
+                            gemm::gemm_original::<f32>
+                        };
+                        f(
+                            m,
+                            n,
+                            k,
+                            c.as_mut_ptr(),
+                            1,
+                            n as isize,
+                            false,
+                            a.as_ptr(),
+                            a_cs,
+                            a_rs,
+                            b.as_ptr(),
+                            b_cs,
+                            b_rs,
+                            0.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            par,
+                        );
+                    }
+                    best = best.min(t.elapsed().as_secs_f64());
+                }
+                let gflops = 2.0 * (m * n * k) as f64 / best / 1e9;
+                line.push_str(&format!(" {threads}T {name} {gflops:.1},"));
+            }
+        }
+        println!("{}", line.trim_end_matches(','));
+    }
+    Ok(())
 }
 
 fn bench_sift(args: &BenchSiftArgs) -> Result<()> {

@@ -6,14 +6,25 @@
 //! times the forward. Written as im2col (shifted, strided slices of the padded input, stacked) times
 //! the weight matrix, every gradient is a matrix product instead. [`conv2d`] takes this path on an
 //! autodiff device and Burn's own convolution elsewhere; both give the same numbers.
+//!
+//! For inference on `flex` (the CPU), [`host_conv2d`] and [`host_deconv2d`] do the same on the
+//! host with `crates/gemm`'s kernel: the columns of all images' output positions at once (the mask
+//! head's hundred 14 x 14 RoIs make one product, not a hundred), built in tiles that stay in cache
+//! and multiplied straight into the output, without `flex`'s channels-last copy, per-tile result
+//! buffers and per-image products.
 
 use burn::nn::PaddingConfig2d;
-use burn::nn::conv::Conv2d;
-use burn::tensor::{Tensor, s};
+use burn::nn::conv::{Conv2d, ConvTranspose2d};
+use burn::tensor::{Device, Tensor, TensorData, s};
+use rayon::prelude::*;
 
-/// `c.forward(x)`, as a matrix product when `x` is on an autodiff device (see the module docs).
+/// `c.forward(x)`: as a matrix product of Burn tensors when `x` is on an autodiff device, on the
+/// host for inference on `flex`, Burn's own elsewhere (see the module docs).
 pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    if !x.device().is_autodiff() || c.groups != 1 || c.dilation != [1, 1] {
+    let device = x.device();
+    // (An autodiff device on flex compares equal to flex.)
+    let host = !device.is_autodiff() && device == Device::flex();
+    if !(device.is_autodiff() || host) || c.groups != 1 || c.dilation != [1, 1] {
         return c.forward(x);
     }
     let pad = match &c.padding {
@@ -22,7 +33,255 @@ pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         PaddingConfig2d::Same => return c.forward(x),
     };
     let bias = c.bias.as_ref().map(|b| b.val());
-    im2col_conv(x, c.weight.val(), bias, c.stride, pad)
+    if host {
+        host_conv2d(x, c.weight.val(), bias, c.stride, pad)
+    } else {
+        im2col_conv(x, c.weight.val(), bias, c.stride, pad)
+    }
+}
+
+/// `d.forward(x)`, on the host for inference on `flex` when the kernel tiles the output (kernel
+/// = stride, no padding, as the mask head's 2 x 2 deconvolution).
+pub fn conv_transpose2d(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
+    let [_, _, kh, kw] = d.weight.dims();
+    let tiles = d.stride == [kh, kw]
+        && d.padding == [0, 0]
+        && d.padding_out == [0, 0]
+        && d.dilation == [1, 1]
+        && d.groups == 1;
+    let device = x.device();
+    if device.is_autodiff() || device != Device::flex() || !tiles {
+        return d.forward(x);
+    }
+    host_deconv2d(x, d.weight.val(), d.bias.as_ref().map(|b| b.val()))
+}
+
+fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 tensor data")
+}
+
+/// `out[o, q] = sum_r w[o, r] cols[r, q]` for row-major `w` (`[o, k]`) and `cols` (`[k, n]`,
+/// rows `cols_rs` apart), into `out` with rows `out_rs` apart, on all threads.
+#[allow(clippy::too_many_arguments)]
+fn product(
+    (o, n, k): (usize, usize, usize),
+    w: &[f32],
+    w_strides: (isize, isize),
+    cols: &[f32],
+    cols_rs: usize,
+    out: &mut [f32],
+    out_rs: usize,
+) {
+    assert!(w.len() >= o * k && out.len() >= (o - 1) * out_rs + n);
+    assert!(cols.len() >= (k - 1) * cols_rs + n);
+    let (w_cs, w_rs) = w_strides;
+    // SAFETY: the asserts bound every element the strides address; `out` is borrowed mutably.
+    unsafe {
+        gemm::gemm(
+            o,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            out_rs as isize,
+            false,
+            w.as_ptr(),
+            w_cs,
+            w_rs,
+            cols.as_ptr(),
+            1,
+            cols_rs as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::Rayon(0),
+        )
+    }
+}
+
+/// Output positions per column tile: about 8 MiB of columns.
+fn tile_width(k: usize) -> usize {
+    ((1usize << 21) / k.max(1)).clamp(256, 8192).div_ceil(32) * 32
+}
+
+/// The convolution of `x` `[n, c, h, w]` with `weight` `[o, c, kh, kw]` (stride, padding `[top,
+/// left, bottom, right]`) on the host: im2col columns of every image's output positions, in tiles,
+/// times the weight matrix.
+pub fn host_conv2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    [sh, sw]: [usize; 2],
+    [top, left, bottom, right]: [usize; 4],
+) -> Tensor<4> {
+    let device = x.device();
+    let [n, c, h, w] = x.dims();
+    let [o, _, kh, kw] = weight.dims();
+    let (ho, wo) = (
+        (h + top + bottom - kh) / sh + 1,
+        (w + left + right - kw) / sw + 1,
+    );
+    let (k, hw) = (c * kh * kw, ho * wo);
+    let total = n * hw;
+    if total == 0 || o == 0 {
+        return Tensor::zeros([n, o, ho, wo], &device);
+    }
+    let xs = host_vec(x);
+    let ws = host_vec(weight);
+    // [o, n * hw]: image b's positions are columns b * hw ..
+    let mut y = vec![0f32; o * total];
+    let pointwise = kh == 1 && kw == 1 && sh == 1 && sw == 1 && top + left + bottom + right == 0;
+    if pointwise && n == 1 {
+        product((o, hw, k), &ws, (1, k as isize), &xs, hw, &mut y, total);
+    } else {
+        let tile = tile_width(k);
+        let mut cols = vec![0f32; k * tile.min(total)];
+        for t0 in (0..total).step_by(tile) {
+            let tn = tile.min(total - t0);
+            cols[..k * tn]
+                .par_chunks_mut(tn)
+                .enumerate()
+                .for_each(|(r, row)| {
+                    let (ci, i, j) = (r / (kh * kw), r / kw % kh, r % kw);
+                    let mut q = 0;
+                    while q < tn {
+                        // One output row of one image at a time.
+                        let idx = t0 + q;
+                        let (b, pos) = (idx / hw, idx % hw);
+                        let (yy, x0) = (pos / wo, pos % wo);
+                        let run = (wo - x0).min(tn - q);
+                        let src = &xs[(b * c + ci) * h * w..(b * c + ci + 1) * h * w];
+                        let dst = &mut row[q..q + run];
+                        match (yy * sh + i).checked_sub(top).filter(|&iy| iy < h) {
+                            None => dst.fill(0.0),
+                            Some(iy) => {
+                                let line = &src[iy * w..(iy + 1) * w];
+                                // Output columns [lo, hi) read inside the line, the rest pad.
+                                let lo = left.saturating_sub(j).div_ceil(sw).clamp(x0, x0 + run);
+                                let hi = (w + left)
+                                    .saturating_sub(j)
+                                    .div_ceil(sw)
+                                    .clamp(lo, x0 + run);
+                                dst[..lo - x0].fill(0.0);
+                                dst[hi - x0..].fill(0.0);
+                                let inside = &mut dst[lo - x0..hi - x0];
+                                let first = lo * sw + j - left;
+                                if sw == 1 {
+                                    inside.copy_from_slice(&line[first..first + inside.len()]);
+                                } else {
+                                    for (d, v) in
+                                        inside.iter_mut().zip(line[first..].iter().step_by(sw))
+                                    {
+                                        *d = *v;
+                                    }
+                                }
+                            }
+                        }
+                        q += run;
+                    }
+                });
+            product(
+                (o, tn, k),
+                &ws,
+                (1, k as isize),
+                &cols,
+                tn,
+                &mut y[t0..],
+                total,
+            );
+        }
+    }
+    let bias = bias.map(host_vec);
+    // [o, n, hw] -> [n, o, hw], with the bias.
+    let mut out = if n == 1 {
+        y
+    } else {
+        let mut out = vec![0f32; o * total];
+        out.par_chunks_mut(o * hw).enumerate().for_each(|(b, img)| {
+            for (oc, plane) in img.chunks_mut(hw).enumerate() {
+                plane.copy_from_slice(&y[oc * total + b * hw..oc * total + (b + 1) * hw]);
+            }
+        });
+        out
+    };
+    if let Some(bias) = bias {
+        out.par_chunks_mut(hw).enumerate().for_each(|(p, plane)| {
+            let v = bias[p % o];
+            plane.iter_mut().for_each(|x| *x += v);
+        });
+    }
+    Tensor::from_data(TensorData::new(out, [n, o, ho, wo]), &device)
+}
+
+/// The transposed convolution of `x` `[n, c, h, w]` with `weight` `[c, o, kh, kw]` whose stride is
+/// its kernel (each input pixel paints its own `kh x kw` block), on the host: one product of the
+/// transposed weight matrix and every image's pixels, then scattered into the blocks.
+pub fn host_deconv2d(x: Tensor<4>, weight: Tensor<4>, bias: Option<Tensor<1>>) -> Tensor<4> {
+    let device = x.device();
+    let [n, c, h, w] = x.dims();
+    let [_, o, kh, kw] = weight.dims();
+    let (hw, rows) = (h * w, o * kh * kw);
+    let total = n * hw;
+    if total == 0 || rows == 0 {
+        return Tensor::zeros([n, o, h * kh, w * kw], &device);
+    }
+    let xs = host_vec(x);
+    let ws = host_vec(weight);
+    // Pixels as columns: [c, n * hw].
+    let cols = if n == 1 {
+        xs
+    } else {
+        let mut cols = vec![0f32; c * total];
+        cols.par_chunks_mut(total)
+            .enumerate()
+            .for_each(|(ci, row)| {
+                for b in 0..n {
+                    let src = &xs[(b * c + ci) * hw..(b * c + ci + 1) * hw];
+                    row[b * hw..(b + 1) * hw].copy_from_slice(src);
+                }
+            });
+        cols
+    };
+    // z[(oc, i, j), q] = sum_ci weight[ci, (oc, i, j)] cols[ci, q]: the weight read transposed.
+    let mut z = vec![0f32; rows * total];
+    product(
+        (rows, total, c),
+        &ws,
+        (rows as isize, 1),
+        &cols,
+        total,
+        &mut z,
+        total,
+    );
+    let bias = bias.map(host_vec);
+    let (ho, wo) = (h * kh, w * kw);
+    let mut out = vec![0f32; n * o * ho * wo];
+    out.par_chunks_mut(ho * wo)
+        .enumerate()
+        .for_each(|(p, plane)| {
+            let (b, oc) = (p / o, p % o);
+            let v = bias.as_ref().map_or(0.0, |bias| bias[oc]);
+            for i in 0..kh {
+                // The kw sources of output rows yy * kh + i, interleaved in order of writing.
+                let srcs: Vec<&[f32]> = (0..kw)
+                    .map(|j| &z[((oc * kh + i) * kw + j) * total + b * hw..][..hw])
+                    .collect();
+                for yy in 0..h {
+                    let line = &mut plane[(yy * kh + i) * wo..(yy * kh + i + 1) * wo];
+                    for (xx, block) in line.chunks_exact_mut(kw).enumerate() {
+                        for (d, src) in block.iter_mut().zip(&srcs) {
+                            *d = src[yy * w + xx] + v;
+                        }
+                    }
+                }
+            }
+        });
+    Tensor::from_data(TensorData::new(out, [n, o, ho, wo]), &device)
 }
 
 /// The convolution of `x` `[n, c, h, w]` with `weight` `[o, c, kh, kw]` as im2col and a matrix
@@ -133,6 +392,75 @@ mod tests {
                 let gb = |g| b.val().grad(g).unwrap().reshape([1, 1, 1, o]);
                 assert!(max_diff(gb(&g_ref), gb(&g_ours)) < 1e-3, "bias grad");
             }
+        }
+    }
+
+    /// The host convolution and deconvolution equal Burn's on `flex`, for every kind the
+    /// detector uses, one image and several.
+    #[test]
+    fn host_convolutions_match_burns() {
+        use burn::nn::conv::ConvTranspose2dConfig;
+        let dev = Device::flex();
+        dev.seed(5);
+        let normal = Distribution::Normal(0.0, 1.0);
+        // (in, out, kernel, stride, padding, bias, batch, height, width)
+        let cases = [
+            (3, 4, 7, 2, 3, false, 1, 13, 10),
+            (4, 5, 3, 1, 1, true, 1, 9, 8),
+            (4, 5, 3, 1, 1, true, 3, 9, 8),
+            (4, 5, 3, 2, 1, false, 2, 9, 8),
+            (40, 33, 3, 1, 1, true, 2, 14, 14),
+            (4, 6, 1, 1, 0, true, 1, 7, 5),
+            (4, 6, 1, 1, 0, false, 3, 7, 5),
+            (4, 6, 1, 2, 0, false, 1, 7, 5),
+        ];
+        for (i, o, k, st, p, bias, n, h, w) in cases {
+            let c = Conv2dConfig::new([i, o], [k, k])
+                .with_stride([st, st])
+                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+                .with_bias(bias)
+                .init(&dev);
+            let c = Conv2d {
+                bias: c
+                    .bias
+                    .clone()
+                    .map(|b| Param::from_tensor(b.val().random_like(normal))),
+                ..c
+            };
+            let x = Tensor::<4>::random([n, i, h, w], normal, &dev);
+            let reference = c.forward(x.clone());
+            let ours = conv2d(&c, x);
+            assert_eq!(ours.dims(), reference.dims(), "case {i} {o} {k} {st} {n}");
+            let d = max_diff(ours, reference);
+            assert!(d < 1e-4, "case {i} {o} {k} {st} {n}: {d}");
+        }
+        // No RoIs: empty outputs of the right shape.
+        let c = Conv2dConfig::new([4, 5], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&dev);
+        let empty = Tensor::<4>::zeros([0, 4, 14, 14], &dev);
+        assert_eq!(conv2d(&c, empty.clone()).dims(), [0, 5, 14, 14]);
+        let d = ConvTranspose2dConfig::new([4, 3], [2, 2])
+            .with_stride([2, 2])
+            .init(&dev);
+        assert_eq!(conv_transpose2d(&d, empty).dims(), [0, 3, 28, 28]);
+        for (i, o, n, h, w) in [(6, 5, 1, 3, 4), (40, 7, 3, 5, 5)] {
+            let d = ConvTranspose2dConfig::new([i, o], [2, 2])
+                .with_stride([2, 2])
+                .init(&dev);
+            let d = ConvTranspose2d {
+                bias: d
+                    .bias
+                    .clone()
+                    .map(|b| Param::from_tensor(b.val().random_like(normal))),
+                ..d
+            };
+            let x = Tensor::<4>::random([n, i, h, w], normal, &dev);
+            let reference = d.forward(x.clone());
+            let ours = conv_transpose2d(&d, x);
+            assert_eq!(ours.dims(), reference.dims());
+            let diff = max_diff(ours, reference);
+            assert!(diff < 1e-4, "deconv {i} {o} {n}: {diff}");
         }
     }
 }

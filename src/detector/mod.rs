@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use self::backbone::{Backbone, ResNetConfig};
 use self::boxes::{Box4, batched_nms, big_enough, clip, decode};
-use self::conv::conv2d;
+use self::conv::{conv_transpose2d, conv2d};
 use self::rpn::{ProposalSettings, RpnHead};
 use crate::error::{Error, Result};
 
@@ -273,7 +273,7 @@ impl MaskRcnn {
             h = relu(conv2d(conv, h));
         }
         let p = &self.roi_heads.mask_predictor;
-        conv2d(&p.mask_fcn_logits, relu(p.conv5_mask.forward(h)))
+        conv2d(&p.mask_fcn_logits, relu(conv_transpose2d(&p.conv5_mask, h)))
     }
 
     /// The box head's class logits and box regression for RoI features.
