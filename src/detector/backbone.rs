@@ -14,7 +14,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::conv::conv2d;
+use super::conv::{conv2d, conv2d_affine};
 
 /// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
 /// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
@@ -76,6 +76,16 @@ impl BatchNorm2d {
         let scale = self.weight.val() * (var + Self::EPS).sqrt().recip();
         let shift = self.bias.val() - mean * scale.clone();
         (scale, shift)
+    }
+
+    /// `self.forward(conv2d(c, x))`; with fixed statistics the normalisation is folded into the
+    /// convolution where it runs on the host.
+    pub fn after_conv(&self, c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+        if self.batch_stats && x.device().is_autodiff() {
+            return self.forward(conv2d(c, x));
+        }
+        let (scale, shift) = self.scale_shift();
+        conv2d_affine(c, x, scale, shift)
     }
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -186,12 +196,12 @@ pub struct Bottleneck {
 impl Bottleneck {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let identity = match &self.downsample {
-            Some(d) => d.bn.forward(conv2d(&d.conv, x.clone())),
+            Some(d) => d.bn.after_conv(&d.conv, x.clone()),
             None => x.clone(),
         };
-        let out = relu(self.bn1.forward(conv2d(&self.conv1, x)));
-        let out = relu(self.bn2.forward(conv2d(&self.conv2, out)));
-        let out = self.bn3.forward(conv2d(&self.conv3, out));
+        let out = relu(self.bn1.after_conv(&self.conv1, x));
+        let out = relu(self.bn2.after_conv(&self.conv2, out));
+        let out = self.bn3.after_conv(&self.conv3, out);
         relu(out + identity)
     }
 }
@@ -289,7 +299,7 @@ impl ResNetBody {
     pub fn forward(&self, x: Tensor<4>) -> [Tensor<4>; 4] {
         let mut h = self
             .maxpool
-            .forward(relu(self.bn1.forward(conv2d(&self.conv1, x))));
+            .forward(relu(self.bn1.after_conv(&self.conv1, x)));
         let mut outs = Vec::with_capacity(4);
         for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
             for block in layer {

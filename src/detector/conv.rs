@@ -22,22 +22,54 @@ use rayon::prelude::*;
 /// host for inference on `flex`, Burn's own elsewhere (see the module docs).
 pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let device = x.device();
-    // (An autodiff device on flex compares equal to flex.)
-    let host = !device.is_autodiff() && device == Device::flex();
-    if !(device.is_autodiff() || host) || c.groups != 1 || c.dilation != [1, 1] {
+    let bias = c.bias.as_ref().map(|b| b.val());
+    if let Some(pad) = host_padding(c, &x) {
+        return host_conv2d(x, c.weight.val(), bias, c.stride, pad);
+    }
+    if !device.is_autodiff() || c.groups != 1 || c.dilation != [1, 1] {
         return c.forward(x);
     }
-    let pad = match &c.padding {
-        PaddingConfig2d::Valid => [0; 4],
-        PaddingConfig2d::Explicit(t, l, b, r) => [*t, *l, *b, *r],
-        PaddingConfig2d::Same => return c.forward(x),
-    };
-    let bias = c.bias.as_ref().map(|b| b.val());
-    if host {
-        host_conv2d(x, c.weight.val(), bias, c.stride, pad)
-    } else {
-        im2col_conv(x, c.weight.val(), bias, c.stride, pad)
+    match padding(c) {
+        Some(pad) => im2col_conv(x, c.weight.val(), bias, c.stride, pad),
+        None => c.forward(x),
     }
+}
+
+/// `conv2d(c, x) * scale + shift` per output channel (a frozen batch norm after the
+/// convolution). On the host the map is folded into the weights and bias: one pass over the output
+/// instead of three.
+pub fn conv2d_affine(c: &Conv2d, x: Tensor<4>, scale: Tensor<1>, shift: Tensor<1>) -> Tensor<4> {
+    let o = scale.dims()[0];
+    match host_padding(c, &x) {
+        Some(pad) => {
+            let w = c.weight.val() * scale.clone().reshape([o, 1, 1, 1]);
+            let b = match &c.bias {
+                Some(b) => b.val() * scale + shift,
+                None => shift,
+            };
+            host_conv2d(x, w, Some(b), c.stride, pad)
+        }
+        None => conv2d(c, x) * scale.reshape([1, o, 1, 1]) + shift.reshape([1, o, 1, 1]),
+    }
+}
+
+/// `[top, left, bottom, right]` of an explicit or no padding.
+fn padding(c: &Conv2d) -> Option<[usize; 4]> {
+    match &c.padding {
+        PaddingConfig2d::Valid => Some([0; 4]),
+        PaddingConfig2d::Explicit(t, l, b, r) => Some([*t, *l, *b, *r]),
+        PaddingConfig2d::Same => None,
+    }
+}
+
+/// The padding when `c` on `x` runs on the host: inference on `flex` (an autodiff device on flex
+/// compares equal to flex), one group, no dilation.
+fn host_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
+    let device = x.device();
+    let host = !device.is_autodiff() && device == Device::flex();
+    (host && c.groups == 1 && c.dilation == [1, 1])
+        .then(|| padding(c))
+        .flatten()
 }
 
 /// `d.forward(x)`, on the host for inference on `flex` when the kernel tiles the output (kernel
