@@ -62,12 +62,14 @@ fn padding(c: &Conv2d) -> Option<[usize; 4]> {
     }
 }
 
-/// The padding when `c` on `x` runs on the host: inference on `flex` (an autodiff device on flex
-/// compares equal to flex), one group, no dilation.
+/// Inference on `flex`: an autodiff device on flex compares equal to flex.
+fn host_inference(device: &Device) -> bool {
+    !device.is_autodiff() && *device == Device::flex()
+}
+
+/// The padding when `c` on `x` runs on the host: inference on `flex`, one group, no dilation.
 fn host_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
-    let device = x.device();
-    let host = !device.is_autodiff() && device == Device::flex();
-    (host && c.groups == 1 && c.dilation == [1, 1])
+    (host_inference(&x.device()) && c.groups == 1 && c.dilation == [1, 1])
         .then(|| padding(c))
         .flatten()
 }
@@ -81,8 +83,7 @@ pub fn conv_transpose2d(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
         && d.padding_out == [0, 0]
         && d.dilation == [1, 1]
         && d.groups == 1;
-    let device = x.device();
-    if device.is_autodiff() || device != Device::flex() || !tiles {
+    if !tiles || !host_inference(&x.device()) {
         return d.forward(x);
     }
     host_deconv2d(x, d.weight.val(), d.bias.as_ref().map(|b| b.val()))
@@ -371,6 +372,12 @@ mod tests {
     use burn::nn::conv::Conv2dConfig;
     use burn::tensor::{Device, Distribution};
 
+    /// A bias of normal random values in place of the initial zeros, so that it is checked.
+    fn random_bias(bias: &Option<Param<Tensor<1>>>) -> Option<Param<Tensor<1>>> {
+        bias.as_ref()
+            .map(|b| Param::from_tensor(b.val().random_like(Distribution::Normal(0.0, 1.0))))
+    }
+
     fn max_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
         (a - b).abs().max().into_scalar::<f32>()
     }
@@ -395,9 +402,7 @@ mod tests {
                 .with_bias(bias)
                 .init(&dev);
             let c = Conv2d {
-                bias: c.bias.clone().map(|b| {
-                    Param::from_tensor(b.val().random_like(Distribution::Normal(0.0, 1.0)))
-                }),
+                bias: random_bias(&c.bias),
                 ..c
             };
             let x = Tensor::<4>::random([2, i, h, w], Distribution::Normal(0.0, 1.0), &dev)
@@ -453,10 +458,7 @@ mod tests {
                 .with_bias(bias)
                 .init(&dev);
             let c = Conv2d {
-                bias: c
-                    .bias
-                    .clone()
-                    .map(|b| Param::from_tensor(b.val().random_like(normal))),
+                bias: random_bias(&c.bias),
                 ..c
             };
             let x = Tensor::<4>::random([n, i, h, w], normal, &dev);
@@ -481,10 +483,7 @@ mod tests {
                 .with_stride([2, 2])
                 .init(&dev);
             let d = ConvTranspose2d {
-                bias: d
-                    .bias
-                    .clone()
-                    .map(|b| Param::from_tensor(b.val().random_like(normal))),
+                bias: random_bias(&d.bias),
                 ..d
             };
             let x = Tensor::<4>::random([n, i, h, w], normal, &dev);
