@@ -11,12 +11,16 @@
 //! host with `crates/gemm`'s kernel: the columns of all images' output positions at once (the mask
 //! head's hundred 14 x 14 RoIs make one product, not a hundred), built in tiles that stay in cache
 //! and multiplied straight into the output, without `flex`'s channels-last copy, per-tile result
-//! buffers and per-image products.
+//! buffers and per-image products. Its 3 x 3 stride-1 convolutions of more than a few hundred
+//! output tiles, most of the detector's arithmetic, go to [`super::winograd`] (2.25 times fewer
+//! multiplications).
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::tensor::{Device, Tensor, TensorData, s};
 use rayon::prelude::*;
+
+use super::winograd;
 
 /// `c.forward(x)`: as a matrix product of Burn tensors when `x` is on an autodiff device, on the
 /// host for inference on `flex`, Burn's own elsewhere (see the module docs).
@@ -166,6 +170,12 @@ pub fn host_conv2d(
     }
     let xs = host_vec(x);
     let ws = host_vec(weight);
+    if (kh, kw, sh, sw) == (3, 3, 1, 1) && winograd::worth_it(n, ho, wo) {
+        let bias = bias.map(host_vec);
+        let pad = [top, left, bottom, right];
+        let out = winograd::conv3x3(&xs, [n, c, h, w], &ws, o, bias.as_deref(), pad);
+        return Tensor::from_data(TensorData::new(out, [n, o, ho, wo]), &device);
+    }
     // [o, n * hw]: image b's positions are columns b * hw ..
     let mut y = vec![0f32; o * total];
     let pointwise = kh == 1 && kw == 1 && sh == 1 && sw == 1 && top + left + bottom + right == 0;
@@ -447,6 +457,8 @@ mod tests {
             (4, 5, 3, 1, 1, true, 3, 9, 8),
             (4, 5, 3, 2, 1, false, 2, 9, 8),
             (40, 33, 3, 1, 1, true, 2, 14, 14),
+            // Enough output tiles for the Winograd path.
+            (16, 12, 3, 1, 1, true, 3, 20, 24),
             (4, 6, 1, 1, 0, true, 1, 7, 5),
             (4, 6, 1, 1, 0, false, 3, 7, 5),
             (4, 6, 1, 2, 0, false, 1, 7, 5),

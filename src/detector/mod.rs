@@ -14,6 +14,7 @@ pub mod train;
 pub mod trainer;
 pub mod transform;
 pub mod weights;
+pub mod winograd;
 
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
