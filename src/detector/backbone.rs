@@ -14,7 +14,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::conv::{conv2d, conv2d_affine};
+use super::conv::{self, Epilogue, HostMap, conv2d, conv2d_affine, host_vec};
 
 /// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
 /// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
@@ -193,7 +193,45 @@ pub struct Bottleneck {
     pub downsample: Option<Downsample>,
 }
 
+/// `bn(c(x))` and then `epilogue`, on the host, with the normalisation folded into the
+/// convolution's weights and bias (fixed statistics: inference).
+fn host_conv_bn(c: &Conv2d, bn: &BatchNorm2d, x: &HostMap, epilogue: Epilogue) -> HostMap {
+    let [o, _, kh, kw] = c.weight.dims();
+    let (scale, shift) = bn.scale_shift();
+    let (scale, mut bias) = (host_vec(scale), host_vec(shift));
+    let mut w = host_vec(c.weight.val());
+    let k = w.len() / o.max(1);
+    for (row, s) in w.chunks_exact_mut(k.max(1)).zip(&scale) {
+        row.iter_mut().for_each(|v| *v *= s);
+    }
+    if let Some(b) = &c.bias {
+        for ((t, b), s) in bias.iter_mut().zip(host_vec(b.val())).zip(&scale) {
+            *t += b * s;
+        }
+    }
+    // The body's convolutions are built with explicit padding (`conv`).
+    let pad = conv::padding(c).expect("explicit padding");
+    conv::host_conv(x, &w, [o, kh, kw], Some(&bias), c.stride, pad, epilogue)
+}
+
 impl Bottleneck {
+    /// [`Self::forward`] on the host: bias, residual and ReLU applied as each convolution's
+    /// output is finished, nothing converted between the blocks.
+    fn forward_host(&self, x: &HostMap) -> HostMap {
+        let identity = self
+            .downsample
+            .as_ref()
+            .map(|d| host_conv_bn(&d.conv, &d.bn, x, Epilogue::default()));
+        let out = host_conv_bn(&self.conv1, &self.bn1, x, Epilogue::RELU);
+        let out = host_conv_bn(&self.conv2, &self.bn2, &out, Epilogue::RELU);
+        let residual = identity.as_ref().unwrap_or(x);
+        let epilogue = Epilogue {
+            residual: Some(&residual.data),
+            relu: true,
+        };
+        host_conv_bn(&self.conv3, &self.bn3, &out, epilogue)
+    }
+
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let identity = match &self.downsample {
             Some(d) => d.bn.after_conv(&d.conv, x.clone()),
@@ -295,8 +333,53 @@ impl ResNetBody {
         self
     }
 
+    /// Whether [`Self::forward`] runs on the host: inference on `flex`, torchvision's max pool
+    /// (no dilation, floor mode) and the convolutions' usual form.
+    fn on_host(&self, device: &Device) -> bool {
+        let p = &self.maxpool;
+        let convs = self.blocks().flat_map(|b| {
+            let d = b.downsample.as_ref().map(|d| &d.conv);
+            [&b.conv1, &b.conv2, &b.conv3].into_iter().chain(d)
+        });
+        conv::host_inference(device)
+            && p.dilation == [1, 1]
+            && !p.ceil_mode
+            && conv::explicit_padding(&p.padding).is_some()
+            && std::iter::once(&self.conv1)
+                .chain(convs)
+                .all(|c| c.groups == 1 && c.dilation == [1, 1] && conv::padding(c).is_some())
+    }
+
+    fn blocks(&self) -> impl Iterator<Item = &Bottleneck> {
+        [&self.layer1, &self.layer2, &self.layer3, &self.layer4]
+            .into_iter()
+            .flatten()
+    }
+
+    /// [`Self::forward`] on the host (see [`Bottleneck::forward_host`]).
+    fn forward_host(&self, x: Tensor<4>) -> [Tensor<4>; 4] {
+        let device = x.device();
+        let x = HostMap::from_tensor(x);
+        let h = host_conv_bn(&self.conv1, &self.bn1, &x, Epilogue::RELU);
+        let p = &self.maxpool;
+        let pad = conv::explicit_padding(&p.padding).expect("checked by on_host");
+        let mut h = conv::host_max_pool(&h, p.kernel_size, p.stride, pad);
+        let mut outs = Vec::with_capacity(4);
+        for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
+            for block in layer {
+                h = block.forward_host(&h);
+            }
+            outs.push(h.clone().into_tensor(&device));
+        }
+        outs.try_into()
+            .unwrap_or_else(|_| unreachable!("four stages"))
+    }
+
     /// The outputs of `layer1` to `layer4` (strides 4, 8, 16, 32).
     pub fn forward(&self, x: Tensor<4>) -> [Tensor<4>; 4] {
+        if self.on_host(&x.device()) {
+            return self.forward_host(x);
+        }
         let mut h = self
             .maxpool
             .forward(relu(self.bn1.after_conv(&self.conv1, x)));
@@ -403,6 +486,66 @@ mod tests {
 
     fn values(t: Tensor<1>) -> Vec<f32> {
         t.into_data().try_into_vec_as::<f32>().unwrap()
+    }
+
+    /// Random affine parameters and running statistics, so that the folding is checked.
+    fn randomise(bn: &mut BatchNorm2d, device: &Device) {
+        use burn::tensor::Distribution::{Normal, Uniform};
+        let c = bn.weight.dims()[0];
+        let r = |d| Tensor::<1>::random([c], d, device);
+        bn.weight = Param::from_tensor(r(Uniform(0.5, 1.5))).set_require_grad(false);
+        bn.bias = Param::from_tensor(r(Normal(0.0, 0.1))).set_require_grad(false);
+        bn.running_mean = RunningState::new(r(Normal(0.0, 0.1)));
+        bn.running_var = RunningState::new(r(Uniform(0.5, 2.0)));
+    }
+
+    /// The host body (folded batch norm, fused residual and ReLU, host max pool) gives Burn's
+    /// tensor-by-tensor result, stage by stage, on two images.
+    #[test]
+    fn the_body_on_the_host_equals_the_tensor_path() {
+        use burn::tensor::Distribution::Normal;
+        let ad = Device::flex().autodiff();
+        ad.seed(7);
+        let config = ResNetConfig {
+            layers: [1, 2, 1, 1],
+            width_per_group: 16,
+            expansion: 1,
+            norm: Norm::Frozen,
+        };
+        let mut body = config.init(&ad);
+        randomise(&mut body.bn1, &ad);
+        for layer in [
+            &mut body.layer1,
+            &mut body.layer2,
+            &mut body.layer3,
+            &mut body.layer4,
+        ] {
+            for b in layer.iter_mut() {
+                for bn in [&mut b.bn1, &mut b.bn2, &mut b.bn3] {
+                    randomise(bn, &ad);
+                }
+                if let Some(d) = &mut b.downsample {
+                    randomise(&mut d.bn, &ad);
+                }
+            }
+        }
+        let x = Tensor::<4>::random([2, 3, 64, 48], Normal(0.0, 1.0), &ad);
+        let flex = Device::flex();
+        assert!(!body.on_host(&ad));
+        let reference = body.forward(x.clone());
+        let body = body.valid();
+        assert!(body.on_host(&flex));
+        let ours = body.forward(x.inner());
+        for (i, (a, r)) in ours.into_iter().zip(reference).enumerate() {
+            let r = r.inner();
+            assert_eq!(a.dims(), r.dims(), "stage {i}");
+            let scale = r.clone().abs().max().into_scalar::<f32>();
+            let d = (a - r).abs().max().into_scalar::<f32>();
+            assert!(
+                scale > 0.0 && d <= 1e-5 * scale,
+                "stage {i}: {d} of {scale}"
+            );
+        }
     }
 
     #[test]

@@ -58,8 +58,13 @@ pub fn conv2d_affine(c: &Conv2d, x: Tensor<4>, scale: Tensor<1>, shift: Tensor<1
 }
 
 /// `[top, left, bottom, right]` of an explicit or no padding.
-fn padding(c: &Conv2d) -> Option<[usize; 4]> {
-    match &c.padding {
+pub fn padding(c: &Conv2d) -> Option<[usize; 4]> {
+    explicit_padding(&c.padding)
+}
+
+/// `[top, left, bottom, right]` of a pool's explicit or no padding.
+pub fn explicit_padding(p: &PaddingConfig2d) -> Option<[usize; 4]> {
+    match p {
         PaddingConfig2d::Valid => Some([0; 4]),
         PaddingConfig2d::Explicit(t, l, b, r) => Some([*t, *l, *b, *r]),
         PaddingConfig2d::Same => None,
@@ -67,7 +72,7 @@ fn padding(c: &Conv2d) -> Option<[usize; 4]> {
 }
 
 /// Inference on `flex`: an autodiff device on flex compares equal to flex.
-fn host_inference(device: &Device) -> bool {
+pub fn host_inference(device: &Device) -> bool {
     !device.is_autodiff() && *device == Device::flex()
 }
 
@@ -93,7 +98,7 @@ pub fn conv_transpose2d(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
     host_deconv2d(x, d.weight.val(), d.bias.as_ref().map(|b| b.val()))
 }
 
-fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+pub fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
         .try_into_vec::<f32>()
@@ -146,41 +151,108 @@ fn tile_width(k: usize) -> usize {
     ((1usize << 21) / k.max(1)).clamp(256, 8192).div_ceil(32) * 32
 }
 
-/// The convolution of `x` `[n, c, h, w]` with `weight` `[o, c, kh, kw]` (stride, padding `[top,
-/// left, bottom, right]`) on the host: im2col columns of every image's output positions, in tiles,
-/// times the weight matrix.
+/// A feature map `[n, c, h, w]` on the host, row-major: the ResNet body runs on these between
+/// its convolutions for inference on `flex` (see `backbone::ResNetBody::forward`).
+#[derive(Clone, Debug)]
+pub struct HostMap {
+    pub data: Vec<f32>,
+    pub dims: [usize; 4],
+}
+
+impl HostMap {
+    pub fn from_tensor(t: Tensor<4>) -> Self {
+        let dims = t.dims();
+        Self {
+            data: host_vec(t),
+            dims,
+        }
+    }
+
+    pub fn into_tensor(self, device: &Device) -> Tensor<4> {
+        Tensor::from_data(TensorData::new(self.data, self.dims), device)
+    }
+}
+
+/// What is done to each output of a host convolution after its bias: a residual of the output's
+/// shape added, then ReLU; one pass with the bias.
+#[derive(Clone, Copy, Default)]
+pub struct Epilogue<'a> {
+    pub residual: Option<&'a [f32]>,
+    pub relu: bool,
+}
+
+impl Epilogue<'_> {
+    pub const RELU: Self = Self {
+        residual: None,
+        relu: true,
+    };
+}
+
+/// The host convolution of `x` (`[n, c, h, w]`) with `weight` `[o, c, kh, kw]` (stride, padding
+/// `[top, left, bottom, right]`) on tensors.
 pub fn host_conv2d(
     x: Tensor<4>,
     weight: Tensor<4>,
     bias: Option<Tensor<1>>,
-    [sh, sw]: [usize; 2],
-    [top, left, bottom, right]: [usize; 4],
+    stride: [usize; 2],
+    pad: [usize; 4],
 ) -> Tensor<4> {
     let device = x.device();
-    let [n, c, h, w] = x.dims();
     let [o, _, kh, kw] = weight.dims();
+    let ws = host_vec(weight);
+    let bias = bias.map(host_vec);
+    let y = host_conv(
+        &HostMap::from_tensor(x),
+        &ws,
+        [o, kh, kw],
+        bias.as_deref(),
+        stride,
+        pad,
+        Epilogue::default(),
+    );
+    y.into_tensor(&device)
+}
+
+/// The convolution of `x` with `weight` (`[o, c, kh, kw]` row-major, `[o, kh, kw]` given),
+/// stride, padding `[top, left, bottom, right]`, `bias` and `epilogue`, on the host: im2col
+/// columns of every image's output positions, in tiles, times the weight matrix (3 x 3 stride-1
+/// convolutions of many small images by [`winograd`]).
+pub fn host_conv(
+    x: &HostMap,
+    weight: &[f32],
+    [o, kh, kw]: [usize; 3],
+    bias: Option<&[f32]>,
+    [sh, sw]: [usize; 2],
+    [top, left, bottom, right]: [usize; 4],
+    epilogue: Epilogue,
+) -> HostMap {
+    let [n, c, h, w] = x.dims;
     let (ho, wo) = (
         (h + top + bottom - kh) / sh + 1,
         (w + left + right - kw) / sw + 1,
     );
+    let dims = [n, o, ho, wo];
     let (k, hw) = (c * kh * kw, ho * wo);
     let total = n * hw;
+    assert_eq!(weight.len(), o * k, "host convolution: weight of {o} x {k}");
     if total == 0 || o == 0 {
-        return Tensor::zeros([n, o, ho, wo], &device);
+        return HostMap {
+            data: vec![0.0; n * o * hw],
+            dims,
+        };
     }
-    let xs = host_vec(x);
-    let ws = host_vec(weight);
+    let xs = &x.data;
     if (kh, kw, sh, sw) == (3, 3, 1, 1) && winograd::worth_it(n, ho, wo) {
-        let bias = bias.map(host_vec);
         let pad = [top, left, bottom, right];
-        let out = winograd::conv3x3(&xs, [n, c, h, w], &ws, o, bias.as_deref(), pad);
-        return Tensor::from_data(TensorData::new(out, [n, o, ho, wo]), &device);
+        let mut out = winograd::conv3x3(xs, x.dims, weight, o, bias, pad);
+        finish(&mut out, hw, None, epilogue);
+        return HostMap { data: out, dims };
     }
     // [o, n * hw]: image b's positions are columns b * hw ..
     let mut y = vec![0f32; o * total];
     let pointwise = kh == 1 && kw == 1 && sh == 1 && sw == 1 && top + left + bottom + right == 0;
     if pointwise && n == 1 {
-        product((o, hw, k), &ws, (1, k as isize), &xs, hw, &mut y, total);
+        product((o, hw, k), weight, (1, k as isize), xs, hw, &mut y, total);
     } else {
         let tile = tile_width(k);
         let mut cols = vec![0f32; k * tile.min(total)];
@@ -230,7 +302,7 @@ pub fn host_conv2d(
                 });
             product(
                 (o, tn, k),
-                &ws,
+                weight,
                 (1, k as isize),
                 &cols,
                 tn,
@@ -239,8 +311,7 @@ pub fn host_conv2d(
             );
         }
     }
-    let bias = bias.map(host_vec);
-    // [o, n, hw] -> [n, o, hw], with the bias.
+    // [o, n, hw] -> [n, o, hw].
     let mut out = if n == 1 {
         y
     } else {
@@ -252,13 +323,72 @@ pub fn host_conv2d(
         });
         out
     };
-    if let Some(bias) = bias {
-        out.par_chunks_mut(hw).enumerate().for_each(|(p, plane)| {
-            let v = bias[p % o];
-            plane.iter_mut().for_each(|x| *x += v);
-        });
+    finish(&mut out, hw, bias, epilogue);
+    HostMap { data: out, dims }
+}
+
+/// Adds the bias (per plane of `hw` values, cycling through the channels) and applies the
+/// epilogue, in one pass over `out`.
+fn finish(out: &mut [f32], hw: usize, bias: Option<&[f32]>, epilogue: Epilogue) {
+    if let Some(r) = epilogue.residual {
+        assert_eq!(
+            r.len(),
+            out.len(),
+            "host convolution: residual of another shape"
+        );
     }
-    Tensor::from_data(TensorData::new(out, [n, o, ho, wo]), &device)
+    if bias.is_none() && epilogue.residual.is_none() && !epilogue.relu {
+        return;
+    }
+    out.par_chunks_mut(hw).enumerate().for_each(|(p, plane)| {
+        let v = bias.map_or(0.0, |b| b[p % b.len()]);
+        let relu = |x: f32| if epilogue.relu { x.max(0.0) } else { x };
+        match epilogue.residual {
+            Some(r) => {
+                let r = &r[p * hw..(p + 1) * hw];
+                plane
+                    .iter_mut()
+                    .zip(r)
+                    .for_each(|(x, r)| *x = relu(*x + v + r));
+            }
+            None => plane.iter_mut().for_each(|x| *x = relu(*x + v)),
+        }
+    });
+}
+
+/// `max_pool2d` of `x` on the host (kernel, stride, padding `[top, left, bottom, right]` counted
+/// as minus infinity, no dilation, floor mode).
+pub fn host_max_pool(
+    x: &HostMap,
+    [kh, kw]: [usize; 2],
+    [sh, sw]: [usize; 2],
+    [top, left, bottom, right]: [usize; 4],
+) -> HostMap {
+    let [n, c, h, w] = x.dims;
+    let ho = (h + top + bottom - kh) / sh + 1;
+    let wo = (w + left + right - kw) / sw + 1;
+    let mut out = vec![0f32; n * c * ho * wo];
+    out.par_chunks_mut(ho * wo)
+        .zip(x.data.par_chunks(h * w))
+        .for_each(|(dst, src)| {
+            for y in 0..ho {
+                let (y0, y1) = ((y * sh).saturating_sub(top), (y * sh + kh - top).min(h));
+                for xx in 0..wo {
+                    let (x0, x1) = ((xx * sw).saturating_sub(left), (xx * sw + kw - left).min(w));
+                    let mut m = f32::NEG_INFINITY;
+                    for row in src[y0 * w..y1 * w].chunks_exact(w) {
+                        for &v in &row[x0..x1] {
+                            m = m.max(v);
+                        }
+                    }
+                    dst[y * wo + xx] = m;
+                }
+            }
+        });
+    HostMap {
+        data: out,
+        dims: [n, c, ho, wo],
+    }
 }
 
 /// The transposed convolution of `x` `[n, c, h, w]` with `weight` `[c, o, kh, kw]` whose stride is
