@@ -104,6 +104,13 @@ struct Shared(*mut f32);
 unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
 
+impl Shared {
+    /// The pointer (a method, so that closures capture the whole `Send` wrapper).
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// The convolution of `x` (`[n, c, h, w]`, row-major) with `w` (`[o, c, 3, 3]`), stride 1,
 /// padding `[top, left, bottom, right]`, plus `bias`: `[n, o, ho, wo]`, row-major.
 pub fn conv3x3(
@@ -176,7 +183,6 @@ pub fn conv3x3(
         });
         let m_ptr = Shared(m.as_mut_ptr());
         (0..T).into_par_iter().for_each(|k| {
-            let m_ptr = m_ptr;
             // SAFETY: product k writes columns k * tn .. k * tn + tc of every row of `m`,
             // which no other product touches; the operands' strides stay inside `u` and `v`.
             unsafe {
@@ -184,7 +190,7 @@ pub fn conv3x3(
                     o,
                     tc,
                     c,
-                    m_ptr.0.add(k * tn),
+                    m_ptr.get().add(k * tn),
                     1,
                     (T * tn) as isize,
                     false,
@@ -204,7 +210,6 @@ pub fn conv3x3(
             }
         });
         m.par_chunks(T * tn).enumerate().for_each(|(oc, rows)| {
-            let out_ptr = out_ptr;
             let add = bias.map_or(0.0, |b| b[oc]);
             for tl in 0..tc {
                 let t = t0 + tl;
@@ -220,7 +225,7 @@ pub fn conv3x3(
                     for j in 0..2.min(wo - x0) {
                         // SAFETY: plane (b, oc) belongs to this output channel's thread alone.
                         unsafe {
-                            *out_ptr.0.add(base + (y0 + i) * wo + x0 + j) = y[i * 2 + j] + add
+                            *out_ptr.get().add(base + (y0 + i) * wo + x0 + j) = y[i * 2 + j] + add
                         };
                     }
                 }
