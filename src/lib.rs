@@ -31,9 +31,10 @@ pub use error::{Error, Result};
 /// Keeps freed memory in the process instead of returning it to the system (glibc's `malloc`
 /// settings; nothing elsewhere). Every SIFT octave and Burn tensor is a few megabytes; by default
 /// glibc gives such blocks back with `munmap` or a heap trim and the next one of the same size
-/// page-faults its way back in (page faults and kernel zeroing were ~8% of a SIFT pass). Every
-/// block now comes from the heap, which is never trimmed (no `mmap` at all: the detector's larger
-/// buffers, up to 80 MB for the mask head, faulted ~450 MB back in per image), so the resident size
+/// page-faults its way back in (page faults and kernel zeroing were ~8% of a SIFT pass). Blocks now
+/// come from the heaps, which are never trimmed, instead of their own mappings (the detector's
+/// larger buffers, up to 80 MB for the mask head, faulted ~450 MB back in per image; only a block
+/// too large for a worker thread's heap, over 64 MiB, is still mapped there), so the resident size
 /// stays at its peak for the life of the process.
 pub fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]

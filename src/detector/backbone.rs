@@ -344,7 +344,9 @@ impl ResNetBody {
         conv::host_inference(device)
             && p.dilation == [1, 1]
             && !p.ceil_mode
-            && conv::explicit_padding(&p.padding).is_some()
+            && conv::explicit_padding(&p.padding).is_some_and(|[t, l, b, r]| {
+                2 * t.max(b) <= p.kernel_size[0] && 2 * l.max(r) <= p.kernel_size[1]
+            })
             && std::iter::once(&self.conv1)
                 .chain(convs)
                 .all(|c| c.groups == 1 && c.dilation == [1, 1] && conv::padding(c).is_some())
@@ -499,8 +501,8 @@ mod tests {
         bn.running_var = RunningState::new(r(Uniform(0.5, 2.0)));
     }
 
-    /// The host body (folded batch norm, fused residual and ReLU, host max pool) gives Burn's
-    /// tensor-by-tensor result, stage by stage, on two images.
+    /// The host body (folded batch norm, fused residual and ReLU, host max pool, Winograd in
+    /// layer1) gives Burn's tensor-by-tensor result, stage by stage, on two images.
     #[test]
     fn the_body_on_the_host_equals_the_tensor_path() {
         use burn::tensor::Distribution::Normal;
@@ -529,7 +531,9 @@ mod tests {
                 }
             }
         }
-        let x = Tensor::<4>::random([2, 3, 64, 48], Normal(0.0, 1.0), &ad);
+        // 130 x 98: odd maps for the max pool (65 x 49) and layer1 maps of 33 x 25, whose 3 x 3
+        // convolutions (2 images, 442 tiles) take the Winograd path with its ReLU.
+        let x = Tensor::<4>::random([2, 3, 130, 98], Normal(0.0, 1.0), &ad);
         let flex = Device::flex();
         assert!(!body.on_host(&ad));
         let reference = body.forward(x.clone());

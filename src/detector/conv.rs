@@ -227,10 +227,14 @@ pub fn host_conv(
     epilogue: Epilogue,
 ) -> HostMap {
     let [n, c, h, w] = x.dims;
-    let (ho, wo) = (
-        (h + top + bottom - kh) / sh + 1,
-        (w + left + right - kw) / sw + 1,
+    assert_eq!(
+        x.data.len(),
+        n * c * h * w,
+        "host convolution: data of {:?}",
+        x.dims
     );
+    let ho = output_size(h, top + bottom, kh, sh, "convolution");
+    let wo = output_size(w, left + right, kw, sw, "convolution");
     let dims = [n, o, ho, wo];
     let (k, hw) = (c * kh * kw, ho * wo);
     let total = n * hw;
@@ -245,7 +249,7 @@ pub fn host_conv(
     if (kh, kw, sh, sw) == (3, 3, 1, 1) && winograd::worth_it(n, ho, wo) {
         let pad = [top, left, bottom, right];
         let mut out = winograd::conv3x3(xs, x.dims, weight, o, bias, pad);
-        finish(&mut out, hw, None, epilogue);
+        finish(&mut out, (o, hw), None, epilogue);
         return HostMap { data: out, dims };
     }
     // [o, n * hw]: image b's positions are columns b * hw ..
@@ -323,13 +327,21 @@ pub fn host_conv(
         });
         out
     };
-    finish(&mut out, hw, bias, epilogue);
+    finish(&mut out, (o, hw), bias, epilogue);
     HostMap { data: out, dims }
 }
 
-/// Adds the bias (per plane of `hw` values, cycling through the channels) and applies the
+/// Adds the bias (per plane of `hw` values, cycling through the `o` channels) and applies the
 /// epilogue, in one pass over `out`.
-fn finish(out: &mut [f32], hw: usize, bias: Option<&[f32]>, epilogue: Epilogue) {
+fn finish(out: &mut [f32], (o, hw): (usize, usize), bias: Option<&[f32]>, epilogue: Epilogue) {
+    if let Some(b) = bias {
+        assert_eq!(
+            b.len(),
+            o,
+            "host convolution: bias of {} for {o} channels",
+            b.len()
+        );
+    }
     if let Some(r) = epilogue.residual {
         assert_eq!(
             r.len(),
@@ -341,8 +353,9 @@ fn finish(out: &mut [f32], hw: usize, bias: Option<&[f32]>, epilogue: Epilogue) 
         return;
     }
     out.par_chunks_mut(hw).enumerate().for_each(|(p, plane)| {
-        let v = bias.map_or(0.0, |b| b[p % b.len()]);
-        let relu = |x: f32| if epilogue.relu { x.max(0.0) } else { x };
+        let v = bias.map_or(0.0, |b| b[p % o]);
+        // ReLU as PyTorch's: NaN stays NaN.
+        let relu = |x: f32| if epilogue.relu && x < 0.0 { 0.0 } else { x };
         match epilogue.residual {
             Some(r) => {
                 let r = &r[p * hw..(p + 1) * hw];
@@ -356,8 +369,18 @@ fn finish(out: &mut [f32], hw: usize, bias: Option<&[f32]>, epilogue: Epilogue) 
     });
 }
 
+/// Output positions along one axis: `(size + padding - kernel) / stride + 1`; the padded input must
+/// hold the kernel.
+fn output_size(size: usize, padding: usize, kernel: usize, stride: usize, op: &str) -> usize {
+    let room = (size + padding).checked_sub(kernel).unwrap_or_else(|| {
+        panic!("host {op}: input of {size} (+{padding} padding) smaller than the kernel {kernel}")
+    });
+    room / stride + 1
+}
+
 /// `max_pool2d` of `x` on the host (kernel, stride, padding `[top, left, bottom, right]` counted
-/// as minus infinity, no dilation, floor mode).
+/// as minus infinity and at most half the kernel, as PyTorch requires; no dilation, floor mode;
+/// a NaN in a window is its maximum, as in PyTorch).
 pub fn host_max_pool(
     x: &HostMap,
     [kh, kw]: [usize; 2],
@@ -365,9 +388,25 @@ pub fn host_max_pool(
     [top, left, bottom, right]: [usize; 4],
 ) -> HostMap {
     let [n, c, h, w] = x.dims;
-    let ho = (h + top + bottom - kh) / sh + 1;
-    let wo = (w + left + right - kw) / sw + 1;
+    assert_eq!(
+        x.data.len(),
+        n * c * h * w,
+        "host max pool: data of {:?}",
+        x.dims
+    );
+    assert!(
+        2 * top.max(bottom) <= kh && 2 * left.max(right) <= kw,
+        "host max pool: padding over half the kernel"
+    );
+    let ho = output_size(h, top + bottom, kh, sh, "max pool");
+    let wo = output_size(w, left + right, kw, sw, "max pool");
     let mut out = vec![0f32; n * c * ho * wo];
+    if out.is_empty() {
+        return HostMap {
+            data: out,
+            dims: [n, c, ho, wo],
+        };
+    }
     out.par_chunks_mut(ho * wo)
         .zip(x.data.par_chunks(h * w))
         .for_each(|(dst, src)| {
@@ -378,7 +417,9 @@ pub fn host_max_pool(
                     let mut m = f32::NEG_INFINITY;
                     for row in src[y0 * w..y1 * w].chunks_exact(w) {
                         for &v in &row[x0..x1] {
-                            m = m.max(v);
+                            if v > m || v.is_nan() {
+                                m = v;
+                            }
                         }
                     }
                     dst[y * wo + xx] = m;
@@ -570,6 +611,40 @@ mod tests {
                 assert!(max_diff(gb(&g_ref), gb(&g_ours)) < 1e-3, "bias grad");
             }
         }
+    }
+
+    /// The host max pool equals Burn's on signed data, odd sizes and asymmetric padding, and a
+    /// NaN in a window comes out, as in PyTorch.
+    #[test]
+    fn host_max_pool_matches_burns() {
+        use burn::nn::pool::MaxPool2dConfig;
+        let dev = Device::flex();
+        dev.seed(9);
+        // (kernel, stride, [top, left, bottom, right], height, width)
+        let cases = [
+            (3, 2, [1, 1, 1, 1], 7, 6),
+            (3, 1, [1, 0, 0, 1], 5, 8),
+            (2, 2, [0; 4], 9, 9),
+            (3, 2, [0, 1, 1, 0], 8, 7),
+        ];
+        for (k, st, [t, l, b, r], h, w) in cases {
+            let pool = MaxPool2dConfig::new([k, k])
+                .with_strides([st, st])
+                .with_padding(PaddingConfig2d::Explicit(t, l, b, r))
+                .init();
+            let x = Tensor::<4>::random([2, 3, h, w], Distribution::Normal(0.0, 1.0), &dev);
+            let reference = pool.forward(x.clone());
+            let ours = host_max_pool(&HostMap::from_tensor(x), [k, k], [st, st], [t, l, b, r]);
+            assert_eq!(ours.dims, reference.dims(), "case {k} {st} {h} {w}");
+            assert_eq!(ours.data, host_vec(reference), "case {k} {st} {h} {w}");
+        }
+        let mut x = HostMap {
+            data: vec![1.0, 2.0, 3.0, 4.0],
+            dims: [1, 1, 2, 2],
+        };
+        x.data[1] = f32::NAN;
+        let y = host_max_pool(&x, [2, 2], [1, 1], [0; 4]);
+        assert!(y.data[0].is_nan());
     }
 
     /// The host convolution and deconvolution equal Burn's on `flex`, for every kind the

@@ -27,7 +27,8 @@ fn tiles_per_pass(c: usize, o: usize) -> usize {
 /// (the mask head's RoIs), where the direct path's im2col copies short rows and its product has
 /// to be reordered image by image. On the backbone's large maps the direct product measured as
 /// fast or faster (its 16 products are smaller, and the transforms cost memory passes), and with
-/// few tiles the weights' transform would dominate.
+/// few tiles the weights' transform would dominate. The two ways round differently, so an RoI's
+/// mask logits can differ in the last bits with the number of detections beside it.
 pub fn worth_it(n: usize, ho: usize, wo: usize) -> bool {
     ho * wo <= 1024 && n * ho.div_ceil(2) * wo.div_ceil(2) >= 256
 }
@@ -299,20 +300,33 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((state >> 40) as f32 / (1u64 << 24) as f32) - 0.5
         };
-        // (n, c, o, h, w, padding)
+        // (n, c, o, h, w, padding, bias)
         let cases = [
-            (1, 3, 2, 5, 7, [1, 1, 1, 1]),
-            (2, 5, 4, 6, 6, [0, 0, 0, 0]),
-            (3, 2, 3, 7, 4, [2, 0, 1, 1]),
-            (1, 1, 1, 3, 3, [0; 4]),
+            (1, 3, 2, 5, 7, [1, 1, 1, 1], true),
+            (2, 5, 4, 6, 6, [0, 0, 0, 0], true),
+            (3, 2, 3, 7, 4, [2, 0, 1, 1], true),
+            (1, 1, 1, 3, 3, [0; 4], true),
+            // A single pixel, and patches wholly in the padding.
+            (1, 2, 3, 1, 1, [1, 1, 1, 1], true),
+            (2, 3, 2, 4, 5, [3, 3, 3, 3], true),
             // 3 images of 25 x 30 tiles: passes of 2048 tiles cross image boundaries.
-            (3, 8, 6, 50, 60, [1, 1, 1, 1]),
+            (3, 8, 6, 50, 60, [1, 1, 1, 1], true),
+            (3, 8, 6, 50, 61, [1, 0, 1, 1], false),
         ];
-        for (n, c, o, h, w, pad) in cases {
+        for (n, c, o, h, w, pad, with_bias) in cases {
             let x: Vec<f32> = (0..n * c * h * w).map(|_| next()).collect();
             let wt: Vec<f32> = (0..o * c * 9).map(|_| next()).collect();
-            let bias: Vec<f32> = (0..o).map(|_| next()).collect();
-            let ours = conv3x3(&x, [n, c, h, w], &wt, o, Some(&bias), pad);
+            let bias: Vec<f32> = (0..o)
+                .map(|_| if with_bias { next() } else { 0.0 })
+                .collect();
+            let ours = conv3x3(
+                &x,
+                [n, c, h, w],
+                &wt,
+                o,
+                with_bias.then_some(&bias[..]),
+                pad,
+            );
             let reference = direct(&x, [n, c, h, w], &wt, o, pad);
             let (ho, wo) = (h + pad[0] + pad[2] - 2, w + pad[1] + pad[3] - 2);
             assert_eq!(ours.len(), reference.len());
