@@ -280,13 +280,19 @@ impl Seq2Seq {
 
     /// One decoder step for a batch: `(log-probabilities [batch, vocab], new state)`.
     fn decode_step(&self, enc: &Encoded, ids: Vec<i64>, h: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (logits, h) = self.decode_logits(enc, ids, h);
+        (log_softmax(logits, 1), h)
+    }
+
+    /// One decoder step's logits, `<pad>` and `<unk>` banned, and the new state: greedy decoding
+    /// needs only their argmax, the same as the log-probabilities'.
+    fn decode_logits(&self, enc: &Encoded, ids: Vec<i64>, h: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let x = self.embed(&self.target_embedding, ids);
         let h = self.decoder.step(self.decoder.project_input(x), h);
         let [b, hd] = h.dims();
         let logits = self.logits(enc, h.clone().reshape([b, 1, hd]));
         let v = logits.dims()[2];
-        let logits = logits.reshape([b, v]);
-        (log_softmax(banned(logits), 1), h)
+        (banned(logits.reshape([b, v])), h)
     }
 
     /// Greedy decoding of a batch, at most `max_len` words each (without the final `<EOS>`).
@@ -298,9 +304,9 @@ impl Seq2Seq {
         let mut out: Vec<Vec<usize>> = vec![Vec::new(); b];
         let mut done = vec![false; b];
         for _ in 0..max_len {
-            let (logp, next) = self.decode_step(&enc, last.clone(), h);
+            let (logits, next) = self.decode_logits(&enc, last.clone(), h);
             h = next;
-            let best = logp.argmax(1).into_data();
+            let best = logits.argmax(1).into_data();
             let best: Vec<i64> = best.try_into_vec_as::<i64>().unwrap_or_default();
             for (i, &w) in best.iter().enumerate() {
                 if done[i] {
