@@ -6,6 +6,7 @@ pub mod bench;
 pub mod bleu;
 pub mod data;
 pub mod gru;
+mod host;
 pub mod model;
 pub mod r2r;
 pub mod tagger;

@@ -286,7 +286,12 @@ impl Seq2Seq {
 
     /// One decoder step's logits, `<pad>` and `<unk>` banned, and the new state: greedy decoding
     /// needs only their argmax, the same as the log-probabilities'.
-    fn decode_logits(&self, enc: &Encoded, ids: Vec<i64>, h: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    pub(crate) fn decode_logits(
+        &self,
+        enc: &Encoded,
+        ids: Vec<i64>,
+        h: Tensor<2>,
+    ) -> (Tensor<2>, Tensor<2>) {
         let x = self.embed(&self.target_embedding, ids);
         let h = self.decoder.step(self.decoder.project_input(x), h);
         let [b, hd] = h.dims();
@@ -296,15 +301,23 @@ impl Seq2Seq {
     }
 
     /// Greedy decoding of a batch, at most `max_len` words each (without the final `<EOS>`).
+    /// On `flex` (inference) the decoder runs on the host ([`super::host`]).
     pub fn greedy(&self, source: &Padded, max_len: usize) -> Vec<Vec<usize>> {
-        let enc = self.encode(source);
-        let b = source.batch();
+        if crate::detector::conv::host_inference(&self.device()) {
+            return super::host::greedy(self, source, max_len);
+        }
+        self.greedy_tensors(&self.encode(source), max_len)
+    }
+
+    /// [`Self::greedy`] as Burn tensor operations.
+    pub(crate) fn greedy_tensors(&self, enc: &Encoded, max_len: usize) -> Vec<Vec<usize>> {
+        let b = enc.state.dims()[0];
         let mut h = enc.state.clone();
         let mut last = vec![EOS as i64; b];
         let mut out: Vec<Vec<usize>> = vec![Vec::new(); b];
         let mut done = vec![false; b];
         for _ in 0..max_len {
-            let (logits, next) = self.decode_logits(&enc, last.clone(), h);
+            let (logits, next) = self.decode_logits(enc, last.clone(), h);
             h = next;
             let best = logits.argmax(1).into_data();
             let best: Vec<i64> = best.try_into_vec_as::<i64>().unwrap_or_default();

@@ -14,7 +14,7 @@ pub mod descriptor;
 pub mod detect;
 pub mod image;
 pub mod matching;
-mod simd;
+pub(crate) mod simd;
 
 use serde::{Deserialize, Serialize};
 
