@@ -168,6 +168,13 @@ impl HostMap {
         }
     }
 
+    /// Panics unless the data has the dims' size (the fields are public).
+    fn check(&self, op: &str) {
+        let [n, c, h, w] = self.dims;
+        let want = n * c * h * w;
+        assert_eq!(self.data.len(), want, "host {op}: data of {:?}", self.dims);
+    }
+
     pub fn into_tensor(self, device: &Device) -> Tensor<4> {
         Tensor::from_data(TensorData::new(self.data, self.dims), device)
     }
@@ -226,13 +233,8 @@ pub fn host_conv(
     [top, left, bottom, right]: [usize; 4],
     epilogue: Epilogue,
 ) -> HostMap {
+    x.check("convolution");
     let [n, c, h, w] = x.dims;
-    assert_eq!(
-        x.data.len(),
-        n * c * h * w,
-        "host convolution: data of {:?}",
-        x.dims
-    );
     let ho = output_size(h, top + bottom, kh, sh, "convolution");
     let wo = output_size(w, left + right, kw, sw, "convolution");
     let dims = [n, o, ho, wo];
@@ -387,13 +389,8 @@ pub fn host_max_pool(
     [sh, sw]: [usize; 2],
     [top, left, bottom, right]: [usize; 4],
 ) -> HostMap {
+    x.check("max pool");
     let [n, c, h, w] = x.dims;
-    assert_eq!(
-        x.data.len(),
-        n * c * h * w,
-        "host max pool: data of {:?}",
-        x.dims
-    );
     assert!(
         2 * top.max(bottom) <= kh && 2 * left.max(right) <= kw,
         "host max pool: padding over half the kernel"

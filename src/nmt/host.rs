@@ -9,8 +9,8 @@
 use rayon::prelude::*;
 
 use super::gru::Gru;
-use super::model::{Padded, Seq2Seq};
-use super::vocab::{EOS, PAD, UNK};
+use super::model::{Padded, Seq2Seq, greedy_words};
+use super::vocab::{PAD, UNK};
 use crate::detector::conv::host_vec;
 use crate::sift::simd;
 
@@ -314,46 +314,25 @@ fn argmax_rows(logits: &[f32], vocab: usize) -> Vec<usize> {
 /// Greedy decoding of `source` on the host, at most `max_len` words each (without the final
 /// `<EOS>`).
 pub fn greedy(model: &Seq2Seq, source: &Padded, max_len: usize) -> Vec<Vec<usize>> {
-    let HostEncoded {
-        mut state,
-        attention,
-    } = encode(model, source);
-    let decoder = Decoder::new(model, attention);
-    let b = source.batch();
-    let mut last = vec![EOS; b];
-    let mut out: Vec<Vec<usize>> = vec![Vec::new(); b];
-    let mut done = vec![false; b];
-    for _ in 0..max_len {
-        let logits = decoder.step(&last, &mut state);
-        last = argmax_rows(&logits, decoder.vocab);
-        for (i, &w) in last.iter().enumerate() {
-            if done[i] {
-                continue;
-            }
-            if w == EOS {
-                done[i] = true;
-            } else {
-                out[i].push(w);
-            }
-        }
-        if done.iter().all(|&d| d) {
-            break;
-        }
-    }
-    out
+    let (decoder, mut state) = prepare(model, source);
+    greedy_words(source.batch(), max_len, |last| {
+        argmax_rows(&decoder.step(last, &mut state), decoder.vocab)
+    })
+}
+
+/// The encoding of `source` and the decoder, with its first state.
+fn prepare(model: &Seq2Seq, source: &Padded) -> (Decoder, Vec<f32>) {
+    let HostEncoded { state, attention } = encode(model, source);
+    (Decoder::new(model, attention), state)
 }
 
 /// The first step's logits on the host, for tests.
 #[cfg(test)]
 fn first_logits(model: &Seq2Seq, source: &Padded) -> burn::tensor::Tensor<2> {
     use burn::tensor::{Tensor, TensorData};
-    let HostEncoded {
-        mut state,
-        attention,
-    } = encode(model, source);
-    let decoder = Decoder::new(model, attention);
+    let (decoder, mut state) = prepare(model, source);
     let b = source.batch();
-    let logits = decoder.step(&vec![EOS; b], &mut state);
+    let logits = decoder.step(&vec![super::vocab::EOS; b], &mut state);
     let device = model.output.weight.device();
     Tensor::from_data(TensorData::new(logits, [b, decoder.vocab]), &device)
 }
@@ -362,6 +341,7 @@ fn first_logits(model: &Seq2Seq, source: &Padded) -> burn::tensor::Tensor<2> {
 mod tests {
     use super::*;
     use crate::nmt::model::{ModelConfig, Padded};
+    use crate::nmt::vocab::EOS;
     use burn::tensor::Device;
 
     /// The host decoder gives the tensor path's first-step logits and greedy words, for the plain

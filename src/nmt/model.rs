@@ -311,32 +311,15 @@ impl Seq2Seq {
 
     /// [`Self::greedy`] as Burn tensor operations.
     pub(crate) fn greedy_tensors(&self, enc: &Encoded, max_len: usize) -> Vec<Vec<usize>> {
-        let b = enc.state.dims()[0];
         let mut h = enc.state.clone();
-        let mut last = vec![EOS as i64; b];
-        let mut out: Vec<Vec<usize>> = vec![Vec::new(); b];
-        let mut done = vec![false; b];
-        for _ in 0..max_len {
-            let (logits, next) = self.decode_logits(enc, last.clone(), h);
+        greedy_words(enc.state.dims()[0], max_len, |last| {
+            let ids = last.iter().map(|&w| w as i64).collect();
+            let (logits, next) = self.decode_logits(enc, ids, h.clone());
             h = next;
             let best = logits.argmax(1).into_data();
             let best: Vec<i64> = best.try_into_vec_as::<i64>().unwrap_or_default();
-            for (i, &w) in best.iter().enumerate() {
-                if done[i] {
-                    continue;
-                }
-                if w as usize == EOS {
-                    done[i] = true;
-                } else {
-                    out[i].push(w as usize);
-                }
-            }
-            last = best;
-            if done.iter().all(|&d| d) {
-                break;
-            }
-        }
-        out
+            best.into_iter().map(|w| w as usize).collect()
+        })
     }
 
     /// Beam search for one source: the hypothesis of the highest mean log-probability per word
@@ -455,6 +438,35 @@ fn banned(logits: Tensor<2>) -> Tensor<2> {
     bias[UNK] = -1e9;
     let bias = Tensor::<2>::from_data(TensorData::new(bias, [1, v]), &device);
     logits + bias
+}
+
+/// Greedy decoding's words for `b` sequences, at most `max_len` each (without the final `<EOS>`):
+/// `step` maps the last words (`<EOS>` first) to the next ones.
+pub(crate) fn greedy_words(
+    b: usize,
+    max_len: usize,
+    mut step: impl FnMut(&[usize]) -> Vec<usize>,
+) -> Vec<Vec<usize>> {
+    let mut last = vec![EOS; b];
+    let mut out: Vec<Vec<usize>> = vec![Vec::new(); b];
+    let mut done = vec![false; b];
+    for _ in 0..max_len {
+        last = step(&last);
+        for ((&w, out), done) in last.iter().zip(&mut out).zip(&mut done) {
+            if *done {
+                continue;
+            }
+            if w == EOS {
+                *done = true;
+            } else {
+                out.push(w);
+            }
+        }
+        if done.iter().all(|&d| d) {
+            break;
+        }
+    }
+    out
 }
 
 /// The encoding of one source repeated for `k` beams.
