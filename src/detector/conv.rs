@@ -556,6 +556,26 @@ mod tests {
             .map(|b| Param::from_tensor(b.val().random_like(Distribution::Normal(0.0, 1.0))))
     }
 
+    /// A `k x k` convolution `[in, out]` (stride, symmetric padding) with a random bias if any.
+    fn random_conv(
+        channels: [usize; 2],
+        k: usize,
+        stride: usize,
+        pad: usize,
+        bias: bool,
+        dev: &Device,
+    ) -> Conv2d {
+        let c = Conv2dConfig::new(channels, [k, k])
+            .with_stride([stride, stride])
+            .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+            .with_bias(bias)
+            .init(dev);
+        Conv2d {
+            bias: random_bias(&c.bias),
+            ..c
+        }
+    }
+
     fn max_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
         (a - b).abs().max().into_scalar::<f32>()
     }
@@ -574,15 +594,7 @@ mod tests {
             (4, 6, 1, 2, 0, false, 7, 5),
         ];
         for (i, o, k, st, p, bias, h, w) in cases {
-            let c = Conv2dConfig::new([i, o], [k, k])
-                .with_stride([st, st])
-                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-                .with_bias(bias)
-                .init(&dev);
-            let c = Conv2d {
-                bias: random_bias(&c.bias),
-                ..c
-            };
+            let c = random_conv([i, o], k, st, p, bias, &dev);
             let x = Tensor::<4>::random([2, i, h, w], Distribution::Normal(0.0, 1.0), &dev)
                 .require_grad();
             let up = Tensor::<4>::random(
@@ -666,15 +678,7 @@ mod tests {
             (4, 6, 1, 2, 0, false, 1, 7, 5),
         ];
         for (i, o, k, st, p, bias, n, h, w) in cases {
-            let c = Conv2dConfig::new([i, o], [k, k])
-                .with_stride([st, st])
-                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-                .with_bias(bias)
-                .init(&dev);
-            let c = Conv2d {
-                bias: random_bias(&c.bias),
-                ..c
-            };
+            let c = random_conv([i, o], k, st, p, bias, &dev);
             let x = Tensor::<4>::random([n, i, h, w], normal, &dev);
             let reference = c.forward(x.clone());
             let ours = conv2d(&c, x);
