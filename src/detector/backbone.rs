@@ -14,7 +14,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::conv::{self, Epilogue, HostMap, conv2d, conv2d_affine, host_vec};
+use super::conv::{self, Epilogue, HostMap, conv2d, host_vec};
 
 /// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
 /// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
@@ -78,14 +78,15 @@ impl BatchNorm2d {
         (scale, shift)
     }
 
-    /// `self.forward(conv2d(c, x))`; with fixed statistics the normalisation is folded into the
-    /// convolution where it runs on the host.
+    /// `self.forward(conv2d(c, x))`; where the convolution runs on the host (inference, fixed
+    /// statistics) the normalisation is folded into it ([`host_conv_bn`]).
     pub fn after_conv(&self, c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-        if self.batch_stats && x.device().is_autodiff() {
-            return self.forward(conv2d(c, x));
+        if conv::host_padding(c, &x).is_some() {
+            let device = x.device();
+            let x = HostMap::from_tensor(x);
+            return host_conv_bn(c, self, &x, Epilogue::default()).into_tensor(&device);
         }
-        let (scale, shift) = self.scale_shift();
-        conv2d_affine(c, x, scale, shift)
+        self.forward(conv2d(c, x))
     }
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -209,7 +210,7 @@ fn host_conv_bn(c: &Conv2d, bn: &BatchNorm2d, x: &HostMap, epilogue: Epilogue) -
             *t += b * s;
         }
     }
-    // The body's convolutions are built with explicit padding (`conv`).
+    // The body's convolutions are built with explicit padding (`conv`); `after_conv` checks.
     let pad = conv::padding(c).expect("explicit padding");
     conv::host_conv(x, &w, [o, kh, kw], Some(&bias), c.stride, pad, epilogue)
 }

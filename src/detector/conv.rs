@@ -39,24 +39,6 @@ pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     }
 }
 
-/// `conv2d(c, x) * scale + shift` per output channel (a frozen batch norm after the
-/// convolution). On the host the map is folded into the weights and bias: one pass over the output
-/// instead of three.
-pub fn conv2d_affine(c: &Conv2d, x: Tensor<4>, scale: Tensor<1>, shift: Tensor<1>) -> Tensor<4> {
-    let o = scale.dims()[0];
-    match host_padding(c, &x) {
-        Some(pad) => {
-            let w = c.weight.val() * scale.clone().reshape([o, 1, 1, 1]);
-            let b = match &c.bias {
-                Some(b) => b.val() * scale + shift,
-                None => shift,
-            };
-            host_conv2d(x, w, Some(b), c.stride, pad)
-        }
-        None => conv2d(c, x) * scale.reshape([1, o, 1, 1]) + shift.reshape([1, o, 1, 1]),
-    }
-}
-
 /// `[top, left, bottom, right]` of an explicit or no padding.
 pub fn padding(c: &Conv2d) -> Option<[usize; 4]> {
     explicit_padding(&c.padding)
@@ -77,7 +59,7 @@ pub fn host_inference(device: &Device) -> bool {
 }
 
 /// The padding when `c` on `x` runs on the host: inference on `flex`, one group, no dilation.
-fn host_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
+pub fn host_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
     (host_inference(&x.device()) && c.groups == 1 && c.dilation == [1, 1])
         .then(|| padding(c))
         .flatten()
