@@ -1,12 +1,13 @@
 //! The `gemm` 0.19 API with wayfinder's own f32 kernel.
 //!
-//! Burn's `flex` backend computes every matrix product and convolution through `gemm::gemm`. On
-//! this project's machines (AVX-512) the `gemm` crate's f32 kernels reach about half of what the
-//! cores can do (45-85 GFLOP/s a core where MKL reaches 110), and these products are most of the
-//! time of the instruction generator's training and of Mask R-CNN. The root `Cargo.toml` patches
-//! this crate in for `gemm`: f32 products on a CPU with AVX-512 go to [`sgemm`]'s kernel, every
-//! other case (other types, tiny products, CPUs without AVX-512) to the original crates'
-//! (`gemm-f32`, `gemm-f64`, `gemm-f16`, `gemm-c32`, `gemm-c64`), so nothing else changes.
+//! Burn's `flex` backend computes every matrix product and convolution through `gemm::gemm`. The
+//! `gemm` crate's f32 kernels reach about half of what the cores can do (on AVX-512: 45-85 GFLOP/s
+//! a core where MKL reaches 110; on an AVX2 EPYC: 22 where MKL reaches 44), and these products are
+//! most of the time of the instruction generator's training and of Mask R-CNN. The root
+//! `Cargo.toml` patches this crate in for `gemm`: f32 products on a CPU with AVX-512, or AVX2 and
+//! FMA, go to [`sgemm`]'s kernels, every other case (other types, tiny products, older CPUs) to
+//! the original crates' (`gemm-f32`, `gemm-f64`, `gemm-f16`, `gemm-c32`, `gemm-c64`), so nothing
+//! else changes.
 
 #![cfg_attr(not(feature = "std"), no_std)]
 
@@ -299,7 +300,7 @@ fn threads(parallelism: Parallelism) -> usize {
     }
 }
 
-/// Whether f32 products take this crate's own kernel on this CPU (AVX-512), for tests and
+/// Whether f32 products take this crate's own kernel on this CPU (AVX-512, or AVX2 and FMA), for tests and
 /// benchmarks.
 pub fn own_f32_kernel() -> bool {
     sgemm::available()

@@ -1,20 +1,14 @@
-//! f32 matrix products on AVX-512, blocked as in BLIS (Goto's layering): panels of the right
-//! operand (`KC x NC`) and blocks of the left one (`MC x KC`) are packed into contiguous buffers,
-//! and a 14 x 32 register-tile kernel (28 accumulators, two loads and fourteen broadcasts per step
-//! of k) runs over them. Threads split the destination into column or row bands, never the sum
-//! over k, so every element is summed in the same order whatever the thread count: the same
-//! inputs give the same bits on 1 or 2 threads.
+//! f32 matrix products on AVX-512 or AVX2 with FMA, blocked as in BLIS (Goto's layering): panels
+//! of the right operand (`KC x NC`) and blocks of the left one (`MC x KC`) are packed into
+//! contiguous buffers, and a register-tile kernel runs over them: 14 x 32 on AVX-512 (28
+//! accumulators, two loads and fourteen broadcasts per step of k), 6 x 16 on AVX2 (12 of the 16
+//! registers). Threads split the destination into column or row bands, never the sum over k, so
+//! every element is summed in the same order whatever the thread count: the same inputs give the
+//! same bits on 1 or 2 threads.
 
-/// The destination's rows per register tile.
-const MR: usize = 14;
-/// The destination's columns per register tile (two 16-lane vectors).
-const NR: usize = 32;
-/// Depth of a packed panel: a `KC x NR` panel of the right operand (32 KiB) stays in L1.
+/// Depth of a packed panel: a `KC x NR` panel of the right operand (32 KiB on AVX-512, 16 on
+/// AVX2) stays in L1.
 const KC: usize = 256;
-/// Rows of a packed block of the left operand (`MC x KC`, 336 KiB, in L2).
-const MC: usize = MR * 24;
-/// Columns of a packed panel of the right operand (`KC x NC`, 2 MiB).
-const NC: usize = NR * 64;
 
 /// A read-only strided matrix.
 #[derive(Clone, Copy, Debug)]
@@ -79,17 +73,38 @@ impl Problem {
     }
 }
 
-/// Whether this CPU runs the kernel (AVX-512F, checked once).
-pub fn available() -> bool {
+/// The instruction sets the kernel is built for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    Avx512,
+    Avx2,
+}
+
+/// The kernel this CPU runs (AVX-512F, else AVX2 with FMA; checked once), if any.
+pub fn isa() -> Option<Isa> {
     #[cfg(all(target_arch = "x86_64", feature = "std"))]
     {
-        static AVAILABLE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *AVAILABLE.get_or_init(|| std::is_x86_feature_detected!("avx512f"))
+        static ISA: std::sync::OnceLock<Option<Isa>> = std::sync::OnceLock::new();
+        *ISA.get_or_init(|| {
+            if std::is_x86_feature_detected!("avx512f") {
+                Some(Isa::Avx512)
+            } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+            {
+                Some(Isa::Avx2)
+            } else {
+                None
+            }
+        })
     }
     #[cfg(not(all(target_arch = "x86_64", feature = "std")))]
     {
-        false
+        None
     }
+}
+
+/// Whether this CPU runs the kernel.
+pub fn available() -> bool {
+    isa().is_some()
 }
 
 /// Whether [`sgemm`] takes this product: big enough for packing to pay, with both sides at
@@ -117,31 +132,202 @@ pub unsafe fn sgemm(p: &Problem, threads: usize) {
         };
         // Fewer threads for products too small to share (about 40 microseconds of work a thread).
         let threads = threads.min((p.m * p.n * p.k / (1 << 21)).max(1));
-        // SAFETY: the caller's contract; avx512f was checked by `handles`.
-        unsafe { x86::run(&p, threads) };
+        // SAFETY: the caller's contract; the instruction set was checked by `handles`.
+        match isa() {
+            Some(Isa::Avx512) => unsafe { x86::run::<x86::Avx512>(&p, threads) },
+            Some(Isa::Avx2) => unsafe { x86::run::<x86::Avx2>(&p, threads) },
+            None => unreachable!("sgemm on a CPU without AVX2"),
+        }
     }
     #[cfg(not(all(target_arch = "x86_64", feature = "std")))]
     {
         let _ = (p, threads);
-        unreachable!("sgemm without AVX-512");
+        unreachable!("sgemm without AVX2");
     }
 }
 
 #[cfg(all(target_arch = "x86_64", feature = "std"))]
 mod x86 {
-    use super::{KC, MC, MR, Mat, MatMut, NC, NR, Problem};
-    use std::arch::x86_64::*;
+    use super::{KC, Mat, MatMut, Problem};
     use std::cell::RefCell;
 
     /// How a tile meets the destination.
     #[derive(Clone, Copy)]
-    enum Mode {
+    pub enum Mode {
         /// `dst = beta * acc` (the first panel of k, `dst` not read).
         Store,
         /// `dst = alpha * dst + beta * acc` (the first panel of k, `dst` read).
         Scale(f32),
         /// `dst += beta * acc` (later panels of k).
         Add,
+    }
+
+    /// One instruction set's register tile, block sizes, packing and kernel.
+    pub trait Kernel {
+        /// The destination's rows per register tile.
+        const MR: usize;
+        /// The destination's columns per register tile.
+        const NR: usize;
+        /// Rows of a packed block of the left operand (`MC x KC`, in L2).
+        const MC: usize;
+        /// Columns of a packed panel of the right operand (`KC x NC`, 2 MiB).
+        const NC: usize;
+
+        /// Packs `lhs[i0..i0+mc, p0..p0+kc]` as panels of `MR` rows, each `kc` steps of `MR`
+        /// values (rows past `mc` are zeros).
+        ///
+        /// # Safety
+        /// The block lies inside `a`; `out` holds `mc.div_ceil(MR) * MR * kc` values; the CPU
+        /// has the instruction set.
+        unsafe fn pack_a(a: Mat, i0: usize, mc: usize, p0: usize, kc: usize, out: &mut [f32]);
+
+        /// Packs `rhs[p0..p0+kc, j0..j0+nc]` as panels of `NR` columns, each `kc` steps of `NR`
+        /// values (columns past `nc` are zeros).
+        ///
+        /// # Safety
+        /// As [`Self::pack_a`], for `b`.
+        unsafe fn pack_b(b: Mat, p0: usize, kc: usize, j0: usize, nc: usize, out: &mut [f32]);
+
+        /// `mr x nr` of the `MR x NR` tile `sum_p a[p] b[p]^T` meet `dst` (unit column stride,
+        /// row stride `rs`) as `mode` says.
+        ///
+        /// # Safety
+        /// `a` and `b` hold `kc` packed steps; the `mr x nr` block of `dst` is valid (and
+        /// initialised unless `mode` is `Store`); the CPU has the instruction set.
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn kernel(
+            kc: usize,
+            a: *const f32,
+            b: *const f32,
+            dst: *mut f32,
+            rs: isize,
+            mr: usize,
+            nr: usize,
+            mode: Mode,
+            beta: f32,
+        );
+    }
+
+    /// The largest register tile, for products into a strided destination.
+    const TILE: usize = 14 * 32;
+
+    pub struct Avx512;
+
+    impl Kernel for Avx512 {
+        const MR: usize = avx512::MR;
+        const NR: usize = avx512::NR;
+        const MC: usize = avx512::MR * 24;
+        const NC: usize = avx512::NR * 64;
+
+        unsafe fn pack_a(a: Mat, i0: usize, mc: usize, p0: usize, kc: usize, out: &mut [f32]) {
+            // SAFETY: the caller's contract.
+            unsafe { avx512::pack_a(a, i0, mc, p0, kc, out) }
+        }
+
+        unsafe fn pack_b(b: Mat, p0: usize, kc: usize, j0: usize, nc: usize, out: &mut [f32]) {
+            // SAFETY: the caller's contract.
+            unsafe { avx512::pack_b(b, p0, kc, j0, nc, out) }
+        }
+
+        unsafe fn kernel(
+            kc: usize,
+            a: *const f32,
+            b: *const f32,
+            dst: *mut f32,
+            rs: isize,
+            mr: usize,
+            nr: usize,
+            mode: Mode,
+            beta: f32,
+        ) {
+            // SAFETY: the caller's contract.
+            unsafe { avx512::kernel(kc, a, b, dst, rs, mr, nr, mode, beta) }
+        }
+    }
+
+    pub struct Avx2;
+
+    impl Kernel for Avx2 {
+        const MR: usize = avx2::MR;
+        const NR: usize = avx2::NR;
+        const MC: usize = avx2::MR * 48;
+        const NC: usize = avx2::NR * 128;
+
+        unsafe fn pack_a(a: Mat, i0: usize, mc: usize, p0: usize, kc: usize, out: &mut [f32]) {
+            // SAFETY: the caller's contract.
+            unsafe { pack_rows::<{ avx2::MR }>(a, i0, mc, p0, kc, out) }
+        }
+
+        unsafe fn pack_b(b: Mat, p0: usize, kc: usize, j0: usize, nc: usize, out: &mut [f32]) {
+            // The right operand's columns are the left one's rows of its transpose.
+            let bt = Mat {
+                ptr: b.ptr,
+                rs: b.cs,
+                cs: b.rs,
+            };
+            // SAFETY: the caller's contract.
+            unsafe { pack_rows::<{ avx2::NR }>(bt, j0, nc, p0, kc, out) }
+        }
+
+        unsafe fn kernel(
+            kc: usize,
+            a: *const f32,
+            b: *const f32,
+            dst: *mut f32,
+            rs: isize,
+            mr: usize,
+            nr: usize,
+            mode: Mode,
+            beta: f32,
+        ) {
+            // SAFETY: the caller's contract.
+            unsafe { avx2::kernel(kc, a, b, dst, rs, mr, nr, mode, beta) }
+        }
+    }
+
+    /// Packs `a[i0..i0+mc, p0..p0+kc]` as panels of `R` rows, each `kc` steps of `R` values
+    /// (rows past `mc` are zeros), in plain loops: along whichever side is contiguous.
+    ///
+    /// # Safety
+    /// The block lies inside `a`; `out` holds `mc.div_ceil(R) * R * kc` values.
+    unsafe fn pack_rows<const R: usize>(
+        a: Mat,
+        i0: usize,
+        mc: usize,
+        p0: usize,
+        kc: usize,
+        out: &mut [f32],
+    ) {
+        for q in 0..mc.div_ceil(R) {
+            let panel = &mut out[q * R * kc..(q + 1) * R * kc];
+            let rows = (mc - q * R).min(R);
+            let at = |i: usize, p: usize| {
+                let (i, p) = ((i0 + q * R + i) as isize, (p0 + p) as isize);
+                // SAFETY: inside the block (i < rows, p < kc).
+                unsafe { a.ptr.offset(i * a.rs + p * a.cs) }
+            };
+            if a.rs == 1 {
+                for (p, step) in panel.chunks_exact_mut(R).enumerate() {
+                    // SAFETY: `rows` consecutive values of one column.
+                    let src = unsafe { std::slice::from_raw_parts(at(0, p), rows) };
+                    step[..rows].copy_from_slice(src);
+                    step[rows..].fill(0.0);
+                }
+            } else {
+                for i in 0..R {
+                    if i < rows {
+                        for p in 0..kc {
+                            // SAFETY: inside the block.
+                            panel[p * R + i] = unsafe { *at(i, p) };
+                        }
+                    } else {
+                        for p in 0..kc {
+                            panel[p * R + i] = 0.0;
+                        }
+                    }
+                }
+            }
+        }
     }
 
     thread_local! {
@@ -153,18 +339,18 @@ mod x86 {
     /// column tiles than row tiles) and computes each band on its own thread.
     ///
     /// # Safety
-    /// As [`super::sgemm`].
-    pub unsafe fn run(p: &Problem, threads: usize) {
-        let (row_tiles, col_tiles) = (p.m.div_ceil(MR), p.n.div_ceil(NR));
+    /// As [`super::sgemm`]; the CPU has `K`'s instruction set.
+    pub unsafe fn run<K: Kernel>(p: &Problem, threads: usize) {
+        let (row_tiles, col_tiles) = (p.m.div_ceil(K::MR), p.n.div_ceil(K::NR));
         let by_columns = col_tiles >= row_tiles;
         let tiles = if by_columns { col_tiles } else { row_tiles };
         let bands = threads.min(tiles).max(1);
         let band = |t: usize| {
             let (t0, t1) = (tiles * t / bands, tiles * (t + 1) / bands);
             if by_columns {
-                (0..p.m, t0 * NR..(t1 * NR).min(p.n))
+                (0..p.m, t0 * K::NR..(t1 * K::NR).min(p.n))
             } else {
-                (t0 * MR..(t1 * MR).min(p.m), 0..p.n)
+                (t0 * K::MR..(t1 * K::MR).min(p.m), 0..p.n)
             }
         };
         #[cfg(feature = "rayon")]
@@ -173,37 +359,43 @@ mod x86 {
             (0..bands).into_par_iter().for_each(|t| {
                 let (rows, cols) = band(t);
                 // SAFETY: bands are disjoint parts of the destination.
-                unsafe { block(p, rows, cols) };
+                unsafe { block::<K>(p, rows, cols) };
             });
             return;
         }
         for t in 0..bands {
             let (rows, cols) = band(t);
             // SAFETY: as above.
-            unsafe { block(p, rows, cols) };
+            unsafe { block::<K>(p, rows, cols) };
         }
     }
 
     /// Computes `dst[rows, cols]` on this thread.
     ///
     /// # Safety
-    /// As [`super::sgemm`].
-    unsafe fn block(p: &Problem, rows: std::ops::Range<usize>, cols: std::ops::Range<usize>) {
+    /// As [`run`].
+    unsafe fn block<K: Kernel>(
+        p: &Problem,
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+    ) {
+        let (mr_max, nr_max) = (K::MR, K::NR);
+        assert!(mr_max * nr_max <= TILE);
         BUFFERS.with(|buffers| {
             let mut buffers = buffers.borrow_mut();
             let (apack, bpack) = &mut *buffers;
             let kc_max = p.k.min(KC);
-            let a_len = rows.len().min(MC).div_ceil(MR) * MR * kc_max;
-            let b_len = cols.len().min(NC).div_ceil(NR) * NR * kc_max;
+            let a_len = rows.len().min(K::MC).div_ceil(mr_max) * mr_max * kc_max;
+            let b_len = cols.len().min(K::NC).div_ceil(nr_max) * nr_max * kc_max;
             if apack.len() < a_len {
                 apack.resize(a_len, 0.0);
             }
             if bpack.len() < b_len {
                 bpack.resize(b_len, 0.0);
             }
-            let mut tile = [0f32; MR * NR];
-            for jc in cols.clone().step_by(NC) {
-                let nc = (cols.end - jc).min(NC);
+            let mut tile = [0f32; TILE];
+            for jc in cols.clone().step_by(K::NC) {
+                let nc = (cols.end - jc).min(K::NC);
                 for pc in (0..p.k).step_by(KC) {
                     let kc = (p.k - pc).min(KC);
                     let mode = match (pc, p.read_dst) {
@@ -212,16 +404,16 @@ mod x86 {
                         _ => Mode::Add,
                     };
                     // SAFETY: the ranges lie inside the operands.
-                    unsafe { pack_b(p.rhs, pc, kc, jc, nc, bpack) };
-                    for ic in rows.clone().step_by(MC) {
-                        let mc = (rows.end - ic).min(MC);
+                    unsafe { K::pack_b(p.rhs, pc, kc, jc, nc, bpack) };
+                    for ic in rows.clone().step_by(K::MC) {
+                        let mc = (rows.end - ic).min(K::MC);
                         // SAFETY: as above.
-                        unsafe { pack_a(p.lhs, ic, mc, pc, kc, apack) };
-                        for jr in (0..nc).step_by(NR) {
-                            let nr = (nc - jr).min(NR);
+                        unsafe { K::pack_a(p.lhs, ic, mc, pc, kc, apack) };
+                        for jr in (0..nc).step_by(nr_max) {
+                            let nr = (nc - jr).min(nr_max);
                             let b = bpack[jr * kc..].as_ptr();
-                            for ir in (0..mc).step_by(MR) {
-                                let mr = (mc - ir).min(MR);
+                            for ir in (0..mc).step_by(mr_max) {
+                                let mr = (mc - ir).min(mr_max);
                                 let a = apack[ir * kc..].as_ptr();
                                 let (i, j) = ((ic + ir) as isize, (jc + jr) as isize);
                                 // SAFETY: the tile lies inside the destination; the packed
@@ -229,12 +421,24 @@ mod x86 {
                                 unsafe {
                                     let dst = p.dst.ptr.offset(i * p.dst.rs + j * p.dst.cs);
                                     if p.dst.cs == 1 {
-                                        kernel(kc, a, b, dst, p.dst.rs, mr, nr, mode, p.beta);
+                                        K::kernel(kc, a, b, dst, p.dst.rs, mr, nr, mode, p.beta);
                                     } else {
                                         let t = tile.as_mut_ptr();
-                                        kernel(kc, a, b, t, NR as isize, MR, NR, Mode::Store, 1.0);
+                                        let full = (mr_max, nr_max);
+                                        let rs = nr_max as isize;
+                                        K::kernel(
+                                            kc,
+                                            a,
+                                            b,
+                                            t,
+                                            rs,
+                                            full.0,
+                                            full.1,
+                                            Mode::Store,
+                                            1.0,
+                                        );
                                         let out = MatMut { ptr: dst, ..p.dst };
-                                        write_strided(&tile, out, mr, nr, mode, p.beta);
+                                        write_strided(&tile, nr_max, out, mr, nr, mode, p.beta);
                                     }
                                 }
                             }
@@ -245,231 +449,322 @@ mod x86 {
         });
     }
 
-    /// Packs `lhs[i0..i0+mc, p0..p0+kc]` as panels of `MR` rows, each `kc` steps of `MR` values
-    /// (rows past `mc` are zeros).
-    ///
-    /// # Safety
-    /// The block lies inside `a`; `out` holds `mc.div_ceil(MR) * MR * kc` values.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn pack_a(a: Mat, i0: usize, mc: usize, p0: usize, kc: usize, out: &mut [f32]) {
-        for q in 0..mc.div_ceil(MR) {
-            let panel = &mut out[q * MR * kc..(q + 1) * MR * kc];
-            let rows = (mc - q * MR).min(MR);
-            let at = |i: usize, p: usize| {
-                let (i, p) = ((i0 + q * MR + i) as isize, (p0 + p) as isize);
-                // SAFETY: inside the block.
-                unsafe { a.ptr.offset(i * a.rs + p * a.cs) }
-            };
-            if a.rs == 1 && rows == MR {
-                for p in 0..kc {
-                    // SAFETY: MR consecutive values of one column.
-                    let src = unsafe { std::slice::from_raw_parts(at(0, p), MR) };
-                    panel[p * MR..(p + 1) * MR].copy_from_slice(src);
-                }
-            } else if a.cs == 1 && rows == MR {
-                // Rows are contiguous: transpose 16 steps of the 14 rows at a time.
-                let whole = kc / 16 * 16;
-                for p in (0..whole).step_by(16) {
-                    // SAFETY: 16 consecutive values of each row; the stores write MR lanes of
-                    // rows p..p+16 of the panel.
-                    unsafe {
-                        let mut r = [_mm512_setzero_ps(); 16];
-                        for (i, r) in r.iter_mut().enumerate().take(MR) {
-                            *r = _mm512_loadu_ps(at(i, p));
-                        }
-                        let t = transpose16(r);
-                        for (pp, t) in t.iter().enumerate() {
-                            let out = panel.as_mut_ptr().add((p + pp) * MR);
-                            _mm512_mask_storeu_ps(out, (1 << MR) - 1, *t);
-                        }
-                    }
-                }
-                for i in 0..MR {
-                    for p in whole..kc {
-                        // SAFETY: inside the block.
-                        panel[p * MR + i] = unsafe { *at(i, p) };
-                    }
-                }
-            } else {
-                for i in 0..MR {
-                    if i < rows {
-                        for p in 0..kc {
-                            // SAFETY: inside the block.
-                            panel[p * MR + i] = unsafe { *at(i, p) };
-                        }
-                    } else {
-                        for p in 0..kc {
-                            panel[p * MR + i] = 0.0;
-                        }
-                    }
-                }
-            }
-        }
-    }
+    mod avx512 {
+        use super::{Mat, Mode};
+        use std::arch::x86_64::*;
 
-    /// Packs `rhs[p0..p0+kc, j0..j0+nc]` as panels of `NR` columns, each `kc` steps of `NR`
-    /// values (columns past `nc` are zeros).
-    ///
-    /// # Safety
-    /// The block lies inside `b`; `out` holds `nc.div_ceil(NR) * NR * kc` values.
-    #[target_feature(enable = "avx512f")]
-    unsafe fn pack_b(b: Mat, p0: usize, kc: usize, j0: usize, nc: usize, out: &mut [f32]) {
-        for q in 0..nc.div_ceil(NR) {
-            let panel = &mut out[q * NR * kc..(q + 1) * NR * kc];
-            let cols = (nc - q * NR).min(NR);
-            let at = |p: usize, j: usize| {
-                let (p, j) = ((p0 + p) as isize, (j0 + q * NR + j) as isize);
-                // SAFETY: inside the block.
-                unsafe { b.ptr.offset(p * b.rs + j * b.cs) }
-            };
-            if b.cs == 1 && cols == NR {
-                for p in 0..kc {
-                    // SAFETY: NR consecutive values of one row.
-                    let src = unsafe { std::slice::from_raw_parts(at(p, 0), NR) };
-                    panel[p * NR..(p + 1) * NR].copy_from_slice(src);
-                }
-            } else if b.rs == 1 && cols == NR {
-                // Columns are contiguous: transpose 16 steps of 16 columns at a time.
-                let whole = kc / 16 * 16;
-                for p in (0..whole).step_by(16) {
-                    for h in 0..NR / 16 {
-                        // SAFETY: 16 consecutive values of each column; the stores write one
-                        // half of rows p..p+16 of the panel.
+        /// The destination's rows per register tile.
+        pub const MR: usize = 14;
+        /// The destination's columns per register tile (two 16-lane vectors).
+        pub const NR: usize = 32;
+
+        /// Packs `lhs[i0..i0+mc, p0..p0+kc]` as panels of `MR` rows, each `kc` steps of `MR` values
+        /// (rows past `mc` are zeros).
+        ///
+        /// # Safety
+        /// The block lies inside `a`; `out` holds `mc.div_ceil(MR) * MR * kc` values.
+        #[target_feature(enable = "avx512f")]
+        pub unsafe fn pack_a(a: Mat, i0: usize, mc: usize, p0: usize, kc: usize, out: &mut [f32]) {
+            for q in 0..mc.div_ceil(MR) {
+                let panel = &mut out[q * MR * kc..(q + 1) * MR * kc];
+                let rows = (mc - q * MR).min(MR);
+                let at = |i: usize, p: usize| {
+                    let (i, p) = ((i0 + q * MR + i) as isize, (p0 + p) as isize);
+                    // SAFETY: inside the block.
+                    unsafe { a.ptr.offset(i * a.rs + p * a.cs) }
+                };
+                if a.rs == 1 && rows == MR {
+                    for p in 0..kc {
+                        // SAFETY: MR consecutive values of one column.
+                        let src = unsafe { std::slice::from_raw_parts(at(0, p), MR) };
+                        panel[p * MR..(p + 1) * MR].copy_from_slice(src);
+                    }
+                } else if a.cs == 1 && rows == MR {
+                    // Rows are contiguous: transpose 16 steps of the 14 rows at a time.
+                    let whole = kc / 16 * 16;
+                    for p in (0..whole).step_by(16) {
+                        // SAFETY: 16 consecutive values of each row; the stores write MR lanes of
+                        // rows p..p+16 of the panel.
                         unsafe {
                             let mut r = [_mm512_setzero_ps(); 16];
-                            for (j, r) in r.iter_mut().enumerate() {
-                                *r = _mm512_loadu_ps(at(p, 16 * h + j));
+                            for (i, r) in r.iter_mut().enumerate().take(MR) {
+                                *r = _mm512_loadu_ps(at(i, p));
                             }
                             let t = transpose16(r);
                             for (pp, t) in t.iter().enumerate() {
-                                let out = panel.as_mut_ptr().add((p + pp) * NR + 16 * h);
-                                _mm512_storeu_ps(out, *t);
+                                let out = panel.as_mut_ptr().add((p + pp) * MR);
+                                _mm512_mask_storeu_ps(out, (1 << MR) - 1, *t);
+                            }
+                        }
+                    }
+                    for i in 0..MR {
+                        for p in whole..kc {
+                            // SAFETY: inside the block.
+                            panel[p * MR + i] = unsafe { *at(i, p) };
+                        }
+                    }
+                } else {
+                    for i in 0..MR {
+                        if i < rows {
+                            for p in 0..kc {
+                                // SAFETY: inside the block.
+                                panel[p * MR + i] = unsafe { *at(i, p) };
+                            }
+                        } else {
+                            for p in 0..kc {
+                                panel[p * MR + i] = 0.0;
                             }
                         }
                     }
                 }
-                for j in 0..NR {
-                    for p in whole..kc {
-                        // SAFETY: inside the block.
-                        panel[p * NR + j] = unsafe { *at(p, j) };
+            }
+        }
+
+        /// Packs `rhs[p0..p0+kc, j0..j0+nc]` as panels of `NR` columns, each `kc` steps of `NR`
+        /// values (columns past `nc` are zeros).
+        ///
+        /// # Safety
+        /// The block lies inside `b`; `out` holds `nc.div_ceil(NR) * NR * kc` values.
+        #[target_feature(enable = "avx512f")]
+        pub unsafe fn pack_b(b: Mat, p0: usize, kc: usize, j0: usize, nc: usize, out: &mut [f32]) {
+            for q in 0..nc.div_ceil(NR) {
+                let panel = &mut out[q * NR * kc..(q + 1) * NR * kc];
+                let cols = (nc - q * NR).min(NR);
+                let at = |p: usize, j: usize| {
+                    let (p, j) = ((p0 + p) as isize, (j0 + q * NR + j) as isize);
+                    // SAFETY: inside the block.
+                    unsafe { b.ptr.offset(p * b.rs + j * b.cs) }
+                };
+                if b.cs == 1 && cols == NR {
+                    for p in 0..kc {
+                        // SAFETY: NR consecutive values of one row.
+                        let src = unsafe { std::slice::from_raw_parts(at(p, 0), NR) };
+                        panel[p * NR..(p + 1) * NR].copy_from_slice(src);
                     }
-                }
-            } else {
-                for j in 0..NR {
-                    if j < cols {
-                        for p in 0..kc {
+                } else if b.rs == 1 && cols == NR {
+                    // Columns are contiguous: transpose 16 steps of 16 columns at a time.
+                    let whole = kc / 16 * 16;
+                    for p in (0..whole).step_by(16) {
+                        for h in 0..NR / 16 {
+                            // SAFETY: 16 consecutive values of each column; the stores write one
+                            // half of rows p..p+16 of the panel.
+                            unsafe {
+                                let mut r = [_mm512_setzero_ps(); 16];
+                                for (j, r) in r.iter_mut().enumerate() {
+                                    *r = _mm512_loadu_ps(at(p, 16 * h + j));
+                                }
+                                let t = transpose16(r);
+                                for (pp, t) in t.iter().enumerate() {
+                                    let out = panel.as_mut_ptr().add((p + pp) * NR + 16 * h);
+                                    _mm512_storeu_ps(out, *t);
+                                }
+                            }
+                        }
+                    }
+                    for j in 0..NR {
+                        for p in whole..kc {
                             // SAFETY: inside the block.
                             panel[p * NR + j] = unsafe { *at(p, j) };
                         }
-                    } else {
-                        for p in 0..kc {
-                            panel[p * NR + j] = 0.0;
+                    }
+                } else {
+                    for j in 0..NR {
+                        if j < cols {
+                            for p in 0..kc {
+                                // SAFETY: inside the block.
+                                panel[p * NR + j] = unsafe { *at(p, j) };
+                            }
+                        } else {
+                            for p in 0..kc {
+                                panel[p * NR + j] = 0.0;
+                            }
                         }
+                    }
+                }
+            }
+        }
+
+        /// The transpose of a 16 x 16 block held as 16 rows: interleave 32-bit pairs, then 64-bit
+        /// pairs (each 128-bit lane then holds four rows of one column), then gather the lanes.
+        #[inline]
+        #[target_feature(enable = "avx512f")]
+        fn transpose16(r: [__m512; 16]) -> [__m512; 16] {
+            let mut t = [_mm512_setzero_ps(); 16];
+            for i in 0..8 {
+                t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+                t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+            }
+            // u[4g + j]: lane L holds column 4L + j of rows 4g..4g+4.
+            let mut u = [_mm512_setzero_ps(); 16];
+            for g in 0..4 {
+                let q = |x: __m512| _mm512_castps_pd(x);
+                let (a, b, c, d) = (
+                    q(t[4 * g]),
+                    q(t[4 * g + 1]),
+                    q(t[4 * g + 2]),
+                    q(t[4 * g + 3]),
+                );
+                u[4 * g] = _mm512_castpd_ps(_mm512_unpacklo_pd(a, c));
+                u[4 * g + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(a, c));
+                u[4 * g + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(b, d));
+                u[4 * g + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(b, d));
+            }
+            let mut v = [_mm512_setzero_ps(); 16];
+            for j in 0..4 {
+                v[j] = _mm512_shuffle_f32x4::<0x88>(u[j], u[4 + j]);
+                v[4 + j] = _mm512_shuffle_f32x4::<0xdd>(u[j], u[4 + j]);
+                v[8 + j] = _mm512_shuffle_f32x4::<0x88>(u[8 + j], u[12 + j]);
+                v[12 + j] = _mm512_shuffle_f32x4::<0xdd>(u[8 + j], u[12 + j]);
+            }
+            let mut out = [_mm512_setzero_ps(); 16];
+            for j in 0..4 {
+                out[j] = _mm512_shuffle_f32x4::<0x88>(v[j], v[8 + j]);
+                out[8 + j] = _mm512_shuffle_f32x4::<0xdd>(v[j], v[8 + j]);
+                out[4 + j] = _mm512_shuffle_f32x4::<0x88>(v[4 + j], v[12 + j]);
+                out[12 + j] = _mm512_shuffle_f32x4::<0xdd>(v[4 + j], v[12 + j]);
+            }
+            out
+        }
+
+        /// `mr x nr` of the `MR x NR` tile `sum_p a[p] b[p]^T` meet `dst` (unit column stride, row
+        /// stride `rs`) as `mode` says.
+        ///
+        /// # Safety
+        /// `a` and `b` hold `kc` packed steps; the `mr x nr` block of `dst` is valid (and initialised
+        /// unless `mode` is `Store`); the CPU has AVX-512F.
+        #[target_feature(enable = "avx512f")]
+        #[allow(clippy::too_many_arguments)]
+        pub unsafe fn kernel(
+            kc: usize,
+            a: *const f32,
+            b: *const f32,
+            dst: *mut f32,
+            rs: isize,
+            mr: usize,
+            nr: usize,
+            mode: Mode,
+            beta: f32,
+        ) {
+            let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+            for p in 0..kc {
+                // SAFETY: p < kc steps in both panels.
+                unsafe {
+                    let b0 = _mm512_loadu_ps(b.add(p * NR));
+                    let b1 = _mm512_loadu_ps(b.add(p * NR + 16));
+                    let a = a.add(p * MR);
+                    for (i, acc) in acc.iter_mut().enumerate() {
+                        let ai = _mm512_set1_ps(*a.add(i));
+                        acc[0] = _mm512_fmadd_ps(ai, b0, acc[0]);
+                        acc[1] = _mm512_fmadd_ps(ai, b1, acc[1]);
+                    }
+                }
+            }
+            let lanes = |n: usize| -> __mmask16 {
+                if n >= 16 {
+                    0xffff
+                } else {
+                    ((1u32 << n) - 1) as __mmask16
+                }
+            };
+            let masks = [lanes(nr), lanes(nr.saturating_sub(16))];
+            let vbeta = _mm512_set1_ps(beta);
+            for (i, acc) in acc.iter().enumerate().take(mr) {
+                for (h, (&v, &mask)) in acc.iter().zip(&masks).enumerate() {
+                    // SAFETY: lanes past nr are masked off.
+                    unsafe {
+                        let out = dst.offset(i as isize * rs).add(16 * h);
+                        let v = _mm512_mul_ps(v, vbeta);
+                        let v = match mode {
+                            Mode::Store => v,
+                            Mode::Scale(alpha) => {
+                                let old = _mm512_maskz_loadu_ps(mask, out);
+                                _mm512_fmadd_ps(old, _mm512_set1_ps(alpha), v)
+                            }
+                            Mode::Add => _mm512_add_ps(_mm512_maskz_loadu_ps(mask, out), v),
+                        };
+                        _mm512_mask_storeu_ps(out, mask, v);
                     }
                 }
             }
         }
     }
 
-    /// The transpose of a 16 x 16 block held as 16 rows: interleave 32-bit pairs, then 64-bit
-    /// pairs (each 128-bit lane then holds four rows of one column), then gather the lanes.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn transpose16(r: [__m512; 16]) -> [__m512; 16] {
-        let mut t = [_mm512_setzero_ps(); 16];
-        for i in 0..8 {
-            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
-            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
-        }
-        // u[4g + j]: lane L holds column 4L + j of rows 4g..4g+4.
-        let mut u = [_mm512_setzero_ps(); 16];
-        for g in 0..4 {
-            let q = |x: __m512| _mm512_castps_pd(x);
-            let (a, b, c, d) = (
-                q(t[4 * g]),
-                q(t[4 * g + 1]),
-                q(t[4 * g + 2]),
-                q(t[4 * g + 3]),
-            );
-            u[4 * g] = _mm512_castpd_ps(_mm512_unpacklo_pd(a, c));
-            u[4 * g + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(a, c));
-            u[4 * g + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(b, d));
-            u[4 * g + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(b, d));
-        }
-        let mut v = [_mm512_setzero_ps(); 16];
-        for j in 0..4 {
-            v[j] = _mm512_shuffle_f32x4::<0x88>(u[j], u[4 + j]);
-            v[4 + j] = _mm512_shuffle_f32x4::<0xdd>(u[j], u[4 + j]);
-            v[8 + j] = _mm512_shuffle_f32x4::<0x88>(u[8 + j], u[12 + j]);
-            v[12 + j] = _mm512_shuffle_f32x4::<0xdd>(u[8 + j], u[12 + j]);
-        }
-        let mut out = [_mm512_setzero_ps(); 16];
-        for j in 0..4 {
-            out[j] = _mm512_shuffle_f32x4::<0x88>(v[j], v[8 + j]);
-            out[8 + j] = _mm512_shuffle_f32x4::<0xdd>(v[j], v[8 + j]);
-            out[4 + j] = _mm512_shuffle_f32x4::<0x88>(v[4 + j], v[12 + j]);
-            out[12 + j] = _mm512_shuffle_f32x4::<0xdd>(v[4 + j], v[12 + j]);
-        }
-        out
-    }
+    mod avx2 {
+        use super::Mode;
+        use std::arch::x86_64::*;
 
-    /// `mr x nr` of the `MR x NR` tile `sum_p a[p] b[p]^T` meet `dst` (unit column stride, row
-    /// stride `rs`) as `mode` says.
-    ///
-    /// # Safety
-    /// `a` and `b` hold `kc` packed steps; the `mr x nr` block of `dst` is valid (and initialised
-    /// unless `mode` is `Store`); the CPU has AVX-512F.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn kernel(
-        kc: usize,
-        a: *const f32,
-        b: *const f32,
-        dst: *mut f32,
-        rs: isize,
-        mr: usize,
-        nr: usize,
-        mode: Mode,
-        beta: f32,
-    ) {
-        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
-        for p in 0..kc {
-            // SAFETY: p < kc steps in both panels.
-            unsafe {
-                let b0 = _mm512_loadu_ps(b.add(p * NR));
-                let b1 = _mm512_loadu_ps(b.add(p * NR + 16));
-                let a = a.add(p * MR);
-                for (i, acc) in acc.iter_mut().enumerate() {
-                    let ai = _mm512_set1_ps(*a.add(i));
-                    acc[0] = _mm512_fmadd_ps(ai, b0, acc[0]);
-                    acc[1] = _mm512_fmadd_ps(ai, b1, acc[1]);
+        /// The destination's rows per register tile.
+        pub const MR: usize = 6;
+        /// The destination's columns per register tile (two 8-lane vectors).
+        pub const NR: usize = 16;
+
+        /// `mr x nr` of the `MR x NR` tile `sum_p a[p] b[p]^T` meet `dst` (unit column stride,
+        /// row stride `rs`) as `mode` says; lanes past `nr` go through a scalar tail computing
+        /// the same roundings.
+        ///
+        /// # Safety
+        /// `a` and `b` hold `kc` packed steps; the `mr x nr` block of `dst` is valid (and
+        /// initialised unless `mode` is `Store`); the CPU has AVX2 and FMA.
+        #[target_feature(enable = "avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        pub unsafe fn kernel(
+            kc: usize,
+            a: *const f32,
+            b: *const f32,
+            dst: *mut f32,
+            rs: isize,
+            mr: usize,
+            nr: usize,
+            mode: Mode,
+            beta: f32,
+        ) {
+            let mut acc = [[_mm256_setzero_ps(); 2]; MR];
+            for p in 0..kc {
+                // SAFETY: p < kc steps in both panels.
+                unsafe {
+                    let b0 = _mm256_loadu_ps(b.add(p * NR));
+                    let b1 = _mm256_loadu_ps(b.add(p * NR + 8));
+                    let a = a.add(p * MR);
+                    for (i, acc) in acc.iter_mut().enumerate() {
+                        let ai = _mm256_broadcast_ss(&*a.add(i));
+                        acc[0] = _mm256_fmadd_ps(ai, b0, acc[0]);
+                        acc[1] = _mm256_fmadd_ps(ai, b1, acc[1]);
+                    }
                 }
             }
-        }
-        let lanes = |n: usize| -> __mmask16 {
-            if n >= 16 {
-                0xffff
-            } else {
-                ((1u32 << n) - 1) as __mmask16
-            }
-        };
-        let masks = [lanes(nr), lanes(nr.saturating_sub(16))];
-        let vbeta = _mm512_set1_ps(beta);
-        for (i, acc) in acc.iter().enumerate().take(mr) {
-            for (h, (&v, &mask)) in acc.iter().zip(&masks).enumerate() {
-                // SAFETY: lanes past nr are masked off.
-                unsafe {
-                    let out = dst.offset(i as isize * rs).add(16 * h);
-                    let v = _mm512_mul_ps(v, vbeta);
-                    let v = match mode {
-                        Mode::Store => v,
-                        Mode::Scale(alpha) => {
-                            let old = _mm512_maskz_loadu_ps(mask, out);
-                            _mm512_fmadd_ps(old, _mm512_set1_ps(alpha), v)
+            let vbeta = _mm256_set1_ps(beta);
+            for (i, acc) in acc.iter().enumerate().take(mr) {
+                for (h, &v) in acc.iter().enumerate() {
+                    let lanes = nr.saturating_sub(8 * h).min(8);
+                    if lanes == 0 {
+                        continue;
+                    }
+                    let v = _mm256_mul_ps(v, vbeta);
+                    // SAFETY: `lanes` values from `out` lie inside the block.
+                    unsafe {
+                        let out = dst.offset(i as isize * rs).add(8 * h);
+                        if lanes == 8 {
+                            let v = match mode {
+                                Mode::Store => v,
+                                Mode::Scale(alpha) => {
+                                    _mm256_fmadd_ps(_mm256_loadu_ps(out), _mm256_set1_ps(alpha), v)
+                                }
+                                Mode::Add => _mm256_add_ps(_mm256_loadu_ps(out), v),
+                            };
+                            _mm256_storeu_ps(out, v);
+                        } else {
+                            let mut t = [0f32; 8];
+                            _mm256_storeu_ps(t.as_mut_ptr(), v);
+                            for (j, &v) in t.iter().enumerate().take(lanes) {
+                                let o = out.add(j);
+                                *o = match mode {
+                                    Mode::Store => v,
+                                    Mode::Scale(alpha) => (*o).mul_add(alpha, v),
+                                    Mode::Add => *o + v,
+                                };
+                            }
                         }
-                        Mode::Add => _mm512_add_ps(_mm512_maskz_loadu_ps(mask, out), v),
-                    };
-                    _mm512_mask_storeu_ps(out, mask, v);
+                    }
                 }
             }
         }
@@ -480,7 +775,8 @@ mod x86 {
     /// # Safety
     /// The block of `dst` is valid (and initialised unless `mode` is `Store`).
     unsafe fn write_strided(
-        tile: &[f32; MR * NR],
+        tile: &[f32],
+        nr_stride: usize,
         dst: MatMut,
         mr: usize,
         nr: usize,
@@ -492,7 +788,7 @@ mod x86 {
                 // SAFETY: inside the block.
                 unsafe {
                     let out = dst.ptr.offset(i as isize * dst.rs + j as isize * dst.cs);
-                    let v = beta * tile[i * NR + j];
+                    let v = beta * tile[i * nr_stride + j];
                     *out = match mode {
                         Mode::Store => v,
                         Mode::Scale(alpha) => alpha * *out + v,

@@ -193,6 +193,10 @@ fn shapes_around_tiles_and_blocks() {
     let mut seed = 1;
     for &(m, n, k) in &[
         (8, 16, 256),
+        // Around the AVX2 tile (6 x 16) and block (192 rows).
+        (6, 16, 256),
+        (7, 17, 300),
+        (193, 20, 70),
         (13, 31, 40),
         (14, 32, 64),
         (15, 33, 257),
@@ -234,10 +238,11 @@ fn small_and_empty_products_take_the_original_kernels() {
 }
 
 #[test]
-fn the_own_kernel_runs_where_the_cpu_has_avx512() {
+fn the_own_kernel_runs_where_the_cpu_has_avx512_or_avx2() {
     #[cfg(target_arch = "x86_64")]
     assert_eq!(
         gemm::own_f32_kernel(),
         std::is_x86_feature_detected!("avx512f")
+            || (std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"))
     );
 }
