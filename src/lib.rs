@@ -19,6 +19,7 @@ pub mod font;
 pub mod guide;
 pub mod io;
 pub mod mapper;
+pub(crate) mod matmul;
 pub mod matterport;
 pub mod nmt;
 pub mod plot;

@@ -79,12 +79,24 @@ impl BatchNorm2d {
     }
 
     /// `self.forward(conv2d(c, x))`; where the convolution runs on the host (inference, fixed
-    /// statistics) the normalisation is folded into it ([`host_conv_bn`]).
+    /// statistics) the normalisation is folded into it ([`host_conv_bn`]), and so it is for
+    /// training on `flex` with fixed statistics: the convolution of the scaled weight (a
+    /// differentiable product) with the shift as its bias.
     pub fn after_conv(&self, c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         if conv::host_padding(c, &x).is_some() {
             let device = x.device();
             let x = HostMap::from_tensor(x);
             return host_conv_bn(c, self, &x, Epilogue::default()).into_tensor(&device);
+        }
+        if let Some(pad) = conv::train_padding(c, &x).filter(|_| !self.batch_stats) {
+            let (scale, shift) = self.scale_shift();
+            let o = scale.dims()[0];
+            let weight = c.weight.val() * scale.clone().reshape([o, 1, 1, 1]);
+            let bias = match &c.bias {
+                Some(b) => b.val() * scale + shift,
+                None => shift,
+            };
+            return conv::train_conv2d(x, weight, Some(bias), c.stride, pad);
         }
         self.forward(conv2d(c, x))
     }

@@ -1,34 +1,41 @@
-//! Convolution for training as an explicit matrix product.
+//! Convolution as explicit matrix products.
 //!
 //! Burn 0.22 computes a convolution's weight gradient as another convolution whose input channels
 //! are the batch and whose kernel is the whole output map; with one image per forward (as the
 //! detector trains) that falls on `flex`'s direct small-channel path, which made the backward three
 //! times the forward. Written as im2col (shifted, strided slices of the padded input, stacked) times
-//! the weight matrix, every gradient is a matrix product instead. [`conv2d`] takes this path on an
-//! autodiff device and Burn's own convolution elsewhere; both give the same numbers.
+//! the weight matrix ([`im2col_conv`]), every gradient is a matrix product instead; [`conv2d`] takes
+//! that path on autodiff devices other than `flex`. On an autodiff `flex` device it takes
+//! [`super::conv_train`]'s host convolution with its own backward, and Burn's own convolution
+//! elsewhere; all give the same numbers.
 //!
 //! For inference on `flex` (the CPU), [`host_conv2d`] and [`host_deconv2d`] do the same on the
 //! host with `crates/gemm`'s kernel: the columns of all images' output positions at once (the mask
 //! head's hundred 14 x 14 RoIs make one product, not a hundred), built in tiles that stay in cache
-//! and multiplied straight into the output, without `flex`'s channels-last copy, per-tile result
-//! buffers and per-image products. Its 3 x 3 stride-1 convolutions of more than a few hundred
-//! output tiles, most of the detector's arithmetic, go to [`super::winograd`] (2.25 times fewer
-//! multiplications).
+//! and multiplied straight into the output ([`Window`]), without `flex`'s channels-last copy,
+//! per-tile result buffers and per-image products. Its 3 x 3 stride-1 convolutions of more than a
+//! few hundred output tiles, most of the detector's arithmetic, go to [`super::winograd`] (2.25
+//! times fewer multiplications).
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::tensor::{Device, Tensor, TensorData, s};
 use rayon::prelude::*;
 
-use super::winograd;
+use super::{conv_train, winograd};
+use crate::matmul::{Mat, matmul};
 
-/// `c.forward(x)`: as a matrix product of Burn tensors when `x` is on an autodiff device, on the
-/// host for inference on `flex`, Burn's own elsewhere (see the module docs).
+/// `c.forward(x)`: on the host on `flex` (for inference, and on an autodiff device with the
+/// host backward of [`conv_train`]), as a matrix product of Burn tensors on other autodiff
+/// devices, Burn's own elsewhere (see the module docs).
 pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let device = x.device();
     let bias = c.bias.as_ref().map(|b| b.val());
     if let Some(pad) = host_padding(c, &x) {
         return host_conv2d(x, c.weight.val(), bias, c.stride, pad);
+    }
+    if let Some(pad) = train_padding(c, &x) {
+        return train_conv2d(x, c.weight.val(), bias, c.stride, pad);
     }
     if !device.is_autodiff() || c.groups != 1 || c.dilation != [1, 1] {
         return c.forward(x);
@@ -38,6 +45,17 @@ pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         None => c.forward(x),
     }
 }
+
+/// The padding when `c` on `x` trains on the host ([`train_conv2d`]): an autodiff `flex`
+/// device, one group, no dilation.
+pub fn train_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
+    let device = x.device();
+    (device.is_autodiff() && device == Device::flex() && c.groups == 1 && c.dilation == [1, 1])
+        .then(|| padding(c))
+        .flatten()
+}
+
+pub use conv_train::conv2d as train_conv2d;
 
 /// `[top, left, bottom, right]` of an explicit or no padding.
 pub fn padding(c: &Conv2d) -> Option<[usize; 4]> {
@@ -87,49 +105,8 @@ pub fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         .expect("f32 tensor data")
 }
 
-/// `out[o, q] = sum_r w[o, r] cols[r, q]` for row-major `w` (`[o, k]`) and `cols` (`[k, n]`,
-/// rows `cols_rs` apart), into `out` with rows `out_rs` apart, on all threads.
-#[allow(clippy::too_many_arguments)]
-fn product(
-    (o, n, k): (usize, usize, usize),
-    w: &[f32],
-    w_strides: (isize, isize),
-    cols: &[f32],
-    cols_rs: usize,
-    out: &mut [f32],
-    out_rs: usize,
-) {
-    assert!(w.len() >= o * k && out.len() >= (o - 1) * out_rs + n);
-    assert!(cols.len() >= (k - 1) * cols_rs + n);
-    let (w_cs, w_rs) = w_strides;
-    // SAFETY: the asserts bound every element the strides address; `out` is borrowed mutably.
-    unsafe {
-        gemm::gemm(
-            o,
-            n,
-            k,
-            out.as_mut_ptr(),
-            1,
-            out_rs as isize,
-            false,
-            w.as_ptr(),
-            w_cs,
-            w_rs,
-            cols.as_ptr(),
-            1,
-            cols_rs as isize,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::Rayon(0),
-        )
-    }
-}
-
 /// Output positions per column tile: about 8 MiB of columns.
-fn tile_width(k: usize) -> usize {
+pub(crate) fn tile_width(k: usize) -> usize {
     ((1usize << 21) / k.max(1)).clamp(256, 8192).div_ceil(32) * 32
 }
 
@@ -211,108 +188,251 @@ pub fn host_conv(
     weight: &[f32],
     [o, kh, kw]: [usize; 3],
     bias: Option<&[f32]>,
-    [sh, sw]: [usize; 2],
-    [top, left, bottom, right]: [usize; 4],
+    stride: [usize; 2],
+    pad: [usize; 4],
     epilogue: Epilogue,
 ) -> HostMap {
     x.check("convolution");
-    let [n, c, h, w] = x.dims;
-    let ho = output_size(h, top + bottom, kh, sh, "convolution");
-    let wo = output_size(w, left + right, kw, sw, "convolution");
-    let dims = [n, o, ho, wo];
-    let (k, hw) = (c * kh * kw, ho * wo);
+    let g = Window::new(x.dims, [kh, kw], stride, pad, "convolution");
+    let data = conv_slice(&x.data, &g, weight, o, bias, epilogue);
+    HostMap {
+        data,
+        dims: g.output_dims(o),
+    }
+}
+
+/// A convolution's input `[n, c, h, w]`, kernel, stride, padding `[top, left, bottom, right]`
+/// and output size `[ho, wo]`: what im2col needs.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Window {
+    pub input: [usize; 4],
+    pub kernel: [usize; 2],
+    pub stride: [usize; 2],
+    pub pad: [usize; 4],
+    pub output: [usize; 2],
+}
+
+/// One run of a column tile's row: output positions `q .. q + len` of the tile, all in one
+/// output row of image `b`; those in `inside` (tile positions) read the input plane from `src`
+/// on, `stride` apart, the rest fall in the padding. `src` is `None` when the row is padding.
+struct Run {
+    b: usize,
+    q: usize,
+    len: usize,
+    inside: std::ops::Range<usize>,
+    src: Option<usize>,
+}
+
+impl Window {
+    /// Panics (naming `op`) unless the padded input holds the kernel.
+    pub fn new(
+        input: [usize; 4],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        pad: [usize; 4],
+        op: &str,
+    ) -> Self {
+        let [_, _, h, w] = input;
+        let [top, left, bottom, right] = pad;
+        let ho = output_size(h, top + bottom, kernel[0], stride[0], op);
+        let wo = output_size(w, left + right, kernel[1], stride[1], op);
+        Self {
+            input,
+            kernel,
+            stride,
+            pad,
+            output: [ho, wo],
+        }
+    }
+
+    pub fn output_dims(&self, o: usize) -> [usize; 4] {
+        [self.input[0], o, self.output[0], self.output[1]]
+    }
+
+    /// Rows of the columns (and of the weight matrix): `c kh kw`.
+    pub fn depth(&self) -> usize {
+        self.input[1] * self.kernel[0] * self.kernel[1]
+    }
+
+    /// 1 x 1, stride 1, no padding: the columns are the input itself.
+    pub fn pointwise(&self) -> bool {
+        self.kernel == [1, 1] && self.stride == [1, 1] && self.pad == [0; 4]
+    }
+
+    /// The runs of column row `r` (channel `r / (kh kw)`, kernel offset `(i, j)`) over the tile
+    /// of positions `t0 .. t0 + tn` (all images' positions in order).
+    fn runs(&self, r: usize, t0: usize, tn: usize, mut f: impl FnMut(Run)) {
+        let [_, _, h, w] = self.input;
+        let [kh, kw] = self.kernel;
+        let [sh, sw] = self.stride;
+        let [top, left, ..] = self.pad;
+        let [_, wo] = self.output;
+        let hw = self.output[0] * wo;
+        let (i, j) = (r / kw % kh, r % kw);
+        let mut q = 0;
+        while q < tn {
+            let idx = t0 + q;
+            let (b, pos) = (idx / hw, idx % hw);
+            let (yy, x0) = (pos / wo, pos % wo);
+            let len = (wo - x0).min(tn - q);
+            let (inside, src) = match (yy * sh + i).checked_sub(top).filter(|&iy| iy < h) {
+                None => (q..q, None),
+                Some(iy) => {
+                    // Output columns [lo, hi) read inside the line, the rest pad.
+                    let lo = left.saturating_sub(j).div_ceil(sw).clamp(x0, x0 + len);
+                    let hi = (w + left)
+                        .saturating_sub(j)
+                        .div_ceil(sw)
+                        .clamp(lo, x0 + len);
+                    // The first column read: `lo sw + j - left` (when any is read).
+                    let src = (lo < hi).then(|| iy * w + lo * sw + j - left);
+                    (q + lo - x0..q + hi - x0, src)
+                }
+            };
+            f(Run {
+                b,
+                q,
+                len,
+                inside,
+                src,
+            });
+            q += len;
+        }
+    }
+
+    /// The im2col columns of positions `t0 .. t0 + tn` into `cols` (`[c kh kw, tn]`, row-major):
+    /// `cols[r, q]` is the input under kernel offset `r` at output position `t0 + q`, 0 in the
+    /// padding.
+    pub fn fill_columns(&self, xs: &[f32], t0: usize, tn: usize, cols: &mut [f32]) {
+        let [_, c, h, w] = self.input;
+        let [kh, kw] = self.kernel;
+        let sw = self.stride[1];
+        cols[..self.depth() * tn]
+            .par_chunks_mut(tn)
+            .enumerate()
+            .for_each(|(r, row)| {
+                let ci = r / (kh * kw);
+                self.runs(r, t0, tn, |run| {
+                    let plane = &xs[(run.b * c + ci) * h * w..][..h * w];
+                    row[run.q..run.inside.start].fill(0.0);
+                    row[run.inside.end..run.q + run.len].fill(0.0);
+                    if let Some(src) = run.src {
+                        let inside = &mut row[run.inside];
+                        if sw == 1 {
+                            inside.copy_from_slice(&plane[src..src + inside.len()]);
+                        } else {
+                            for (d, v) in inside.iter_mut().zip(plane[src..].iter().step_by(sw)) {
+                                *d = *v;
+                            }
+                        }
+                    }
+                });
+            });
+    }
+
+    /// The adjoint of [`Self::fill_columns`] (col2im): adds `cols` (`[c kh kw, tn]`) of
+    /// positions `t0 .. t0 + tn` into `dx`, laid out channel-major `[c, n, h, w]` so that each
+    /// channel's planes are one thread's.
+    pub fn add_columns(&self, cols: &[f32], t0: usize, tn: usize, dx: &mut [f32]) {
+        let [n, _, h, w] = self.input;
+        let [kh, kw] = self.kernel;
+        let sw = self.stride[1];
+        let taps = kh * kw;
+        dx.par_chunks_mut(n * h * w)
+            .enumerate()
+            .for_each(|(ci, planes)| {
+                for r in ci * taps..(ci + 1) * taps {
+                    let row = &cols[r * tn..(r + 1) * tn];
+                    self.runs(r, t0, tn, |run| {
+                        if let Some(src) = run.src {
+                            let plane = &mut planes[run.b * h * w..][..h * w];
+                            let values = &row[run.inside];
+                            for (d, v) in plane[src..].iter_mut().step_by(sw).zip(values) {
+                                *d += *v;
+                            }
+                        }
+                    });
+                }
+            });
+    }
+}
+
+/// [`host_conv`] of the row-major input `xs` laid out as `g.input`.
+pub(crate) fn conv_slice(
+    xs: &[f32],
+    g: &Window,
+    weight: &[f32],
+    o: usize,
+    bias: Option<&[f32]>,
+    epilogue: Epilogue,
+) -> Vec<f32> {
+    let [n, c, h, w] = g.input;
+    assert_eq!(
+        xs.len(),
+        n * c * h * w,
+        "host convolution: input of {:?}",
+        g.input
+    );
+    let [ho, wo] = g.output;
+    let (k, hw) = (g.depth(), ho * wo);
     let total = n * hw;
     assert_eq!(weight.len(), o * k, "host convolution: weight of {o} x {k}");
     if total == 0 || o == 0 {
-        return HostMap {
-            data: vec![0.0; n * o * hw],
-            dims,
-        };
+        return vec![0.0; n * o * hw];
     }
-    let xs = &x.data;
-    if (kh, kw, sh, sw) == (3, 3, 1, 1) && winograd::worth_it(n, ho, wo) {
-        let pad = [top, left, bottom, right];
-        let mut out = winograd::conv3x3(xs, x.dims, weight, o, bias, pad);
+    let wm = Mat::rows(weight, o, k, k);
+    if g.kernel == [3, 3] && g.stride == [1, 1] && winograd::worth_it(n, ho, wo) {
+        let mut out = winograd::conv3x3(xs, g.input, weight, o, bias, g.pad);
         finish(&mut out, (o, hw), None, epilogue);
-        return HostMap { data: out, dims };
+        return out;
     }
     // [o, n * hw]: image b's positions are columns b * hw ..
     let mut y = vec![0f32; o * total];
-    let pointwise = kh == 1 && kw == 1 && sh == 1 && sw == 1 && top + left + bottom + right == 0;
-    if pointwise && n == 1 {
-        product((o, hw, k), weight, (1, k as isize), xs, hw, &mut y, total);
+    if g.pointwise() && n == 1 {
+        matmul(&mut y, total, wm, Mat::rows(xs, k, hw, hw), false, true);
     } else {
         let tile = tile_width(k);
         let mut cols = vec![0f32; k * tile.min(total)];
         for t0 in (0..total).step_by(tile) {
             let tn = tile.min(total - t0);
-            cols[..k * tn]
-                .par_chunks_mut(tn)
-                .enumerate()
-                .for_each(|(r, row)| {
-                    let (ci, i, j) = (r / (kh * kw), r / kw % kh, r % kw);
-                    let mut q = 0;
-                    while q < tn {
-                        // One output row of one image at a time.
-                        let idx = t0 + q;
-                        let (b, pos) = (idx / hw, idx % hw);
-                        let (yy, x0) = (pos / wo, pos % wo);
-                        let run = (wo - x0).min(tn - q);
-                        let src = &xs[(b * c + ci) * h * w..(b * c + ci + 1) * h * w];
-                        let dst = &mut row[q..q + run];
-                        match (yy * sh + i).checked_sub(top).filter(|&iy| iy < h) {
-                            None => dst.fill(0.0),
-                            Some(iy) => {
-                                let line = &src[iy * w..(iy + 1) * w];
-                                // Output columns [lo, hi) read inside the line, the rest pad.
-                                let lo = left.saturating_sub(j).div_ceil(sw).clamp(x0, x0 + run);
-                                let hi = (w + left)
-                                    .saturating_sub(j)
-                                    .div_ceil(sw)
-                                    .clamp(lo, x0 + run);
-                                dst[..lo - x0].fill(0.0);
-                                dst[hi - x0..].fill(0.0);
-                                let inside = &mut dst[lo - x0..hi - x0];
-                                let first = lo * sw + j - left;
-                                if sw == 1 {
-                                    inside.copy_from_slice(&line[first..first + inside.len()]);
-                                } else {
-                                    for (d, v) in
-                                        inside.iter_mut().zip(line[first..].iter().step_by(sw))
-                                    {
-                                        *d = *v;
-                                    }
-                                }
-                            }
-                        }
-                        q += run;
-                    }
-                });
-            product(
-                (o, tn, k),
-                weight,
-                (1, k as isize),
-                &cols,
-                tn,
-                &mut y[t0..],
-                total,
-            );
+            g.fill_columns(xs, t0, tn, &mut cols);
+            let cm = Mat::rows(&cols, k, tn, tn);
+            matmul(&mut y[t0..], total, wm, cm, false, true);
         }
     }
-    // [o, n, hw] -> [n, o, hw].
-    let mut out = if n == 1 {
-        y
-    } else {
-        let mut out = vec![0f32; o * total];
-        out.par_chunks_mut(o * hw).enumerate().for_each(|(b, img)| {
-            for (oc, plane) in img.chunks_mut(hw).enumerate() {
-                plane.copy_from_slice(&y[oc * total + b * hw..oc * total + (b + 1) * hw]);
-            }
-        });
-        out
-    };
+    let mut out = to_image_major(y, n, o, hw);
     finish(&mut out, (o, hw), bias, epilogue);
-    HostMap { data: out, dims }
+    out
+}
+
+/// `[o, n, hw]` (channel-major) to `[n, o, hw]`; the same values when `n` is 1.
+pub(crate) fn to_image_major(y: Vec<f32>, n: usize, o: usize, hw: usize) -> Vec<f32> {
+    if n == 1 {
+        return y;
+    }
+    let total = n * hw;
+    let mut out = vec![0f32; o * total];
+    out.par_chunks_mut(o * hw).enumerate().for_each(|(b, img)| {
+        for (oc, plane) in img.chunks_mut(hw).enumerate() {
+            plane.copy_from_slice(&y[oc * total + b * hw..oc * total + (b + 1) * hw]);
+        }
+    });
+    out
+}
+
+/// `[n, o, hw]` (image-major) to `[o, n, hw]`; the same values when `n` is 1.
+pub(crate) fn to_channel_major(y: Vec<f32>, n: usize, o: usize, hw: usize) -> Vec<f32> {
+    if n == 1 {
+        return y;
+    }
+    let total = n * hw;
+    let mut out = vec![0f32; o * total];
+    out.par_chunks_mut(total).enumerate().for_each(|(oc, row)| {
+        for (b, plane) in row.chunks_mut(hw).enumerate() {
+            plane.copy_from_slice(&y[(b * o + oc) * hw..(b * o + oc + 1) * hw]);
+        }
+    });
+    out
 }
 
 /// Adds the bias (per plane of `hw` values, cycling through the `o` channels) and applies the
@@ -426,30 +546,17 @@ pub fn host_deconv2d(x: Tensor<4>, weight: Tensor<4>, bias: Option<Tensor<1>>) -
     let xs = host_vec(x);
     let ws = host_vec(weight);
     // Pixels as columns: [c, n * hw].
-    let cols = if n == 1 {
-        xs
-    } else {
-        let mut cols = vec![0f32; c * total];
-        cols.par_chunks_mut(total)
-            .enumerate()
-            .for_each(|(ci, row)| {
-                for b in 0..n {
-                    let src = &xs[(b * c + ci) * hw..(b * c + ci + 1) * hw];
-                    row[b * hw..(b + 1) * hw].copy_from_slice(src);
-                }
-            });
-        cols
-    };
+    let cols = to_channel_major(xs, n, c, hw);
     // z[(oc, i, j), q] = sum_ci weight[ci, (oc, i, j)] cols[ci, q]: the weight read transposed.
     let mut z = vec![0f32; rows * total];
-    product(
-        (rows, total, c),
-        &ws,
-        (rows as isize, 1),
-        &cols,
-        total,
+    let wt = Mat::transposed(&ws, rows, c, rows);
+    matmul(
         &mut z,
         total,
+        wt,
+        Mat::rows(&cols, c, total, total),
+        false,
+        true,
     );
     let bias = bias.map(host_vec);
     let (ho, wo) = (h * kh, w * kw);
@@ -562,46 +669,84 @@ mod tests {
         (a - b).abs().max().into_scalar::<f32>()
     }
 
-    /// Values and both gradients equal Burn's convolution, for every kind the detector uses.
-    #[test]
-    fn im2col_convolution_matches_burns_with_gradients() {
-        let dev = Device::default().autodiff();
-        dev.seed(3);
-        // (in, out, kernel, stride, padding, bias, height, width)
-        let cases = [
-            (3, 4, 7, 2, 3, false, 13, 10),
-            (4, 5, 3, 1, 1, true, 9, 8),
-            (4, 5, 3, 2, 1, false, 9, 8),
-            (4, 6, 1, 1, 0, true, 7, 5),
-            (4, 6, 1, 2, 0, false, 7, 5),
-        ];
-        for (i, o, k, st, p, bias, h, w) in cases {
-            let c = random_conv([i, o], k, st, p, bias, &dev);
-            let x = Tensor::<4>::random([2, i, h, w], Distribution::Normal(0.0, 1.0), &dev)
-                .require_grad();
-            let up = Tensor::<4>::random(
-                c.forward(x.clone()).dims(),
-                Distribution::Normal(0.0, 1.0),
-                &dev,
-            );
-            let reference = c.forward(x.clone());
-            let ours = conv2d(&c, x.clone());
-            assert_eq!(ours.dims(), reference.dims(), "case {i} {o} {k} {st} {p}");
-            assert!(max_diff(ours.clone(), reference.clone()) < 1e-4);
-            let g_ref = (reference * up.clone()).sum().backward();
-            let g_ours = (ours * up).sum().backward();
+    /// `ours` against Burn's convolution (`c.forward`) on an autodiff device: the values and the
+    /// gradients of `x` (when `x_grad`), the weight and the bias, for `n` images of `h x w`.
+    fn check_gradients(
+        c: &Conv2d,
+        [n, h, w]: [usize; 3],
+        x_grad: bool,
+        ours: impl Fn(&Conv2d, Tensor<4>) -> Tensor<4>,
+        case: &str,
+    ) {
+        let dev = c.weight.device();
+        let normal = Distribution::Normal(0.0, 1.0);
+        let [o, i, _, _] = c.weight.dims();
+        let x = Tensor::<4>::random([n, i, h, w], normal, &dev);
+        let x = if x_grad { x.require_grad() } else { x };
+        let reference = c.forward(x.clone());
+        let up = Tensor::<4>::random(reference.dims(), normal, &dev);
+        let y = ours(c, x.clone());
+        assert_eq!(y.dims(), reference.dims(), "{case}");
+        let d = max_diff(y.clone(), reference.clone());
+        assert!(d < 1e-4, "{case}: values {d}");
+        let g_ref = (reference * up.clone()).sum().backward();
+        let g_ours = (y * up).sum().backward();
+        if x_grad {
             let gx = |g| x.grad(g).unwrap();
-            assert!(max_diff(gx(&g_ref), gx(&g_ours)) < 1e-4, "x grad {k} {st}");
-            let gw = |g| c.weight.val().grad(g).unwrap();
-            assert!(
-                max_diff(gw(&g_ref), gw(&g_ours)) < 1e-3,
-                "weight grad {k} {st}"
-            );
-            if let Some(b) = &c.bias {
-                let gb = |g| b.val().grad(g).unwrap().reshape([1, 1, 1, o]);
-                assert!(max_diff(gb(&g_ref), gb(&g_ours)) < 1e-3, "bias grad");
-            }
+            let d = max_diff(gx(&g_ref), gx(&g_ours));
+            assert!(d < 1e-4, "{case}: x gradient {d}");
+        } else {
+            assert!(x.grad(&g_ours).is_none(), "{case}: an x gradient");
         }
+        let gw = |g| c.weight.val().grad(g).unwrap();
+        let d = max_diff(gw(&g_ref), gw(&g_ours));
+        assert!(d < 1e-3, "{case}: weight gradient {d}");
+        if let Some(b) = &c.bias {
+            let gb = |g| b.val().grad(g).unwrap().reshape([1, 1, 1, o]);
+            let d = max_diff(gb(&g_ref), gb(&g_ours));
+            assert!(d < 1e-3, "{case}: bias gradient {d}");
+        }
+    }
+
+    /// Values and all gradients of both training paths (Burn tensors' im2col, the host
+    /// convolution with its own backward) equal Burn's convolution, for every kind the detector
+    /// uses: one image and several, stride 2, asymmetric padding, column tiles crossing images,
+    /// the Winograd forward, no gradient for the input.
+    #[test]
+    fn training_convolutions_match_burns_with_gradients() {
+        let dev = Device::flex().autodiff();
+        dev.seed(3);
+        // (in, out, kernel, stride, padding, bias, [n, height, width], x gradient)
+        let cases = [
+            (3, 4, 7, 2, 3, false, [2, 13, 10], true),
+            (3, 4, 7, 2, 3, true, [1, 13, 10], false),
+            (4, 5, 3, 1, 1, true, [2, 9, 8], true),
+            (4, 5, 3, 1, 1, false, [1, 9, 8], true),
+            (4, 5, 3, 2, 1, false, [3, 9, 8], true),
+            (4, 6, 1, 1, 0, true, [2, 7, 5], true),
+            (4, 6, 1, 1, 0, true, [1, 7, 5], true),
+            (4, 6, 1, 2, 0, false, [2, 7, 5], true),
+            // More positions (2 x 64 x 72) than one column tile (8,192).
+            (4, 5, 3, 1, 1, true, [2, 64, 72], true),
+            // Enough 2 x 2 output tiles for the Winograd forward.
+            (16, 12, 3, 1, 1, true, [3, 20, 24], true),
+        ];
+        for (i, o, k, st, p, bias, size, x_grad) in cases {
+            let c = random_conv([i, o], k, st, p, bias, &dev);
+            let case = format!("{i} {o} {k} {st} {p} {bias} {size:?}");
+            check_gradients(&c, size, x_grad, conv2d, &format!("host {case}"));
+            let tensors = |c: &Conv2d, x| {
+                let bias = c.bias.as_ref().map(|b| b.val());
+                im2col_conv(x, c.weight.val(), bias, c.stride, padding(c).unwrap())
+            };
+            check_gradients(&c, size, x_grad, tensors, &format!("im2col {case}"));
+        }
+        // Asymmetric padding (top 2, left 0, bottom 1, right 2).
+        let c = Conv2dConfig::new([3, 4], [3, 3])
+            .with_stride([2, 1])
+            .with_padding(PaddingConfig2d::Explicit(2, 0, 1, 2))
+            .init(&dev);
+        check_gradients(&c, [2, 8, 9], true, conv2d, "asymmetric padding");
     }
 
     /// The host max pool equals Burn's on signed data, odd sizes and asymmetric padding, and a

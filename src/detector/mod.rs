@@ -7,6 +7,7 @@
 pub mod backbone;
 pub mod boxes;
 pub mod conv;
+mod conv_train;
 pub mod data;
 pub mod roi_align;
 pub mod rpn;

@@ -12,6 +12,7 @@ use super::gru::Gru;
 use super::model::{Padded, Seq2Seq, greedy_words};
 use super::vocab::{PAD, UNK};
 use crate::detector::conv::host_vec;
+use crate::matmul::{Mat, matmul as matmul_into};
 use crate::sift::simd;
 
 /// `a [m, k] x b [k, n] (+ bias [n])`, all row-major, on all threads.
@@ -27,33 +28,8 @@ fn matmul(
         Some(bias) => bias.iter().copied().cycle().take(m * n).collect(),
         None => vec![0f32; m * n],
     };
-    if m == 0 || n == 0 || k == 0 {
-        return out;
-    }
-    // SAFETY: the operands and the destination are row-major with the sizes asserted above.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            out.as_mut_ptr(),
-            1,
-            n as isize,
-            bias.is_some(),
-            a.as_ptr(),
-            1,
-            k as isize,
-            b.as_ptr(),
-            1,
-            n as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::Rayon(0),
-        )
-    };
+    let (lhs, rhs) = (Mat::rows(a, m, k, k), Mat::rows(b, k, n, n));
+    matmul_into(&mut out, n, lhs, rhs, bias.is_some(), true);
     out
 }
 
