@@ -193,17 +193,7 @@ impl<C: CheckpointStrategy> HostConvBackend for Autodiff<Flex, C> {
         stride: [usize; 2],
         pad: [usize; 4],
     ) -> FloatTensor<Self> {
-        let (g, o) = window(x.primitive(), weight.primitive(), stride, pad);
-        let (xp, wp) = (x.primitive().clone(), weight.primitive().clone());
-        let out = forward(&g, o, &xp, &wp, None);
-        match (ConvBackward::<2> { g, o })
-            .prepare::<C>([x.node(), weight.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((xp, wp), out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record::<C, 2>(&x, &weight, None, stride, pad)
     }
 
     fn host_conv2d_train_bias(
@@ -213,17 +203,37 @@ impl<C: CheckpointStrategy> HostConvBackend for Autodiff<Flex, C> {
         stride: [usize; 2],
         pad: [usize; 4],
     ) -> FloatTensor<Self> {
-        let (g, o) = window(x.primitive(), weight.primitive(), stride, pad);
-        let (xp, wp) = (x.primitive().clone(), weight.primitive().clone());
-        let out = forward(&g, o, &xp, &wp, Some(bias.primitive()));
-        match (ConvBackward::<3> { g, o })
-            .prepare::<C>([x.node(), weight.node(), bias.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((xp, wp), out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record::<C, 3>(&x, &weight, Some(&bias), stride, pad)
+    }
+}
+
+/// The forward of `x` and `weight` (and `bias` when `N` is 3), recorded with its
+/// [`ConvBackward`] where the graph needs a gradient.
+fn record<C: CheckpointStrategy, const N: usize>(
+    x: &FloatTensor<Autodiff<Flex, C>>,
+    weight: &FloatTensor<Autodiff<Flex, C>>,
+    bias: Option<&FloatTensor<Autodiff<Flex, C>>>,
+    stride: [usize; 2],
+    pad: [usize; 4],
+) -> FloatTensor<Autodiff<Flex, C>> {
+    let (g, o) = window(x.primitive(), weight.primitive(), stride, pad);
+    let (xp, wp) = (x.primitive().clone(), weight.primitive().clone());
+    let out = forward(&g, o, &xp, &wp, bias.map(|b| b.primitive()));
+    let nodes: Vec<_> = [x, weight]
+        .into_iter()
+        .chain(bias)
+        .map(|t| t.node())
+        .collect();
+    let Ok(nodes) = <[_; N]>::try_from(nodes) else {
+        unreachable!("a convolution of {N} inputs")
+    };
+    match (ConvBackward::<N> { g, o })
+        .prepare::<C>(nodes)
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => prep.finish((xp, wp), out),
+        OpsKind::UnTracked(prep) => prep.finish(out),
     }
 }
 
