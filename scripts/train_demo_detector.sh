@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # Trains the demo detector (configs/detector_demo.json: a small ResNet-FPN Mask R-CNN at 240x320) on
 # the views of generated houses (seeds 1000.., 320x240 views), evaluates it on houses it never saw
-# (seeds 2000..), and copies it to models/detector/. About 86 minutes on 2 cores; a killed run
-# continues from its last checkpoint when the script runs again. The last checkpoint (model, optimizer
-# and state) ships in models/detector/checkpoint-*/, so a later session can train on: raise `steps`
-# and the milestones in configs/detector_demo.json, then
+# (seeds 2000..), and copies it to models/detector/. A killed run continues from its last checkpoint
+# when the script runs again. The last checkpoint (model, optimizer and state) ships in
+# models/detector/checkpoint-*/, so a later session can train on: raise `steps` and the milestones in
+# configs/detector_demo.json, then
 #   CONTINUE=1 scripts/train_demo_detector.sh
 #   HOUSES=12 scripts/train_demo_detector.sh
+# The shipped model was made in two runs: 2,300 steps with drops at 1,800 and 2,150 (86 minutes on
+# 2 cores, 2026-12-14), then CONTINUE=1 to 3,300 steps with the config as it is now (the rate back
+# at 0.005 from step 2,300, drops at 3,050 and 3,200; about 30 minutes with the faster training step
+# of 2026-12-17). From scratch the config as it is now runs those 3,300 steps in one schedule.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-target/debug/wayfinder}"
