@@ -400,36 +400,21 @@ pub(crate) fn conv_slice(
             matmul(&mut y[t0..], total, wm, cm, false, true);
         }
     }
-    let mut out = to_image_major(y, n, o, hw);
+    let mut out = transpose_blocks(y, [o, n], hw);
     finish(&mut out, (o, hw), bias, epilogue);
     out
 }
 
-/// `[o, n, hw]` (channel-major) to `[n, o, hw]`; the same values when `n` is 1.
-pub(crate) fn to_image_major(y: Vec<f32>, n: usize, o: usize, hw: usize) -> Vec<f32> {
-    if n == 1 {
+/// The `[a, b, hw]` blocks of `y` as `[b, a, hw]` (channel-major `[o, n, hw]` to image-major
+/// `[n, o, hw]` with `[a, b] = [o, n]`, and back with `[n, o]`); `y` itself when `a` or `b` is 1.
+pub(crate) fn transpose_blocks(y: Vec<f32>, [a, b]: [usize; 2], hw: usize) -> Vec<f32> {
+    if a == 1 || b == 1 {
         return y;
     }
-    let total = n * hw;
-    let mut out = vec![0f32; o * total];
-    out.par_chunks_mut(o * hw).enumerate().for_each(|(b, img)| {
-        for (oc, plane) in img.chunks_mut(hw).enumerate() {
-            plane.copy_from_slice(&y[oc * total + b * hw..oc * total + (b + 1) * hw]);
-        }
-    });
-    out
-}
-
-/// `[n, o, hw]` (image-major) to `[o, n, hw]`; the same values when `n` is 1.
-pub(crate) fn to_channel_major(y: Vec<f32>, n: usize, o: usize, hw: usize) -> Vec<f32> {
-    if n == 1 {
-        return y;
-    }
-    let total = n * hw;
-    let mut out = vec![0f32; o * total];
-    out.par_chunks_mut(total).enumerate().for_each(|(oc, row)| {
-        for (b, plane) in row.chunks_mut(hw).enumerate() {
-            plane.copy_from_slice(&y[(b * o + oc) * hw..(b * o + oc + 1) * hw]);
+    let mut out = vec![0f32; a * b * hw];
+    out.par_chunks_mut(a * hw).enumerate().for_each(|(j, row)| {
+        for (i, block) in row.chunks_mut(hw).enumerate() {
+            block.copy_from_slice(&y[(i * b + j) * hw..(i * b + j + 1) * hw]);
         }
     });
     out
@@ -546,7 +531,7 @@ pub fn host_deconv2d(x: Tensor<4>, weight: Tensor<4>, bias: Option<Tensor<1>>) -
     let xs = host_vec(x);
     let ws = host_vec(weight);
     // Pixels as columns: [c, n * hw].
-    let cols = to_channel_major(xs, n, c, hw);
+    let cols = transpose_blocks(xs, [n, c], hw);
     // z[(oc, i, j), q] = sum_ci weight[ci, (oc, i, j)] cols[ci, q]: the weight read transposed.
     let mut z = vec![0f32; rows * total];
     let wt = Mat::transposed(&ws, rows, c, rows);

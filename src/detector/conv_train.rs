@@ -21,7 +21,7 @@ use burn::backend::{Autodiff, DType, Dispatch, Flex, TensorMetadata, backend_ext
 use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::conv::{Epilogue, Window, conv_slice, tile_width, to_channel_major, to_image_major};
+use super::conv::{Epilogue, Window, conv_slice, tile_width, transpose_blocks};
 use crate::matmul::{Mat, matmul};
 
 #[backend_extension(Autodiff, Flex)]
@@ -280,7 +280,7 @@ pub(crate) fn gradients(
     let dy = if n == 1 {
         Cow::Borrowed(dy)
     } else {
-        Cow::Owned(to_channel_major(dy.to_vec(), n, o, hw))
+        Cow::Owned(transpose_blocks(dy.to_vec(), [n, o], hw))
     };
     let bias = want.bias.then(|| {
         (0..o)
@@ -331,7 +331,7 @@ pub(crate) fn gradients(
         }
     }
     Gradients3 {
-        x: gx.map(|gx| to_image_major(gx, n, c, h * w)),
+        x: gx.map(|gx| transpose_blocks(gx, [c, n], h * w)),
         weight: gw,
         bias,
     }
