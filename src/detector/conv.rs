@@ -654,6 +654,15 @@ mod tests {
         (a - b).abs().max().into_scalar::<f32>()
     }
 
+    /// The largest difference of `ours` from `reference` in units of the reference's largest
+    /// magnitude (at least 1): gradients summed over thousands of positions are in the hundreds,
+    /// and another summation order (another CPU's kernel) moves them by a few 1e-3
+    /// (1e-5 of their size; the CI machine's AVX-512 kernel gave 0.0019 on 2 x 64 x 72).
+    fn relative_diff(ours: Tensor<4>, reference: Tensor<4>) -> f32 {
+        let scale = reference.clone().abs().max().into_scalar::<f32>().max(1.0);
+        max_diff(ours, reference) / scale
+    }
+
     /// `ours` against Burn's convolution (`c.forward`) on an autodiff device: the values and the
     /// gradients of `x` (when `x_grad`), the weight and the bias, for `n` images of `h x w`.
     fn check_gradients(
@@ -678,18 +687,18 @@ mod tests {
         let g_ours = (y * up).sum().backward();
         if x_grad {
             let gx = |g| x.grad(g).unwrap();
-            let d = max_diff(gx(&g_ref), gx(&g_ours));
+            let d = relative_diff(gx(&g_ours), gx(&g_ref));
             assert!(d < 1e-4, "{case}: x gradient {d}");
         } else {
             assert!(x.grad(&g_ours).is_none(), "{case}: an x gradient");
         }
         let gw = |g| c.weight.val().grad(g).unwrap();
-        let d = max_diff(gw(&g_ref), gw(&g_ours));
-        assert!(d < 1e-3, "{case}: weight gradient {d}");
+        let d = relative_diff(gw(&g_ours), gw(&g_ref));
+        assert!(d < 1e-4, "{case}: weight gradient {d}");
         if let Some(b) = &c.bias {
             let gb = |g| b.val().grad(g).unwrap().reshape([1, 1, 1, o]);
-            let d = max_diff(gb(&g_ref), gb(&g_ours));
-            assert!(d < 1e-3, "{case}: bias gradient {d}");
+            let d = relative_diff(gb(&g_ours), gb(&g_ref));
+            assert!(d < 1e-4, "{case}: bias gradient {d}");
         }
     }
 
