@@ -298,7 +298,25 @@ mod x86 {
         kc: usize,
         out: &mut [f32],
     ) {
-        for q in 0..mc.div_ceil(R) {
+        let full = if a.rs == 1 { mc / R } else { 0 };
+        // Contiguous whole panels: a few steps of every panel at a time, so that the source is
+        // read as a few sequential streams (one panel after another would read one line from
+        // each of `kc` places and leave the prefetcher behind).
+        const STEPS: usize = 8;
+        for s0 in (0..kc).step_by(STEPS) {
+            for q in 0..full {
+                for p in s0..(s0 + STEPS).min(kc) {
+                    let (i, p_src) = ((i0 + q * R) as isize, (p0 + p) as isize);
+                    // SAFETY: `R` consecutive values of one column inside the block, copied as
+                    // one fixed-size array (vector moves, not a call to `memcpy`).
+                    unsafe {
+                        let src = &*a.ptr.offset(i + p_src * a.cs).cast::<[f32; R]>();
+                        out[(q * kc + p) * R..(q * kc + p + 1) * R].copy_from_slice(src);
+                    }
+                }
+            }
+        }
+        for q in full..mc.div_ceil(R) {
             let panel = &mut out[q * R * kc..(q + 1) * R * kc];
             let rows = (mc - q * R).min(R);
             let at = |i: usize, p: usize| {
@@ -527,6 +545,18 @@ mod x86 {
         /// The block lies inside `b`; `out` holds `nc.div_ceil(NR) * NR * kc` values.
         #[target_feature(enable = "avx512f")]
         pub unsafe fn pack_b(b: Mat, p0: usize, kc: usize, j0: usize, nc: usize, out: &mut [f32]) {
+            if b.cs == 1 {
+                // Rows are contiguous: the columns are the rows of the transpose, packed a few
+                // steps of every panel at a time (see `pack_rows`).
+                let bt = Mat {
+                    ptr: b.ptr,
+                    rs: b.cs,
+                    cs: b.rs,
+                };
+                // SAFETY: the caller's contract.
+                unsafe { super::pack_rows::<NR>(bt, j0, nc, p0, kc, out) };
+                return;
+            }
             for q in 0..nc.div_ceil(NR) {
                 let panel = &mut out[q * NR * kc..(q + 1) * NR * kc];
                 let cols = (nc - q * NR).min(NR);
@@ -535,13 +565,7 @@ mod x86 {
                     // SAFETY: inside the block.
                     unsafe { b.ptr.offset(p * b.rs + j * b.cs) }
                 };
-                if b.cs == 1 && cols == NR {
-                    for p in 0..kc {
-                        // SAFETY: NR consecutive values of one row.
-                        let src = unsafe { std::slice::from_raw_parts(at(p, 0), NR) };
-                        panel[p * NR..(p + 1) * NR].copy_from_slice(src);
-                    }
-                } else if b.rs == 1 && cols == NR {
+                if b.rs == 1 && cols == NR {
                     // Columns are contiguous: transpose 16 steps of 16 columns at a time.
                     let whole = kc / 16 * 16;
                     for p in (0..whole).step_by(16) {
@@ -718,6 +742,16 @@ mod x86 {
             mode: Mode,
             beta: f32,
         ) {
+            // Ask for the destination's lines now, so that they have arrived when the sums are
+            // written (with short panels of k, waiting for them would cost as much as the sums).
+            for i in 0..mr {
+                // SAFETY: only addresses inside the block are formed (a prefetch reads nothing).
+                unsafe {
+                    let row = dst.offset(i as isize * rs);
+                    _mm_prefetch::<_MM_HINT_T0>(row.cast());
+                    _mm_prefetch::<_MM_HINT_T0>(row.add(nr - 1).cast());
+                }
+            }
             let mut acc = [[_mm256_setzero_ps(); 2]; MR];
             for p in 0..kc {
                 // SAFETY: p < kc steps in both panels.
