@@ -23,14 +23,29 @@ fn tiles_per_pass(c: usize, o: usize) -> usize {
         * 32
 }
 
-/// Whether [`conv3x3`] is the faster way for `n` images of `ho x wo` outputs: many small images
-/// (the mask head's RoIs), where the direct path's im2col copies short rows and its product has
-/// to be reordered image by image. On the backbone's large maps the direct product measured as
-/// fast or faster (its 16 products are smaller, and the transforms cost memory passes), and with
-/// few tiles the weights' transform would dominate. The two ways round differently, so an RoI's
-/// mask logits can differ in the last bits with the number of detections beside it.
+/// Whether [`conv3x3`] is the faster way for `n` images of `ho x wo` outputs (at least 256 output
+/// tiles, or the weights' transform dominates). Always for many small images (the mask head's
+/// RoIs), where the direct path's im2col copies short rows and its product has to be reordered
+/// image by image. On the backbone's large maps it depends on the product's speed against the
+/// transforms' memory passes: with AVX-512 products the direct path measured as fast or faster;
+/// with AVX2 (half the multiplications a cycle) the 2.25 times fewer multiplications win
+/// (ResNet-101 FPN backbone at 480 x 640 on a 2-core AVX2 EPYC: 1,453-1,881 -> 1,327-1,506 ms,
+/// interleaved runs). The two ways round differently, so an RoI's mask logits can differ in the
+/// last bits with the number of detections beside it.
 pub fn worth_it(n: usize, ho: usize, wo: usize) -> bool {
-    ho * wo <= 1024 && n * ho.div_ceil(2) * wo.div_ceil(2) >= 256
+    n * ho.div_ceil(2) * wo.div_ceil(2) >= 256 && (ho * wo <= 1024 || !wide_products())
+}
+
+/// Whether this CPU's products run on 16-lane vectors (AVX-512).
+fn wide_products() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// `G g G^T` of each `[o, c]` kernel of `w` (`[o, c, 3, 3]`), as `[o, 16, c]`: element `k` of
