@@ -86,16 +86,66 @@ pub fn host_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
 /// `d.forward(x)`, on the host for inference on `flex` when the kernel tiles the output (kernel
 /// = stride, no padding, as the mask head's 2 x 2 deconvolution).
 pub fn conv_transpose2d(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
-    let [_, _, kh, kw] = d.weight.dims();
-    let tiles = d.stride == [kh, kw]
-        && d.padding == [0, 0]
-        && d.padding_out == [0, 0]
-        && d.dilation == [1, 1]
-        && d.groups == 1;
-    if !tiles || !host_inference(&x.device()) {
+    if !tiles_output(d) || !host_inference(&x.device()) {
         return d.forward(x);
     }
     host_deconv2d(x, d.weight.val(), d.bias.as_ref().map(|b| b.val()))
+}
+
+/// Whether `d`'s kernel tiles its output (kernel = stride, no padding, one group), the kind the
+/// host deconvolution takes.
+fn tiles_output(d: &ConvTranspose2d) -> bool {
+    let [_, _, kh, kw] = d.weight.dims();
+    d.stride == [kh, kw]
+        && d.padding == [0, 0]
+        && d.padding_out == [0, 0]
+        && d.dilation == [1, 1]
+        && d.groups == 1
+}
+
+/// The padding when the host convolution takes `c` (not `Same`, one group, no dilation).
+pub fn host_takes(c: &Conv2d) -> Option<[usize; 4]> {
+    padding(c).filter(|_| c.groups == 1 && c.dilation == [1, 1])
+}
+
+/// Whether the host deconvolution takes `d` (its kernel tiles the output).
+pub fn host_takes_deconv(d: &ConvTranspose2d) -> bool {
+    tiles_output(d)
+}
+
+/// `c` on a host map with `epilogue` fused, for inference chains that stay on the host (the
+/// mask head).
+///
+/// # Panics
+/// Unless [`host_takes`] `c`.
+pub fn host_conv_module(c: &Conv2d, x: &HostMap, epilogue: Epilogue) -> HostMap {
+    let pad = host_takes(c).expect("host convolution: Same padding, groups or dilation");
+    let [o, _, kh, kw] = c.weight.dims();
+    let ws = host_vec(c.weight.val());
+    let bias = c.bias.as_ref().map(|b| host_vec(b.val()));
+    host_conv(
+        x,
+        &ws,
+        [o, kh, kw],
+        bias.as_deref(),
+        c.stride,
+        pad,
+        epilogue,
+    )
+}
+
+/// `d` on a host map, then ReLU when `relu`.
+///
+/// # Panics
+/// Unless [`host_takes_deconv`] `d`.
+pub fn host_deconv_module(d: &ConvTranspose2d, x: &HostMap, relu: bool) -> HostMap {
+    assert!(
+        tiles_output(d),
+        "host deconvolution: a kernel that does not tile its output"
+    );
+    let ws = host_vec(d.weight.val());
+    let bias = d.bias.as_ref().map(|b| host_vec(b.val()));
+    host_deconv(x, &ws, d.weight.dims(), bias.as_deref(), relu)
 }
 
 pub fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -381,16 +431,31 @@ pub(crate) fn conv_slice(
         return vec![0.0; n * o * hw];
     }
     let wm = Mat::rows(weight, o, k, k);
-    if g.kernel == [3, 3] && g.stride == [1, 1] && winograd::worth_it(n, ho, wo) {
+    if g.kernel == [3, 3] && g.stride == [1, 1] && winograd::worth_it(n, c, ho, wo) {
         let mut out = winograd::conv3x3(xs, g.input, weight, o, bias, g.pad);
         finish(&mut out, (o, hw), None, epilogue);
         return out;
     }
+    if g.pointwise() {
+        // Each image's channels are the product's rows already: `[o, c] x [c, hw]` straight into
+        // the image's output (no columns, no reordering), the images shared by the threads.
+        let mut out = vec![0f32; n * o * hw];
+        let one = |(x, y): (&[f32], &mut [f32]), parallel| {
+            matmul(y, hw, wm, Mat::rows(x, k, hw, hw), false, parallel)
+        };
+        if n == 1 {
+            one((xs, &mut out), true);
+        } else {
+            xs.par_chunks(k * hw)
+                .zip(out.par_chunks_mut(o * hw))
+                .for_each(|pair| one(pair, false));
+        }
+        finish(&mut out, (o, hw), bias, epilogue);
+        return out;
+    }
     // [o, n * hw]: image b's positions are columns b * hw ..
     let mut y = vec![0f32; o * total];
-    if g.pointwise() && n == 1 {
-        matmul(&mut y, total, wm, Mat::rows(xs, k, hw, hw), false, true);
-    } else {
+    {
         let tile = tile_width(k);
         let mut cols = vec![0f32; k * tile.min(total)];
         for t0 in (0..total).step_by(tile) {
@@ -517,56 +582,90 @@ pub fn host_max_pool(
 }
 
 /// The transposed convolution of `x` `[n, c, h, w]` with `weight` `[c, o, kh, kw]` whose stride is
-/// its kernel (each input pixel paints its own `kh x kw` block), on the host: one product of the
-/// transposed weight matrix and every image's pixels, then scattered into the blocks.
+/// its kernel (each input pixel paints its own `kh x kw` block), on the host: per image, the
+/// product of the transposed weight matrix and its pixels, then scattered into the blocks.
 pub fn host_deconv2d(x: Tensor<4>, weight: Tensor<4>, bias: Option<Tensor<1>>) -> Tensor<4> {
     let device = x.device();
-    let [n, c, h, w] = x.dims();
-    let [_, o, kh, kw] = weight.dims();
-    let (hw, rows) = (h * w, o * kh * kw);
-    let total = n * hw;
-    if total == 0 || rows == 0 {
-        return Tensor::zeros([n, o, h * kh, w * kw], &device);
-    }
-    let xs = host_vec(x);
+    let dims = weight.dims();
     let ws = host_vec(weight);
-    // Pixels as columns: [c, n * hw].
-    let cols = transpose_blocks(xs, [n, c], hw);
-    // z[(oc, i, j), q] = sum_ci weight[ci, (oc, i, j)] cols[ci, q]: the weight read transposed.
-    let mut z = vec![0f32; rows * total];
-    let wt = Mat::transposed(&ws, rows, c, rows);
-    matmul(
-        &mut z,
-        total,
-        wt,
-        Mat::rows(&cols, c, total, total),
-        false,
-        true,
-    );
     let bias = bias.map(host_vec);
+    host_deconv(&HostMap::from_tensor(x), &ws, dims, bias.as_deref(), false).into_tensor(&device)
+}
+
+/// [`host_deconv2d`] of a host map with the weight `[c, o, kh, kw]` given as `weight_dims`, then
+/// ReLU (as PyTorch's: NaN stays NaN) when `relu`.
+pub fn host_deconv(
+    x: &HostMap,
+    ws: &[f32],
+    weight_dims: [usize; 4],
+    bias: Option<&[f32]>,
+    relu: bool,
+) -> HostMap {
+    x.check("deconvolution");
+    let [n, c, h, w] = x.dims;
+    let [wc, o, kh, kw] = weight_dims;
+    assert_eq!(
+        wc, c,
+        "host deconvolution: weight for {wc} channels, input of {c}"
+    );
+    assert_eq!(
+        ws.len(),
+        c * o * kh * kw,
+        "host deconvolution: weight of {weight_dims:?}"
+    );
+    if let Some(b) = bias {
+        assert_eq!(
+            b.len(),
+            o,
+            "host deconvolution: bias of {} for {o} channels",
+            b.len()
+        );
+    }
+    let (hw, rows) = (h * w, o * kh * kw);
     let (ho, wo) = (h * kh, w * kw);
-    let mut out = vec![0f32; n * o * ho * wo];
-    out.par_chunks_mut(ho * wo)
-        .enumerate()
-        .for_each(|(p, plane)| {
-            let (b, oc) = (p / o, p % o);
-            let v = bias.as_ref().map_or(0.0, |bias| bias[oc]);
+    let dims = [n, o, ho, wo];
+    if n * hw == 0 || rows == 0 {
+        return HostMap {
+            data: vec![0.0; n * o * ho * wo],
+            dims,
+        };
+    }
+    let xs = &x.data;
+    let act = |v: f32| if relu && v < 0.0 { 0.0 } else { v };
+    // z[(oc, i, j), q] = sum_ci weight[ci, (oc, i, j)] x[ci, q]: the weight read transposed, each
+    // image's channels the product's rows as they are.
+    let wt = Mat::transposed(ws, rows, c, rows);
+    let image = |(x, planes): (&[f32], &mut [f32]), parallel| {
+        let mut z = vec![0f32; rows * hw];
+        matmul(&mut z, hw, wt, Mat::rows(x, c, hw, hw), false, parallel);
+        for (oc, plane) in planes.chunks_exact_mut(ho * wo).enumerate() {
+            let v = bias.map_or(0.0, |bias| bias[oc]);
             for i in 0..kh {
                 // The kw sources of output rows yy * kh + i, interleaved in order of writing.
                 let srcs: Vec<&[f32]> = (0..kw)
-                    .map(|j| &z[((oc * kh + i) * kw + j) * total + b * hw..][..hw])
+                    .map(|j| &z[((oc * kh + i) * kw + j) * hw..][..hw])
                     .collect();
                 for yy in 0..h {
                     let line = &mut plane[(yy * kh + i) * wo..(yy * kh + i + 1) * wo];
                     for (xx, block) in line.chunks_exact_mut(kw).enumerate() {
                         for (d, src) in block.iter_mut().zip(&srcs) {
-                            *d = src[yy * w + xx] + v;
+                            *d = act(src[yy * w + xx] + v);
                         }
                     }
                 }
             }
-        });
-    Tensor::from_data(TensorData::new(out, [n, o, ho, wo]), &device)
+        }
+    };
+    let mut out = vec![0f32; n * o * ho * wo];
+    if n == 1 {
+        image((xs, &mut out), true);
+    } else {
+        // Image by image on each thread: the products stay in the cache for their scatter.
+        xs.par_chunks(c * hw)
+            .zip(out.par_chunks_mut(o * ho * wo))
+            .for_each(|pair| image(pair, false));
+    }
+    HostMap { data: out, dims }
 }
 
 /// The convolution of `x` `[n, c, h, w]` with `weight` `[o, c, kh, kw]` as im2col and a matrix

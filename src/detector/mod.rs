@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use self::backbone::{Backbone, ResNetConfig};
 use self::boxes::{Box4, batched_nms, big_enough, clip, decode};
-use self::conv::{conv_transpose2d, conv2d};
+use self::conv::{Epilogue, HostMap, conv_transpose2d, conv2d};
 use self::rpn::{ProposalSettings, RpnHead};
 use crate::error::{Error, Result};
 
@@ -270,11 +270,26 @@ impl MaskRcnn {
 
     /// The mask head's logits for RoI features `[R, C, 14, 14]`: `[R, classes, 28, 28]`.
     pub fn mask_logits(&self, x: Tensor<4>) -> Tensor<4> {
+        let p = &self.roi_heads.mask_predictor;
+        let convs = || self.roi_heads.mask_head.iter().chain([&p.mask_fcn_logits]);
+        if conv::host_inference(&x.device())
+            && convs().all(|c| conv::host_takes(c).is_some())
+            && conv::host_takes_deconv(&p.conv5_mask)
+        {
+            // Inference on flex: the whole head on the host, each ReLU in its layer's last pass.
+            let device = x.device();
+            let mut h = HostMap::from_tensor(x);
+            for c in &self.roi_heads.mask_head {
+                h = conv::host_conv_module(c, &h, Epilogue::RELU);
+            }
+            let h = conv::host_deconv_module(&p.conv5_mask, &h, true);
+            let y = conv::host_conv_module(&p.mask_fcn_logits, &h, Epilogue::default());
+            return y.into_tensor(&device);
+        }
         let mut h = x;
         for conv in &self.roi_heads.mask_head {
             h = relu(conv2d(conv, h));
         }
-        let p = &self.roi_heads.mask_predictor;
         conv2d(&p.mask_fcn_logits, relu(conv_transpose2d(&p.conv5_mask, h)))
     }
 

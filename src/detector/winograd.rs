@@ -23,17 +23,21 @@ fn tiles_per_pass(c: usize, o: usize) -> usize {
         * 32
 }
 
-/// Whether [`conv3x3`] is the faster way for `n` images of `ho x wo` outputs (at least 256 output
-/// tiles, or the weights' transform dominates). Always for many small images (the mask head's
-/// RoIs), where the direct path's im2col copies short rows and its product has to be reordered
-/// image by image. On the backbone's large maps it depends on the product's speed against the
-/// transforms' memory passes: with AVX-512 products the direct path measured as fast or faster;
-/// with AVX2 (half the multiplications a cycle) the 2.25 times fewer multiplications win
-/// (ResNet-101 FPN backbone at 480 x 640 on a 2-core AVX2 EPYC: 1,453-1,881 -> 1,327-1,506 ms,
-/// interleaved runs). The two ways round differently, so an RoI's mask logits can differ in the
-/// last bits with the number of detections beside it.
-pub fn worth_it(n: usize, ho: usize, wo: usize) -> bool {
-    n * ho.div_ceil(2) * wo.div_ceil(2) >= 256 && (ho * wo <= 1024 || !wide_products())
+/// Whether [`conv3x3`] is the faster way for `n` images of `c` channels and `ho x wo` outputs (at
+/// least 256 output tiles, or the weights' transform dominates). Always for many small images
+/// (the mask head's RoIs), where the direct path's im2col copies short rows and its product has
+/// to be reordered image by image. On the backbone's large maps it depends on the product's
+/// speed against the transforms' memory passes, which cost the same per channel however many
+/// there are: with AVX-512 products the direct path measured as fast or faster; with AVX2 (half
+/// the multiplications a cycle) the 2.25 times fewer multiplications win from 256 channels on.
+/// Measured on a 2-core AVX2 EPYC, 2 threads, ResNet-101 FPN at 480 x 640 (Winograd against
+/// direct, ms): 256 channels at 120 x 160 (FPN output, RPN head) 177 / 293, at 60 x 80 47 / 71,
+/// at 30 x 40 16.3 / 20.3, the mask head's 100 RoIs 186 / 325; 128 channels at 60 x 80 22.6 /
+/// 21.8; 64 at 120 x 160 33.5 / 28.7. The two ways round differently, so an RoI's mask logits
+/// can differ in the last bits with the number of detections beside it.
+pub fn worth_it(n: usize, c: usize, ho: usize, wo: usize) -> bool {
+    n * ho.div_ceil(2) * wo.div_ceil(2) >= 256
+        && (ho * wo <= 1024 || (c >= 256 && !wide_products()))
 }
 
 /// Whether this CPU's products run on 16-lane vectors (AVX-512).
