@@ -155,9 +155,10 @@ pub fn host_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         .expect("f32 tensor data")
 }
 
-/// Output positions per column tile: about 8 MiB of columns.
+/// Output positions per column tile: about 32 MiB of columns (fewer, larger products, each
+/// packing the weights once: the backbone 3-4% faster than with 8 MiB on a 2-core AVX2 EPYC).
 pub(crate) fn tile_width(k: usize) -> usize {
-    ((1usize << 21) / k.max(1)).clamp(256, 8192).div_ceil(32) * 32
+    ((1usize << 23) / k.max(1)).clamp(256, 32768).div_ceil(32) * 32
 }
 
 /// A feature map `[n, c, h, w]` on the host, row-major: the ResNet body runs on these between
@@ -819,8 +820,8 @@ mod tests {
             (4, 6, 1, 1, 0, true, [2, 7, 5], true),
             (4, 6, 1, 1, 0, true, [1, 7, 5], true),
             (4, 6, 1, 2, 0, false, [2, 7, 5], true),
-            // More positions (2 x 64 x 72) than one column tile (8,192).
-            (4, 5, 3, 1, 1, true, [2, 64, 72], true),
+            // More positions (2 x 128 x 136) than one column tile (32,768).
+            (4, 5, 3, 1, 1, true, [2, 128, 136], true),
             // Enough 2 x 2 output tiles for the Winograd forward.
             (16, 12, 3, 1, 1, true, [3, 20, 24], true),
         ];
