@@ -432,8 +432,11 @@ pub(crate) fn conv_slice(
         return vec![0.0; n * o * hw];
     }
     let wm = Mat::rows(weight, o, k, k);
-    if g.kernel == [3, 3] && g.stride == [1, 1] && winograd::worth_it(n, c, ho, wo) {
-        let mut out = winograd::conv3x3(xs, g.input, weight, o, bias, g.pad);
+    let plan = (g.kernel == [3, 3] && g.stride == [1, 1])
+        .then(|| winograd::plan(n, c, ho, wo))
+        .flatten();
+    if let Some(plan) = plan {
+        let mut out = winograd::conv3x3(plan, xs, g.input, weight, o, bias, g.pad);
         finish(&mut out, (o, hw), None, epilogue);
         return out;
     }

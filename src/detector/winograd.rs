@@ -1,43 +1,233 @@
-//! 3 x 3, stride-1 convolutions by Winograd's minimal filtering F(2 x 2, 3 x 3) (Lavin and Gray,
+//! 3 x 3, stride-1 convolutions by Winograd's minimal filtering F(m x m, 3 x 3) (Lavin and Gray,
 //! "Fast Algorithms for Convolutional Neural Networks", 2016), for inference on the host.
 //!
-//! Every 2 x 2 block of output is `A^T [(G g G^T) * (B^T d B)] A` for the 4 x 4 input patch `d`
-//! under it and the 3 x 3 kernel `g`: the sum over input channels of the element-wise products is
-//! 16 matrix products (one per element of the 4 x 4 transformed tile) of the transformed weights
-//! `[o, c]` by the transformed patches `[c, tiles]`, 2.25 times fewer multiplications than the
-//! direct convolution's product. These convolutions are most of Mask R-CNN's arithmetic (ResNet's
-//! middle convolutions, the FPN outputs, the RPN head, the mask head's four layers). The transforms
-//! only add and halve, so the result stays within a few float32 roundings of the direct one.
+//! Every `m x m` block of output is `A^T [(G g G^T) * (B^T d B)] A` for the `(m + 2) x (m + 2)`
+//! input patch `d` under it and the 3 x 3 kernel `g`: the sum over input channels of the
+//! element-wise products is `(m + 2)^2` matrix products (one per element of the transformed tile)
+//! of the transformed weights `[o, c]` by the transformed patches `[c, tiles]`. [`F2`] (m = 2: 16
+//! products for 4 outputs, 2.25 times fewer multiplications than the direct convolution's
+//! product) only adds and halves, so it stays within a few float32 roundings of the direct sum;
+//! [`F4`] (m = 4: 36 products for 16 outputs, 4 times fewer) multiplies by up to 8 and divides by
+//! 24, and its sums are some ten times further off (over 256 channels: 7e-6 of the largest output
+//! against F2's 6e-7; the demo detector's box and mask AP on its 632 test views are the same to
+//! the three decimals printed). These
+//! convolutions are most of Mask R-CNN's arithmetic (ResNet's middle convolutions, the FPN
+//! outputs, the RPN head, the mask head's four layers).
 
 use rayon::prelude::*;
 
-/// The 16 elements of a transformed tile.
-const T: usize = 16;
+/// One minimal filtering algorithm F(M x M, 3 x 3): `M x M` outputs from an `R x R` patch
+/// (`R = M + 2`) through `R * R` element-wise products.
+pub trait Variant {
+    /// The outputs per tile side.
+    const M: usize;
+    /// The patch side, `M + 2`.
+    const R: usize;
+    /// `R * R` values, row-major (patches, their transforms and the products).
+    type Tile: Copy + AsRef<[f32]> + AsMut<[f32]>;
+    /// `M * M` outputs, row-major.
+    type Block: AsRef<[f32]>;
+    const ZERO: Self::Tile;
+    /// `G g G^T` of a 3 x 3 kernel (row-major).
+    fn weights(g: &[f32]) -> Self::Tile;
+    /// `B^T d B` of a patch.
+    fn patch(d: &Self::Tile) -> Self::Tile;
+    /// `A^T m A` of the products.
+    fn output(m: &Self::Tile) -> Self::Block;
+}
 
-/// Output tiles per pass: the transformed patches of a pass (`c * 16 * tiles` floats) are about
-/// 8 MiB, and so are the products.
-fn tiles_per_pass(c: usize, o: usize) -> usize {
-    ((1usize << 17) / c.max(o).max(1))
+/// F(2 x 2, 3 x 3).
+pub struct F2;
+
+/// F(4 x 4, 3 x 3) with the points 0, 1, -1, 2, -2 and infinity.
+pub struct F4;
+
+/// `G g G^T` of the 3 x 3 kernel `g` (row-major) for the `S`-row `G` applied by `f` to one
+/// column or row: columns first, then rows; `SS = S * S` values, row-major.
+#[inline(always)]
+fn kernel_transform<const S: usize, const SS: usize>(
+    g: &[f32],
+    f: impl Fn([f32; 3]) -> [f32; S],
+) -> [f32; SS] {
+    let mut t = [[0f32; 3]; S];
+    for j in 0..3 {
+        let col = f([g[j], g[3 + j], g[6 + j]]);
+        for a in 0..S {
+            t[a][j] = col[a];
+        }
+    }
+    let mut out = [0f32; SS];
+    for (a, row) in t.iter().enumerate() {
+        out[a * S..(a + 1) * S].copy_from_slice(&f(*row));
+    }
+    out
+}
+
+/// G of F2, on one column or row of a kernel.
+#[inline(always)]
+fn g2([g0, g1, g2]: [f32; 3]) -> [f32; 4] {
+    [g0, 0.5 * (g0 + g1 + g2), 0.5 * (g0 - g1 + g2), g2]
+}
+
+/// G of F4.
+#[inline(always)]
+fn g4([g0, g1, g2]: [f32; 3]) -> [f32; 6] {
+    [
+        g0 / 4.0,
+        -(g0 + g1 + g2) / 6.0,
+        -(g0 - g1 + g2) / 6.0,
+        g0 / 24.0 + g1 / 12.0 + g2 / 6.0,
+        g0 / 24.0 - g1 / 12.0 + g2 / 6.0,
+        g2,
+    ]
+}
+
+impl Variant for F2 {
+    const M: usize = 2;
+    const R: usize = 4;
+    type Tile = [f32; 16];
+    type Block = [f32; 4];
+    const ZERO: [f32; 16] = [0.0; 16];
+
+    fn weights(g: &[f32]) -> [f32; 16] {
+        kernel_transform::<4, 16>(g, g2)
+    }
+
+    // The patch and output transforms are written out: as closures applied to columns and rows
+    // (as `kernel_transform` does) they measured 10-15% slower end to end.
+    #[inline(always)]
+    fn patch(d: &[f32; 16]) -> [f32; 16] {
+        let mut t = [[0f32; 4]; 4];
+        for j in 0..4 {
+            let (d0, d1, d2, d3) = (d[j], d[4 + j], d[8 + j], d[12 + j]);
+            t[0][j] = d0 - d2;
+            t[1][j] = d1 + d2;
+            t[2][j] = d2 - d1;
+            t[3][j] = d1 - d3;
+        }
+        let mut v = [0f32; 16];
+        for (a, r) in t.iter().enumerate() {
+            v[a * 4] = r[0] - r[2];
+            v[a * 4 + 1] = r[1] + r[2];
+            v[a * 4 + 2] = r[2] - r[1];
+            v[a * 4 + 3] = r[1] - r[3];
+        }
+        v
+    }
+
+    #[inline(always)]
+    fn output(m: &[f32; 16]) -> [f32; 4] {
+        let mut s = [[0f32; 4]; 2];
+        for j in 0..4 {
+            s[0][j] = m[j] + m[4 + j] + m[8 + j];
+            s[1][j] = m[4 + j] - m[8 + j] - m[12 + j];
+        }
+        [
+            s[0][0] + s[0][1] + s[0][2],
+            s[0][1] - s[0][2] - s[0][3],
+            s[1][0] + s[1][1] + s[1][2],
+            s[1][1] - s[1][2] - s[1][3],
+        ]
+    }
+}
+
+impl Variant for F4 {
+    const M: usize = 4;
+    const R: usize = 6;
+    type Tile = [f32; 36];
+    type Block = [f32; 16];
+    const ZERO: [f32; 36] = [0.0; 36];
+
+    fn weights(g: &[f32]) -> [f32; 36] {
+        kernel_transform::<6, 36>(g, g4)
+    }
+
+    #[inline(always)]
+    fn patch(d: &[f32; 36]) -> [f32; 36] {
+        let mut t = [[0f32; 6]; 6];
+        for j in 0..6 {
+            let [d0, d1, d2, d3, d4, d5] = std::array::from_fn(|i| d[i * 6 + j]);
+            t[0][j] = 4.0 * d0 - 5.0 * d2 + d4;
+            t[1][j] = -4.0 * (d1 + d2) + d3 + d4;
+            t[2][j] = 4.0 * (d1 - d2) - d3 + d4;
+            t[3][j] = 2.0 * (d3 - d1) - d2 + d4;
+            t[4][j] = 2.0 * (d1 - d3) - d2 + d4;
+            t[5][j] = 4.0 * d1 - 5.0 * d3 + d5;
+        }
+        let mut v = [0f32; 36];
+        for (a, &[d0, d1, d2, d3, d4, d5]) in t.iter().enumerate() {
+            v[a * 6] = 4.0 * d0 - 5.0 * d2 + d4;
+            v[a * 6 + 1] = -4.0 * (d1 + d2) + d3 + d4;
+            v[a * 6 + 2] = 4.0 * (d1 - d2) - d3 + d4;
+            v[a * 6 + 3] = 2.0 * (d3 - d1) - d2 + d4;
+            v[a * 6 + 4] = 2.0 * (d1 - d3) - d2 + d4;
+            v[a * 6 + 5] = 4.0 * d1 - 5.0 * d3 + d5;
+        }
+        v
+    }
+
+    #[inline(always)]
+    fn output(m: &[f32; 36]) -> [f32; 16] {
+        let mut t = [[0f32; 6]; 4];
+        for j in 0..6 {
+            let [m0, m1, m2, m3, m4, m5] = std::array::from_fn(|i| m[i * 6 + j]);
+            let (s12, d12, s34, d34) = (m1 + m2, m1 - m2, m3 + m4, m3 - m4);
+            t[0][j] = m0 + s12 + s34;
+            t[1][j] = d12 + 2.0 * d34;
+            t[2][j] = s12 + 4.0 * s34;
+            t[3][j] = d12 + 8.0 * d34 + m5;
+        }
+        let mut y = [0f32; 16];
+        for (a, &[m0, m1, m2, m3, m4, m5]) in t.iter().enumerate() {
+            let (s12, d12, s34, d34) = (m1 + m2, m1 - m2, m3 + m4, m3 - m4);
+            y[a * 4] = m0 + s12 + s34;
+            y[a * 4 + 1] = d12 + 2.0 * d34;
+            y[a * 4 + 2] = s12 + 4.0 * s34;
+            y[a * 4 + 3] = d12 + 8.0 * d34 + m5;
+        }
+        y
+    }
+}
+
+/// Output tiles per pass: the transformed patches of a pass (`c * t * tiles` floats for a tile
+/// of `t` elements) are about 8 MiB, and so are the products.
+fn tiles_per_pass(t: usize, c: usize, o: usize) -> usize {
+    ((1usize << 21) / (t * c.max(o).max(1)))
         .clamp(64, 2048)
         .div_ceil(32)
         * 32
 }
 
-/// Whether [`conv3x3`] is the faster way for `n` images of `c` channels and `ho x wo` outputs (at
-/// least 256 output tiles, or the weights' transform dominates). Always for many small images
-/// (the mask head's RoIs), where the direct path's im2col copies short rows and its product has
-/// to be reordered image by image. On the backbone's large maps it depends on the product's
-/// speed against the transforms' memory passes, which cost the same per channel however many
-/// there are: with AVX-512 products the direct path measured as fast or faster; with AVX2 (half
-/// the multiplications a cycle) the 2.25 times fewer multiplications win from 256 channels on.
-/// Measured on a 2-core AVX2 EPYC, 2 threads, ResNet-101 FPN at 480 x 640 (Winograd against
-/// direct, ms): 256 channels at 120 x 160 (FPN output, RPN head) 177 / 293, at 60 x 80 47 / 71,
-/// at 30 x 40 16.3 / 20.3, the mask head's 100 RoIs 186 / 325; 128 channels at 60 x 80 22.6 /
-/// 21.8; 64 at 120 x 160 33.5 / 28.7. The two ways round differently, so an RoI's mask logits
-/// can differ in the last bits with the number of detections beside it.
-pub fn worth_it(n: usize, c: usize, ho: usize, wo: usize) -> bool {
-    n * ho.div_ceil(2) * wo.div_ceil(2) >= 256
-        && (ho * wo <= 1024 || (c >= 256 && !wide_products()))
+/// Which Winograd variant, if any, is the faster way for `n` images of `c` channels and
+/// `ho x wo` outputs. Each needs at least 256 tiles, or its products are too thin and the
+/// weights' transform dominates. With AVX-512 products, [`F2`] for many small images only (the
+/// mask head's RoIs, where the direct path's im2col copies short rows and its product has to be
+/// reordered image by image; on large maps the direct path measured as fast or faster). With
+/// AVX2 (half the multiplications a cycle), [`F4`] wherever it has the tiles, else [`F2`] for
+/// small images or from 256 channels. Measured on a 2-core AVX2 EPYC, 2 threads, shapes of
+/// ResNet-101 FPN at 480 x 640 (F4 / F2 / direct, ms): 256 channels at 120 x 160 (FPN output,
+/// RPN head) 96 / 146 / 293; the mask head's 100 RoIs of 14 x 14 123 / 148 / 325; 128 at 60 x 80
+/// 13.2 / 20.3 / 21.8; 64 at 120 x 160 17.6 / 27.4 / 28.7; 256 at 30 x 40 (80 F4 tiles) 12.6 /
+/// 12.5 / 20.3; 512 at 15 x 20 (20 F4 tiles) 34.7 / 18.2 / direct. The ways round differently,
+/// so an RoI's mask logits can differ in the last bits with the number of detections beside it.
+pub fn plan(n: usize, c: usize, ho: usize, wo: usize) -> Option<Plan> {
+    let tiles = |m: usize| n * ho.div_ceil(m) * wo.div_ceil(m);
+    let small = ho * wo <= 1024;
+    if wide_products() {
+        return (small && tiles(2) >= 256).then_some(Plan::F2);
+    }
+    if tiles(4) >= 256 {
+        Some(Plan::F4)
+    } else {
+        (tiles(2) >= 256 && (small || c >= 256)).then_some(Plan::F2)
+    }
+}
+
+/// A Winograd variant (see [`plan`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Plan {
+    F2,
+    F4,
 }
 
 /// Whether this CPU's products run on 16-lane vectors (AVX-512).
@@ -52,69 +242,21 @@ fn wide_products() -> bool {
     }
 }
 
-/// `G g G^T` of each `[o, c]` kernel of `w` (`[o, c, 3, 3]`), as `[o, 16, c]`: element `k` of
-/// the 4 x 4 transform of kernel (oc, ci) at `(oc * 16 + k) * c + ci`.
-fn transform_weights(w: &[f32], o: usize, c: usize) -> Vec<f32> {
-    let mut u = vec![0f32; o * T * c];
-    u.par_chunks_mut(T * c)
+/// `G g G^T` of each `[o, c]` kernel of `w` (`[o, c, 3, 3]`), as `[o, t, c]` for tiles of `t`
+/// elements: element `k` of the transform of kernel (oc, ci) at `(oc * t + k) * c + ci`.
+fn transform_weights<V: Variant>(w: &[f32], o: usize, c: usize) -> Vec<f32> {
+    let t = V::R * V::R;
+    let mut u = vec![0f32; o * t * c];
+    u.par_chunks_mut(t * c)
         .zip(w.par_chunks(9 * c))
         .for_each(|(u, w)| {
             for (ci, g) in w.chunks_exact(9).enumerate() {
-                // G g: rows g0, (g0 + g1 + g2) / 2, (g0 - g1 + g2) / 2, g2 (three columns each).
-                let mut gg = [[0f32; 3]; 4];
-                for j in 0..3 {
-                    let (g0, g1, g2) = (g[j], g[3 + j], g[6 + j]);
-                    gg[0][j] = g0;
-                    gg[1][j] = 0.5 * (g0 + g1 + g2);
-                    gg[2][j] = 0.5 * (g0 - g1 + g2);
-                    gg[3][j] = g2;
-                }
-                // (G g) G^T, row by row.
-                for (a, &[v0, v1, v2]) in gg.iter().enumerate() {
-                    let t = [v0, 0.5 * (v0 + v1 + v2), 0.5 * (v0 - v1 + v2), v2];
-                    for (b, v) in t.into_iter().enumerate() {
-                        u[(a * 4 + b) * c + ci] = v;
-                    }
+                for (k, &v) in V::weights(g).as_ref().iter().enumerate() {
+                    u[k * c + ci] = v;
                 }
             }
         });
     u
-}
-
-/// `B^T d B` of a 4 x 4 patch (rows of `d`).
-#[inline(always)]
-fn transform_patch(d: &[[f32; 4]; 4]) -> [f32; T] {
-    let mut t = [[0f32; 4]; 4];
-    for j in 0..4 {
-        t[0][j] = d[0][j] - d[2][j];
-        t[1][j] = d[1][j] + d[2][j];
-        t[2][j] = d[2][j] - d[1][j];
-        t[3][j] = d[1][j] - d[3][j];
-    }
-    let mut v = [0f32; T];
-    for (a, r) in t.iter().enumerate() {
-        v[a * 4] = r[0] - r[2];
-        v[a * 4 + 1] = r[1] + r[2];
-        v[a * 4 + 2] = r[2] - r[1];
-        v[a * 4 + 3] = r[1] - r[3];
-    }
-    v
-}
-
-/// `A^T m A` of a transformed 4 x 4 product: the 2 x 2 output block, row by row.
-#[inline(always)]
-fn transform_output(m: &[f32; T]) -> [f32; 4] {
-    let mut s = [[0f32; 4]; 2];
-    for j in 0..4 {
-        s[0][j] = m[j] + m[4 + j] + m[8 + j];
-        s[1][j] = m[4 + j] - m[8 + j] - m[12 + j];
-    }
-    [
-        s[0][0] + s[0][1] + s[0][2],
-        s[0][1] - s[0][2] - s[0][3],
-        s[1][0] + s[1][1] + s[1][2],
-        s[1][1] - s[1][2] - s[1][3],
-    ]
 }
 
 /// A pointer that threads write through at disjoint places.
@@ -126,14 +268,31 @@ unsafe impl Sync for Shared {}
 
 impl Shared {
     /// The pointer (a method, so that closures capture the whole `Send` wrapper).
+    #[inline(always)]
     fn get(self) -> *mut f32 {
         self.0
     }
 }
 
 /// The convolution of `x` (`[n, c, h, w]`, row-major) with `w` (`[o, c, 3, 3]`), stride 1,
-/// padding `[top, left, bottom, right]`, plus `bias`: `[n, o, ho, wo]`, row-major.
+/// padding `[top, left, bottom, right]`, plus `bias`: `[n, o, ho, wo]`, row-major, by `plan`.
 pub fn conv3x3(
+    plan: Plan,
+    x: &[f32],
+    dims: [usize; 4],
+    weight: &[f32],
+    o: usize,
+    bias: Option<&[f32]>,
+    pad: [usize; 4],
+) -> Vec<f32> {
+    match plan {
+        Plan::F2 => conv3x3_by::<F2>(x, dims, weight, o, bias, pad),
+        Plan::F4 => conv3x3_by::<F4>(x, dims, weight, o, bias, pad),
+    }
+}
+
+/// [`conv3x3`] by the variant `V`.
+pub fn conv3x3_by<V: Variant>(
     x: &[f32],
     [n, c, h, w]: [usize; 4],
     weight: &[f32],
@@ -156,53 +315,55 @@ pub fn conv3x3(
         }
         return out;
     }
-    let u = transform_weights(weight, o, c);
-    let (th, tw) = (ho.div_ceil(2), wo.div_ceil(2));
+    let (m_side, r_side, t) = (V::M, V::R, V::R * V::R);
+    let u = transform_weights::<V>(weight, o, c);
+    let (th, tw) = (ho.div_ceil(m_side), wo.div_ceil(m_side));
     let per_image = th * tw;
     let total = n * per_image;
-    let tn = tiles_per_pass(c, o).min(total);
-    // Transformed patches [c, 16, tn] and products [o, 16, tn] of one pass.
-    let mut v = vec![0f32; c * T * tn];
-    let mut m = vec![0f32; o * T * tn];
+    let tn = tiles_per_pass(t, c, o).min(total);
+    // Transformed patches [c, t, tn] and products [o, t, tn] of one pass.
+    let mut v = vec![0f32; c * t * tn];
+    let mut m = vec![0f32; o * t * tn];
     let out_ptr = Shared(out.as_mut_ptr());
     for t0 in (0..total).step_by(tn) {
         let tc = tn.min(total - t0);
-        v.par_chunks_mut(T * tn).enumerate().for_each(|(ci, rows)| {
+        v.par_chunks_mut(t * tn).enumerate().for_each(|(ci, rows)| {
             for tl in 0..tc {
-                let t = t0 + tl;
-                let (b, r) = (t / per_image, t % per_image);
+                let tile_index = t0 + tl;
+                let (b, r) = (tile_index / per_image, tile_index % per_image);
                 let (y0, x0) = (
-                    (2 * (r / tw)) as isize - top as isize,
-                    (2 * (r % tw)) as isize - left as isize,
+                    (m_side * (r / tw)) as isize - top as isize,
+                    (m_side * (r % tw)) as isize - left as isize,
                 );
                 let plane = &x[(b * c + ci) * h * w..][..h * w];
-                let mut d = [[0f32; 4]; 4];
-                if y0 >= 0 && x0 >= 0 && y0 as usize + 4 <= h && x0 as usize + 4 <= w {
-                    for (i, row) in d.iter_mut().enumerate() {
+                let mut d = V::ZERO;
+                let dm = d.as_mut();
+                if y0 >= 0 && x0 >= 0 && y0 as usize + r_side <= h && x0 as usize + r_side <= w {
+                    for i in 0..r_side {
                         let s = (y0 as usize + i) * w + x0 as usize;
-                        row.copy_from_slice(&plane[s..s + 4]);
+                        dm[i * r_side..(i + 1) * r_side].copy_from_slice(&plane[s..s + r_side]);
                     }
                 } else {
-                    for (i, row) in d.iter_mut().enumerate() {
+                    for i in 0..r_side {
                         let yy = y0 + i as isize;
                         if yy < 0 || yy >= h as isize {
                             continue;
                         }
-                        for (j, e) in row.iter_mut().enumerate() {
+                        for j in 0..r_side {
                             let xx = x0 + j as isize;
                             if xx >= 0 && xx < w as isize {
-                                *e = plane[yy as usize * w + xx as usize];
+                                dm[i * r_side + j] = plane[yy as usize * w + xx as usize];
                             }
                         }
                     }
                 }
-                for (k, value) in transform_patch(&d).into_iter().enumerate() {
+                for (k, &value) in V::patch(&d).as_ref().iter().enumerate() {
                     rows[k * tn + tl] = value;
                 }
             }
         });
         let m_ptr = Shared(m.as_mut_ptr());
-        (0..T).into_par_iter().for_each(|k| {
+        (0..t).into_par_iter().for_each(|k| {
             // SAFETY: product k writes columns k * tn .. k * tn + tc of every row of `m`,
             // which no other product touches; the operands' strides stay inside `u` and `v`.
             unsafe {
@@ -212,14 +373,14 @@ pub fn conv3x3(
                     c,
                     m_ptr.get().add(k * tn),
                     1,
-                    (T * tn) as isize,
+                    (t * tn) as isize,
                     false,
                     u.as_ptr().add(k * c),
                     1,
-                    (T * c) as isize,
+                    (t * c) as isize,
                     v.as_ptr().add(k * tn),
                     1,
-                    (T * tn) as isize,
+                    (t * tn) as isize,
                     0.0,
                     1.0,
                     false,
@@ -229,23 +390,25 @@ pub fn conv3x3(
                 )
             }
         });
-        m.par_chunks(T * tn).enumerate().for_each(|(oc, rows)| {
+        m.par_chunks(t * tn).enumerate().for_each(|(oc, rows)| {
             let add = bias.map_or(0.0, |b| b[oc]);
             for tl in 0..tc {
-                let t = t0 + tl;
-                let (b, r) = (t / per_image, t % per_image);
-                let (y0, x0) = (2 * (r / tw), 2 * (r % tw));
-                let mut tile = [0f32; T];
-                for (k, e) in tile.iter_mut().enumerate() {
+                let tile_index = t0 + tl;
+                let (b, r) = (tile_index / per_image, tile_index % per_image);
+                let (y0, x0) = (m_side * (r / tw), m_side * (r % tw));
+                let mut tile = V::ZERO;
+                for (k, e) in tile.as_mut().iter_mut().enumerate() {
                     *e = rows[k * tn + tl];
                 }
-                let y = transform_output(&tile);
+                let y = V::output(&tile);
+                let y = y.as_ref();
                 let base = (b * o + oc) * ho * wo;
-                for i in 0..2.min(ho - y0) {
-                    for j in 0..2.min(wo - x0) {
+                for i in 0..m_side.min(ho - y0) {
+                    for j in 0..m_side.min(wo - x0) {
                         // SAFETY: plane (b, oc) belongs to this output channel's thread alone.
                         unsafe {
-                            *out_ptr.get().add(base + (y0 + i) * wo + x0 + j) = y[i * 2 + j] + add
+                            *out_ptr.get().add(base + (y0 + i) * wo + x0 + j) =
+                                y[i * m_side + j] + add
                         };
                     }
                 }
@@ -301,11 +464,25 @@ mod tests {
         let x: Vec<f32> = (0..16).map(|v| v as f32).collect();
         let mut shift = vec![0f32; 9];
         shift[5] = 1.0;
-        let y = conv3x3(&x, [1, 1, 4, 4], &shift, 1, None, [0; 4]);
-        assert_eq!(y, vec![6.0, 7.0, 10.0, 11.0]);
-        let y = conv3x3(&x, [1, 1, 4, 4], &[1.0; 9], 1, Some(&[0.5]), [0; 4]);
-        // Window sums of rows 0-2 / 1-3 and columns 0-2 / 1-3: 45, 54, 81, 90.
-        assert_eq!(y, vec![45.5, 54.5, 81.5, 90.5]);
+        // F2 exactly (it only adds and halves); F4 within its roundings of 1/6 and 1/24.
+        for (conv, tol) in [
+            (conv3x3_by::<F2> as fn(_, _, _, _, _, _) -> _, 0.0),
+            (conv3x3_by::<F4>, 1e-6),
+        ] {
+            let close = |y: Vec<f32>, want: [f32; 4]| {
+                for (a, b) in y.iter().zip(want) {
+                    assert!((a - b).abs() <= tol * b.abs(), "{y:?} vs {want:?}");
+                }
+                assert_eq!(y.len(), 4);
+            };
+            close(
+                conv(&x, [1, 1, 4, 4], &shift, 1, None, [0; 4]),
+                [6.0, 7.0, 10.0, 11.0],
+            );
+            let y = conv(&x, [1, 1, 4, 4], &[1.0; 9], 1, Some(&[0.5]), [0; 4]);
+            // Window sums of rows 0-2 / 1-3 and columns 0-2 / 1-3: 45, 54, 81, 90.
+            close(y, [45.5, 54.5, 81.5, 90.5]);
+        }
     }
 
     /// Equal to the direct sum for odd and even sizes, asymmetric padding, several images and
@@ -331,6 +508,8 @@ mod tests {
             // 3 images of 25 x 30 tiles: passes of 2048 tiles cross image boundaries.
             (3, 8, 6, 50, 60, [1, 1, 1, 1], true),
             (3, 8, 6, 50, 61, [1, 0, 1, 1], false),
+            // As many channels as the detector's (errors grow with the sum's length).
+            (1, 256, 4, 20, 20, [1, 1, 1, 1], false),
         ];
         for (n, c, o, h, w, pad, with_bias) in cases {
             let x: Vec<f32> = (0..n * c * h * w).map(|_| next()).collect();
@@ -338,23 +517,31 @@ mod tests {
             let bias: Vec<f32> = (0..o)
                 .map(|_| if with_bias { next() } else { 0.0 })
                 .collect();
-            let ours = conv3x3(
-                &x,
-                [n, c, h, w],
-                &wt,
-                o,
-                with_bias.then_some(&bias[..]),
-                pad,
-            );
             let reference = direct(&x, [n, c, h, w], &wt, o, pad);
             let (ho, wo) = (h + pad[0] + pad[2] - 2, w + pad[1] + pad[3] - 2);
-            assert_eq!(ours.len(), reference.len());
-            for (i, (a, r)) in ours.iter().zip(&reference).enumerate() {
-                let r = r + bias[i / (ho * wo) % o] as f64;
-                assert!(
-                    (*a as f64 - r).abs() < 1e-5,
-                    "case {n} {c} {o} {h} {w}: {i}: {a} vs {r}"
-                );
+            let b = with_bias.then_some(&bias[..]);
+            for (name, ours, tol) in [
+                (
+                    "F2",
+                    conv3x3_by::<F2>(&x, [n, c, h, w], &wt, o, b, pad),
+                    2e-6,
+                ),
+                (
+                    "F4",
+                    conv3x3_by::<F4>(&x, [n, c, h, w], &wt, o, b, pad),
+                    2e-5,
+                ),
+            ] {
+                assert_eq!(ours.len(), reference.len());
+                // Errors in units of the largest output (at least 1).
+                let scale = reference.iter().fold(1f64, |m, r| m.max(r.abs()));
+                for (i, (a, r)) in ours.iter().zip(&reference).enumerate() {
+                    let r = r + bias[i / (ho * wo) % o] as f64;
+                    assert!(
+                        (*a as f64 - r).abs() < tol * scale,
+                        "{name} case {n} {c} {o} {h} {w}: {i}: {a} vs {r}"
+                    );
+                }
             }
         }
     }
