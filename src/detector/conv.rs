@@ -50,8 +50,8 @@ pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// device, one group, no dilation.
 pub fn train_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
     let device = x.device();
-    (device.is_autodiff() && device == Device::flex() && c.groups == 1 && c.dilation == [1, 1])
-        .then(|| padding(c))
+    (device.is_autodiff() && device == Device::flex())
+        .then(|| host_takes(c))
         .flatten()
 }
 
@@ -78,23 +78,21 @@ pub fn host_inference(device: &Device) -> bool {
 
 /// The padding when `c` on `x` runs on the host: inference on `flex`, one group, no dilation.
 pub fn host_padding(c: &Conv2d, x: &Tensor<4>) -> Option<[usize; 4]> {
-    (host_inference(&x.device()) && c.groups == 1 && c.dilation == [1, 1])
-        .then(|| padding(c))
-        .flatten()
+    host_inference(&x.device()).then(|| host_takes(c)).flatten()
 }
 
 /// `d.forward(x)`, on the host for inference on `flex` when the kernel tiles the output (kernel
 /// = stride, no padding, as the mask head's 2 x 2 deconvolution).
 pub fn conv_transpose2d(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
-    if !tiles_output(d) || !host_inference(&x.device()) {
+    if !host_takes_deconv(d) || !host_inference(&x.device()) {
         return d.forward(x);
     }
     host_deconv2d(x, d.weight.val(), d.bias.as_ref().map(|b| b.val()))
 }
 
-/// Whether `d`'s kernel tiles its output (kernel = stride, no padding, one group), the kind the
-/// host deconvolution takes.
-fn tiles_output(d: &ConvTranspose2d) -> bool {
+/// Whether the host deconvolution takes `d`: its kernel tiles the output (kernel = stride, no
+/// padding, one group).
+pub fn host_takes_deconv(d: &ConvTranspose2d) -> bool {
     let [_, _, kh, kw] = d.weight.dims();
     d.stride == [kh, kw]
         && d.padding == [0, 0]
@@ -106,11 +104,6 @@ fn tiles_output(d: &ConvTranspose2d) -> bool {
 /// The padding when the host convolution takes `c` (not `Same`, one group, no dilation).
 pub fn host_takes(c: &Conv2d) -> Option<[usize; 4]> {
     padding(c).filter(|_| c.groups == 1 && c.dilation == [1, 1])
-}
-
-/// Whether the host deconvolution takes `d` (its kernel tiles the output).
-pub fn host_takes_deconv(d: &ConvTranspose2d) -> bool {
-    tiles_output(d)
 }
 
 /// `c` on a host map with `epilogue` fused, for inference chains that stay on the host (the
@@ -140,7 +133,7 @@ pub fn host_conv_module(c: &Conv2d, x: &HostMap, epilogue: Epilogue) -> HostMap 
 /// Unless [`host_takes_deconv`] `d`.
 pub fn host_deconv_module(d: &ConvTranspose2d, x: &HostMap, relu: bool) -> HostMap {
     assert!(
-        tiles_output(d),
+        host_takes_deconv(d),
         "host deconvolution: a kernel that does not tile its output"
     );
     let ws = host_vec(d.weight.val());
@@ -459,16 +452,15 @@ pub(crate) fn conv_slice(
     }
     // [o, n * hw]: image b's positions are columns b * hw ..
     let mut y = vec![0f32; o * total];
-    {
-        let tile = tile_width(k);
-        let mut cols = vec![0f32; k * tile.min(total)];
-        for t0 in (0..total).step_by(tile) {
-            let tn = tile.min(total - t0);
-            g.fill_columns(xs, t0, tn, &mut cols);
-            let cm = Mat::rows(&cols, k, tn, tn);
-            matmul(&mut y[t0..], total, wm, cm, false, true);
-        }
+    let tile = tile_width(k);
+    let mut cols = vec![0f32; k * tile.min(total)];
+    for t0 in (0..total).step_by(tile) {
+        let tn = tile.min(total - t0);
+        g.fill_columns(xs, t0, tn, &mut cols);
+        let cm = Mat::rows(&cols, k, tn, tn);
+        matmul(&mut y[t0..], total, wm, cm, false, true);
     }
+    drop(cols);
     let mut out = transpose_blocks(y, [o, n], hw);
     finish(&mut out, (o, hw), bias, epilogue);
     out
