@@ -437,16 +437,9 @@ pub(crate) fn conv_slice(
         // Each image's channels are the product's rows already: `[o, c] x [c, hw]` straight into
         // the image's output (no columns, no reordering), the images shared by the threads.
         let mut out = vec![0f32; n * o * hw];
-        let one = |(x, y): (&[f32], &mut [f32]), parallel| {
+        per_image(xs, &mut out, n, |x, y, parallel| {
             matmul(y, hw, wm, Mat::rows(x, k, hw, hw), false, parallel)
-        };
-        if n == 1 {
-            one((xs, &mut out), true);
-        } else {
-            xs.par_chunks(k * hw)
-                .zip(out.par_chunks_mut(o * hw))
-                .for_each(|pair| one(pair, false));
-        }
+        });
         finish(&mut out, (o, hw), bias, epilogue);
         return out;
     }
@@ -631,7 +624,7 @@ pub fn host_deconv(
     // z[(oc, i, j), q] = sum_ci weight[ci, (oc, i, j)] x[ci, q]: the weight read transposed, each
     // image's channels the product's rows as they are.
     let wt = Mat::transposed(ws, rows, c, rows);
-    let image = |(x, planes): (&[f32], &mut [f32]), parallel| {
+    let image = |x: &[f32], planes: &mut [f32], parallel| {
         let mut z = vec![0f32; rows * hw];
         matmul(&mut z, hw, wt, Mat::rows(x, c, hw, hw), false, parallel);
         for (oc, plane) in planes.chunks_exact_mut(ho * wo).enumerate() {
@@ -653,15 +646,23 @@ pub fn host_deconv(
         }
     };
     let mut out = vec![0f32; n * o * ho * wo];
-    if n == 1 {
-        image((xs, &mut out), true);
-    } else {
-        // Image by image on each thread: the products stay in the cache for their scatter.
-        xs.par_chunks(c * hw)
-            .zip(out.par_chunks_mut(o * ho * wo))
-            .for_each(|pair| image(pair, false));
-    }
+    // Image by image on each thread: the products stay in the cache for their scatter.
+    per_image(xs, &mut out, n, image);
     HostMap { data: out, dims }
+}
+
+/// `f(input, output, parallel)` for each of the `n` images of `xs` and `out` (equal parts of
+/// each): one image with its work on all threads (`parallel`), several shared among the threads,
+/// each on one.
+fn per_image(xs: &[f32], out: &mut [f32], n: usize, f: impl Fn(&[f32], &mut [f32], bool) + Sync) {
+    if n <= 1 {
+        f(xs, out, true);
+        return;
+    }
+    let (xn, on) = (xs.len() / n, out.len() / n);
+    xs.par_chunks(xn.max(1))
+        .zip(out.par_chunks_mut(on.max(1)))
+        .for_each(|(x, y)| f(x, y, false));
 }
 
 /// The convolution of `x` `[n, c, h, w]` with `weight` `[o, c, kh, kw]` as im2col and a matrix

@@ -21,8 +21,8 @@ use rayon::prelude::*;
 pub trait Variant {
     /// The outputs per tile side.
     const M: usize;
-    /// The patch side, `M + 2`.
-    const R: usize;
+    /// The patch side.
+    const R: usize = Self::M + 2;
     /// `R * R` values, row-major (patches, their transforms and the products).
     type Tile: Copy + AsRef<[f32]> + AsMut<[f32]>;
     /// `M * M` outputs, row-major.
@@ -84,7 +84,6 @@ fn g4([g0, g1, g2]: [f32; 3]) -> [f32; 6] {
 
 impl Variant for F2 {
     const M: usize = 2;
-    const R: usize = 4;
     type Tile = [f32; 16];
     type Block = [f32; 4];
     const ZERO: [f32; 16] = [0.0; 16];
@@ -133,7 +132,6 @@ impl Variant for F2 {
 
 impl Variant for F4 {
     const M: usize = 4;
-    const R: usize = 6;
     type Tile = [f32; 36];
     type Block = [f32; 16];
     const ZERO: [f32; 36] = [0.0; 36];
@@ -208,7 +206,7 @@ fn tiles_per_pass(t: usize, c: usize, o: usize) -> usize {
 /// ResNet-101 FPN at 480 x 640 (F4 / F2 / direct, ms): 256 channels at 120 x 160 (FPN output,
 /// RPN head) 96 / 146 / 293; the mask head's 100 RoIs of 14 x 14 123 / 148 / 325; 128 at 60 x 80
 /// 13.2 / 20.3 / 21.8; 64 at 120 x 160 17.6 / 27.4 / 28.7; 256 at 30 x 40 (80 F4 tiles) 12.6 /
-/// 12.5 / 20.3; 512 at 15 x 20 (20 F4 tiles) 34.7 / 18.2 / direct. The ways round differently,
+/// 12.5 / 20.3; 512 at 15 x 20 (20 F4 tiles, 80 F2 ones: direct) 34.7 / 18.2 / -. The ways round differently,
 /// so an RoI's mask logits can differ in the last bits with the number of detections beside it.
 pub fn plan(n: usize, c: usize, ho: usize, wo: usize) -> Option<Plan> {
     let tiles = |m: usize| n * ho.div_ceil(m) * wo.div_ceil(m);
