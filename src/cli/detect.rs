@@ -332,6 +332,8 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         .map(|(name, times)| format!("{name} {:.0}", median(times) * 1e3))
         .collect();
     println!("  stages (ms): {}", parts.join(", "));
+    let (kept, hits) = crate::detector::prepared::stats();
+    println!("  inference weights prepared once: {kept} kept, {hits} uses of kept ones");
     Ok(())
 }
 

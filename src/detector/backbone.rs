@@ -15,6 +15,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::conv::{self, Epilogue, HostMap, conv2d, host_vec};
+use super::prepared::{self, Key, Prepared};
 
 /// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
 /// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
@@ -209,22 +210,32 @@ pub struct Bottleneck {
 /// `bn(c(x))` and then `epilogue`, on the host, with the normalisation folded into the
 /// convolution's weights and bias (fixed statistics: inference).
 fn host_conv_bn(c: &Conv2d, bn: &BatchNorm2d, x: &HostMap, epilogue: Epilogue) -> HostMap {
-    let [o, _, kh, kw] = c.weight.dims();
-    let (scale, shift) = bn.scale_shift();
-    let (scale, mut bias) = (host_vec(scale), host_vec(shift));
-    let mut w = host_vec(c.weight.val());
-    let k = w.len() / o.max(1);
-    for (row, s) in w.chunks_exact_mut(k.max(1)).zip(&scale) {
-        row.iter_mut().for_each(|v| *v *= s);
-    }
-    if let Some(b) = &c.bias {
-        for ((t, b), s) in bias.iter_mut().zip(host_vec(b.val())).zip(&scale) {
-            *t += b * s;
-        }
-    }
     // The body's convolutions are built with explicit padding (`conv`); `after_conv` checks.
     let pad = conv::padding(c).expect("explicit padding");
-    conv::host_conv(x, &w, [o, kh, kw], Some(&bias), c.stride, pad, epilogue)
+    let key = Key::default()
+        .with(c.weight.val())
+        .with_opt(c.bias.as_ref().map(|b| b.val()))
+        .with(bn.weight.val())
+        .with(bn.bias.val())
+        .with(bn.running_mean.value_sync())
+        .with(bn.running_var.value_sync());
+    let p = prepared::get(key, || {
+        let [o, _, kh, kw] = c.weight.dims();
+        let (scale, shift) = bn.scale_shift();
+        let (scale, mut bias) = (host_vec(scale), host_vec(shift));
+        let mut w = host_vec(c.weight.val());
+        let k = w.len() / o.max(1);
+        for (row, s) in w.chunks_exact_mut(k.max(1)).zip(&scale) {
+            row.iter_mut().for_each(|v| *v *= s);
+        }
+        if let Some(b) = &c.bias {
+            for ((t, b), s) in bias.iter_mut().zip(host_vec(b.val())).zip(&scale) {
+                *t += b * s;
+            }
+        }
+        Prepared::new(w, Some(bias), [o, kh, kw])
+    });
+    conv::host_conv_prepared(x, &p, c.stride, pad, epilogue)
 }
 
 impl Bottleneck {

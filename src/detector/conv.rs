@@ -22,6 +22,9 @@ use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::tensor::{Device, Tensor, TensorData, s};
 use rayon::prelude::*;
 
+use std::sync::Arc;
+
+use super::prepared::{self, Key, Prepared};
 use super::{conv_train, winograd};
 use crate::matmul::{Mat, matmul};
 
@@ -113,18 +116,18 @@ pub fn host_takes(c: &Conv2d) -> Option<[usize; 4]> {
 /// Unless [`host_takes`] `c`.
 pub fn host_conv_module(c: &Conv2d, x: &HostMap, epilogue: Epilogue) -> HostMap {
     let pad = host_takes(c).expect("host convolution: Same padding, groups or dilation");
-    let [o, _, kh, kw] = c.weight.dims();
-    let ws = host_vec(c.weight.val());
-    let bias = c.bias.as_ref().map(|b| host_vec(b.val()));
-    host_conv(
-        x,
-        &ws,
-        [o, kh, kw],
-        bias.as_deref(),
-        c.stride,
-        pad,
-        epilogue,
-    )
+    let p = prepare(c.weight.val(), c.bias.as_ref().map(|b| b.val()));
+    host_conv_prepared(x, &p, c.stride, pad, epilogue)
+}
+
+/// `weight` `[o, c, kh, kw]` and `bias` on the host, kept for the next call with the same
+/// tensors ([`prepared`]).
+pub fn prepare(weight: Tensor<4>, bias: Option<Tensor<1>>) -> Arc<Prepared> {
+    let key = Key::default().with(weight.clone()).with_opt(bias.clone());
+    prepared::get(key, || {
+        let [o, _, kh, kw] = weight.dims();
+        Prepared::new(host_vec(weight), bias.map(host_vec), [o, kh, kw])
+    })
 }
 
 /// `d` on a host map, then ReLU when `relu`.
@@ -208,14 +211,10 @@ pub fn host_conv2d(
     pad: [usize; 4],
 ) -> Tensor<4> {
     let device = x.device();
-    let [o, _, kh, kw] = weight.dims();
-    let ws = host_vec(weight);
-    let bias = bias.map(host_vec);
-    let y = host_conv(
+    let p = prepare(weight, bias);
+    let y = host_conv_prepared(
         &HostMap::from_tensor(x),
-        &ws,
-        [o, kh, kw],
-        bias.as_deref(),
+        &p,
         stride,
         pad,
         Epilogue::default(),
@@ -239,6 +238,26 @@ pub fn host_conv(
     x.check("convolution");
     let g = Window::new(x.dims, [kh, kw], stride, pad, "convolution");
     let data = conv_slice(&x.data, &g, weight, o, bias, epilogue);
+    HostMap {
+        data,
+        dims: g.output_dims(o),
+    }
+}
+
+/// [`host_conv`] with weights and bias prepared once ([`prepared`]), their Winograd transforms
+/// kept with them.
+pub fn host_conv_prepared(
+    x: &HostMap,
+    p: &Prepared,
+    stride: [usize; 2],
+    pad: [usize; 4],
+    epilogue: Epilogue,
+) -> HostMap {
+    x.check("convolution");
+    let [o, kh, kw] = p.dims;
+    let g = Window::new(x.dims, [kh, kw], stride, pad, "convolution");
+    let bias = p.bias.as_deref();
+    let data = conv_slice_by(&x.data, &g, &p.weight, o, bias, epilogue, Some(p));
     HostMap {
         data,
         dims: g.output_dims(o),
@@ -410,6 +429,19 @@ pub(crate) fn conv_slice(
     bias: Option<&[f32]>,
     epilogue: Epilogue,
 ) -> Vec<f32> {
+    conv_slice_by(xs, g, weight, o, bias, epilogue, None)
+}
+
+/// [`conv_slice`], taking the Winograd weights from `prepared` (made from `weight`) when given.
+fn conv_slice_by(
+    xs: &[f32],
+    g: &Window,
+    weight: &[f32],
+    o: usize,
+    bias: Option<&[f32]>,
+    epilogue: Epilogue,
+    prepared: Option<&Prepared>,
+) -> Vec<f32> {
     let [n, c, h, w] = g.input;
     assert_eq!(
         xs.len(),
@@ -429,7 +461,12 @@ pub(crate) fn conv_slice(
         .then(|| winograd::plan(n, c, ho, wo))
         .flatten();
     if let Some(plan) = plan {
-        let mut out = winograd::conv3x3(plan, xs, g.input, weight, o, bias, g.pad);
+        let mut out = match prepared {
+            Some(p) => {
+                winograd::conv3x3_transformed(plan, xs, g.input, p.winograd(plan), o, bias, g.pad)
+            }
+            None => winograd::conv3x3(plan, xs, g.input, weight, o, bias, g.pad),
+        };
         finish(&mut out, (o, hw), None, epilogue);
         return out;
     }

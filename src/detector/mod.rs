@@ -9,6 +9,7 @@ pub mod boxes;
 pub mod conv;
 mod conv_train;
 pub mod data;
+pub mod prepared;
 pub mod roi_align;
 pub mod rpn;
 pub mod train;

@@ -283,23 +283,55 @@ pub fn conv3x3(
     bias: Option<&[f32]>,
     pad: [usize; 4],
 ) -> Vec<f32> {
+    let u = transform(plan, weight, o, dims[1]);
+    conv3x3_transformed(plan, x, dims, &u, o, bias, pad)
+}
+
+/// The weights `[o, c, 3, 3]` transformed for `plan` (what [`conv3x3_transformed`] takes), to be
+/// kept where the same weights serve many convolutions (inference).
+pub fn transform(plan: Plan, weight: &[f32], o: usize, c: usize) -> Vec<f32> {
+    assert_eq!(
+        weight.len(),
+        o * c * 9,
+        "winograd: weights of {o} x {c} x 3 x 3"
+    );
     match plan {
-        Plan::F2 => conv3x3_by::<F2>(x, dims, weight, o, bias, pad),
-        Plan::F4 => conv3x3_by::<F4>(x, dims, weight, o, bias, pad),
+        Plan::F2 => transform_weights::<F2>(weight, o, c),
+        Plan::F4 => transform_weights::<F4>(weight, o, c),
     }
 }
 
-/// [`conv3x3`] by the variant `V`.
-pub fn conv3x3_by<V: Variant>(
+/// [`conv3x3`] with the weights already transformed for `plan` ([`transform`]).
+pub fn conv3x3_transformed(
+    plan: Plan,
+    x: &[f32],
+    dims: [usize; 4],
+    u: &[f32],
+    o: usize,
+    bias: Option<&[f32]>,
+    pad: [usize; 4],
+) -> Vec<f32> {
+    match plan {
+        Plan::F2 => conv3x3_by::<F2>(x, dims, u, o, bias, pad),
+        Plan::F4 => conv3x3_by::<F4>(x, dims, u, o, bias, pad),
+    }
+}
+
+/// [`conv3x3_transformed`] by the variant `V`, `u` being [`transform_weights`] for `V`.
+fn conv3x3_by<V: Variant>(
     x: &[f32],
     [n, c, h, w]: [usize; 4],
-    weight: &[f32],
+    u: &[f32],
     o: usize,
     bias: Option<&[f32]>,
     [top, left, bottom, right]: [usize; 4],
 ) -> Vec<f32> {
     assert_eq!(x.len(), n * c * h * w);
-    assert_eq!(weight.len(), o * c * 9);
+    assert_eq!(
+        u.len(),
+        o * c * V::R * V::R,
+        "winograd: transformed weights"
+    );
     let (ho, wo) = (
         (h + top + bottom).saturating_sub(2),
         (w + left + right).saturating_sub(2),
@@ -314,7 +346,6 @@ pub fn conv3x3_by<V: Variant>(
         return out;
     }
     let (m_side, r_side, t) = (V::M, V::R, V::R * V::R);
-    let u = transform_weights::<V>(weight, o, c);
     let (th, tw) = (ho.div_ceil(m_side), wo.div_ceil(m_side));
     let per_image = th * tw;
     let total = n * per_image;
@@ -463,10 +494,8 @@ mod tests {
         let mut shift = vec![0f32; 9];
         shift[5] = 1.0;
         // F2 exactly (it only adds and halves); F4 within its roundings of 1/6 and 1/24.
-        for (conv, tol) in [
-            (conv3x3_by::<F2> as fn(_, _, _, _, _, _) -> _, 0.0),
-            (conv3x3_by::<F4>, 1e-6),
-        ] {
+        for (plan, tol) in [(Plan::F2, 0.0), (Plan::F4, 1e-6)] {
+            let conv = |x: &[f32], d, w: &[f32], o, b, p| conv3x3(plan, x, d, w, o, b, p);
             let close = |y: Vec<f32>, want: [f32; 4]| {
                 for (a, b) in y.iter().zip(want) {
                     assert!((a - b).abs() <= tol * b.abs(), "{y:?} vs {want:?}");
@@ -521,12 +550,12 @@ mod tests {
             for (name, ours, tol) in [
                 (
                     "F2",
-                    conv3x3_by::<F2>(&x, [n, c, h, w], &wt, o, b, pad),
+                    conv3x3(Plan::F2, &x, [n, c, h, w], &wt, o, b, pad),
                     2e-6,
                 ),
                 (
                     "F4",
-                    conv3x3_by::<F4>(&x, [n, c, h, w], &wt, o, b, pad),
+                    conv3x3(Plan::F4, &x, [n, c, h, w], &wt, o, b, pad),
                     2e-5,
                 ),
             ] {
