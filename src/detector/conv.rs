@@ -222,30 +222,11 @@ pub fn host_conv2d(
     y.into_tensor(&device)
 }
 
-/// The convolution of `x` with `weight` (`[o, c, kh, kw]` row-major, `[o, kh, kw]` given),
-/// stride, padding `[top, left, bottom, right]`, `bias` and `epilogue`, on the host: im2col
-/// columns of every image's output positions, in tiles, times the weight matrix (3 x 3 stride-1
-/// convolutions of many small images by [`winograd`]).
-pub fn host_conv(
-    x: &HostMap,
-    weight: &[f32],
-    [o, kh, kw]: [usize; 3],
-    bias: Option<&[f32]>,
-    stride: [usize; 2],
-    pad: [usize; 4],
-    epilogue: Epilogue,
-) -> HostMap {
-    x.check("convolution");
-    let g = Window::new(x.dims, [kh, kw], stride, pad, "convolution");
-    let data = conv_slice(&x.data, &g, weight, o, bias, epilogue);
-    HostMap {
-        data,
-        dims: g.output_dims(o),
-    }
-}
-
-/// [`host_conv`] with weights and bias prepared once ([`prepared`]), their Winograd transforms
-/// kept with them.
+/// The convolution of `x` with the prepared weights `p` ([`prepared`]: `[o, c, kh, kw]`
+/// row-major, their bias, their Winograd transforms kept with them), stride, padding `[top,
+/// left, bottom, right]` and `epilogue`, on the host: im2col columns of every image's output
+/// positions, in tiles, times the weight matrix (3 x 3 stride-1 convolutions of many small
+/// images by [`winograd`]).
 pub fn host_conv_prepared(
     x: &HostMap,
     p: &Prepared,
@@ -420,7 +401,7 @@ impl Window {
     }
 }
 
-/// [`host_conv`] of the row-major input `xs` laid out as `g.input`.
+/// [`host_conv_prepared`] of the row-major input `xs` laid out as `g.input`.
 pub(crate) fn conv_slice(
     xs: &[f32],
     g: &Window,
