@@ -287,8 +287,8 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         cfg.max_size,
         32,
     );
-    let (mut backbone, mut total, mut count) = (Vec::new(), Vec::new(), 0);
-    for i in 0..=args.repeat.max(1) {
+    let (mut backbone, mut cold, mut total, mut count) = (Vec::new(), Vec::new(), Vec::new(), 0);
+    let run_backbone = || {
         let x = burn::tensor::Tensor::<4>::from_data(
             burn::tensor::TensorData::new(data.clone(), [1, 3, padded[0], padded[1]]),
             &dev,
@@ -296,13 +296,20 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         let t = Instant::now();
         let levels = model.backbone.forward(x);
         let _ = levels[0].clone().into_data();
-        let b = t.elapsed().as_secs_f64();
+        t.elapsed().as_secs_f64()
+    };
+    for i in 0..=args.repeat.max(1) {
+        // As the first detection with these weights: nothing prepared yet.
+        crate::detector::prepared::clear();
+        let c = run_backbone();
+        let b = run_backbone();
         let t = Instant::now();
         let dets = model.detect(&cfg, &img);
         let e = t.elapsed().as_secs_f64();
         count = dets.len();
         if i > 0 {
             backbone.push(b);
+            cold.push(c);
             total.push(e);
         }
     }
@@ -312,6 +319,10 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         rayon::current_num_threads(),
         median(backbone) * 1e3,
         median(total) * 1e3
+    );
+    println!(
+        "  backbone + FPN of a first detection (weights not yet prepared): {:.0} ms",
+        median(cold) * 1e3
     );
     // Where the time goes: each stage's median over the repetitions.
     let mut stages: Vec<(&'static str, Vec<f64>)> = Vec::new();

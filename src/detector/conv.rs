@@ -855,6 +855,18 @@ mod tests {
             .with_padding(PaddingConfig2d::Explicit(2, 0, 1, 2))
             .init(&dev);
         check_gradients(&c, [2, 8, 9], true, conv2d, "asymmetric padding");
+        // The same padding at stride 1 on enough tiles for the input gradient by Winograd (the
+        // larger cases above take it too: F4 at 128 x 136, F2 at 20 x 24).
+        let c = Conv2dConfig::new([3, 4], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(2, 0, 1, 2))
+            .init(&dev);
+        check_gradients(
+            &c,
+            [1, 70, 70],
+            true,
+            conv2d,
+            "asymmetric padding, stride 1",
+        );
     }
 
     /// The host max pool equals Burn's on signed data, odd sizes and asymmetric padding, and a

@@ -22,6 +22,7 @@ use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
 use super::conv::{Epilogue, Window, conv_slice, tile_width, transpose_blocks};
+use super::winograd;
 use crate::matmul::{Mat, matmul};
 
 #[backend_extension(Autodiff, Flex)]
@@ -276,6 +277,33 @@ pub(crate) fn gradients(
     );
     assert_eq!(ws.len(), o * k, "convolution backward: weight of {o} x {k}");
     assert_eq!(dy.len(), o * total, "convolution backward: output gradient");
+    // A 3 x 3 stride-1 convolution's input gradient is the 3 x 3 convolution of the output's
+    // gradient with the kernels turned half a turn and their channels swapped, padded so that it
+    // comes out the input's size: by Winograd's algorithm where the forward would take it.
+    let [top, left, bottom, right] = g.pad;
+    let winograd_x = (want.x
+        && g.kernel == [3, 3]
+        && g.stride == [1, 1]
+        && [top, left, bottom, right].iter().all(|&p| p <= 2))
+    .then(|| winograd::plan(n, o, h, w))
+    .flatten()
+    .map(|plan| {
+        let mut turned = vec![0f32; c * o * 9];
+        for (oc, kernels) in ws.chunks_exact(c * 9).enumerate() {
+            for (ci, kernel) in kernels.chunks_exact(9).enumerate() {
+                let dst = &mut turned[(ci * o + oc) * 9..][..9];
+                for (d, &v) in dst.iter_mut().rev().zip(kernel) {
+                    *d = v;
+                }
+            }
+        }
+        let pad = [2 - top, 2 - left, 2 - bottom, 2 - right];
+        winograd::conv3x3(plan, dy, [n, o, ho, wo], &turned, c, None, pad)
+    });
+    let want = Wanted {
+        x: want.x && winograd_x.is_none(),
+        ..want
+    };
     // The output's gradient as [o, n hw], like the columns' positions.
     let dy = if n == 1 {
         Cow::Borrowed(dy)
@@ -331,7 +359,7 @@ pub(crate) fn gradients(
         }
     }
     Gradients3 {
-        x: gx.map(|gx| transpose_blocks(gx, [c, n], h * w)),
+        x: winograd_x.or_else(|| gx.map(|gx| transpose_blocks(gx, [c, n], h * w))),
         weight: gw,
         bias,
     }

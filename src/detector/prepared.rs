@@ -175,6 +175,15 @@ pub fn get(key: Key, build: impl FnOnce() -> Prepared) -> Arc<Prepared> {
     prepared
 }
 
+/// Forgets every entry (the next detection prepares its weights again, as the first one does).
+pub fn clear() {
+    CACHE
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .entries
+        .clear();
+}
+
 /// Entries kept and lookups answered from them so far (for tests and benchmarks).
 pub fn stats() -> (usize, u64) {
     let cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
