@@ -15,13 +15,15 @@
 //! and multiplied straight into the output ([`Window`]), without `flex`'s channels-last copy,
 //! per-tile result buffers and per-image products. Its 3 x 3 stride-1 convolutions of more than a
 //! few hundred output tiles, most of the detector's arithmetic, go to [`super::winograd`] (2.25
-//! times fewer multiplications).
+//! times fewer multiplications). Their weights, with batch norm folded in and Winograd-transformed,
+//! are made once per set of parameter tensors and kept ([`super::prepared`]).
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::tensor::{Device, Tensor, TensorData, s};
 use rayon::prelude::*;
 
+use std::cell::RefCell;
 use std::sync::Arc;
 
 use super::prepared::{self, Key, Prepared};
@@ -245,6 +247,54 @@ pub fn host_conv_prepared(
     }
 }
 
+thread_local! {
+    /// Column buffers given back on this thread, for the next convolution to reuse.
+    static KEPT_COLUMNS: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+}
+
+/// A column buffer of `len` floats, reused from an earlier convolution on this thread where
+/// there is one (no zeroing, no page faults for tens of megabytes a convolution): its values are
+/// left over and must be written before they are read, as [`Window::fill_columns`] and a
+/// product that does not accumulate write them. Given back when dropped; a thread keeps two.
+pub(crate) struct Columns(Vec<f32>, usize);
+
+impl Columns {
+    pub(crate) fn take(len: usize) -> Self {
+        let mut v = KEPT_COLUMNS
+            .with(|k| k.borrow_mut().pop())
+            .unwrap_or_default();
+        if v.len() < len {
+            v.resize(len, 0.0);
+        }
+        Self(v, len)
+    }
+}
+
+impl Drop for Columns {
+    fn drop(&mut self) {
+        let v = std::mem::take(&mut self.0);
+        KEPT_COLUMNS.with(|k| {
+            let mut kept = k.borrow_mut();
+            kept.push(v);
+            kept.sort_by_key(|v| std::cmp::Reverse(v.len()));
+            kept.truncate(2);
+        });
+    }
+}
+
+impl std::ops::Deref for Columns {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.0[..self.1]
+    }
+}
+
+impl std::ops::DerefMut for Columns {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.0[..self.1]
+    }
+}
+
 /// A convolution's input `[n, c, h, w]`, kernel, stride, padding `[top, left, bottom, right]`
 /// and output size `[ho, wo]`: what im2col needs.
 #[derive(Clone, Copy, Debug)]
@@ -464,7 +514,7 @@ fn conv_slice_by(
     // [o, n * hw]: image b's positions are columns b * hw ..
     let mut y = vec![0f32; o * total];
     let tile = tile_width(k);
-    let mut cols = vec![0f32; k * tile.min(total)];
+    let mut cols = Columns::take(k * tile.min(total));
     for t0 in (0..total).step_by(tile) {
         let tn = tile.min(total - t0);
         g.fill_columns(xs, t0, tn, &mut cols);

@@ -7,7 +7,10 @@
 //! (Burn's `#[backend_extension]`): the forward is the inference path's host convolution
 //! ([`super::conv::conv_slice`]), and the backward, per tile of output positions, rebuilds the
 //! im2col columns and runs two products, `dW += dY colsᵀ` and `dcols = Wᵀ dY`, the second added
-//! back into the input's gradient (col2im); only the gradients asked for are computed.
+//! back into the input's gradient (col2im); only the gradients asked for are computed. A 3 x 3
+//! stride-1 convolution's input gradient is itself such a convolution (of the output's gradient,
+//! by the kernels turned half a turn with their channels swapped) and goes to
+//! [`super::winograd`] where the forward would.
 
 use std::borrow::Cow;
 
@@ -21,7 +24,7 @@ use burn::backend::{Autodiff, DType, Dispatch, Flex, TensorMetadata, backend_ext
 use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::conv::{Epilogue, Window, conv_slice, tile_width, transpose_blocks};
+use super::conv::{Columns, Epilogue, Window, conv_slice, tile_width, transpose_blocks};
 use super::winograd;
 use crate::matmul::{Mat, matmul};
 
@@ -342,8 +345,8 @@ pub(crate) fn gradients(
             }
         } else {
             let tile = tile_width(k).min(total);
-            let mut cols = vec![0f32; if gw.is_some() { k * tile } else { 0 }];
-            let mut dcols = vec![0f32; if gx.is_some() { k * tile } else { 0 }];
+            let mut cols = Columns::take(if gw.is_some() { k * tile } else { 0 });
+            let mut dcols = Columns::take(if gx.is_some() { k * tile } else { 0 });
             for t0 in (0..total).step_by(tile) {
                 let tn = tile.min(total - t0);
                 if let Some(gw) = &mut gw {
