@@ -7,10 +7,12 @@
 # configs/detector_demo.json, then
 #   CONTINUE=1 scripts/train_demo_detector.sh
 #   HOUSES=12 scripts/train_demo_detector.sh
-# The shipped model was made in two runs: 2,300 steps with drops at 1,800 and 2,150 (86 minutes on
-# 2 cores, 2026-12-14), then CONTINUE=1 to 3,300 steps with the config as it is now (the rate back
-# at 0.005 from step 2,300, drops at 3,050 and 3,200; about 30 minutes with the faster training step
-# of 2026-12-17). From scratch the config as it is now runs those 3,300 steps in one schedule.
+# The shipped model was made in three runs: 2,300 steps with drops at 1,800 and 2,150 (86 minutes on
+# 2 cores, 2026-12-14), then CONTINUE=1 to 3,300 steps (the rate back at 0.005 from step 2,300,
+# drops at 3,050 and 3,200; about 30 minutes, 2026-12-17), then CONTINUE=1 to 6,000 steps with the
+# config as it is now (the rate back at 0.005 from step 3,300, drops at 5,500 and 5,850; 0.85 s a
+# step on a quiet 2-core machine, more beside other work; a later session of 2026-12-17). From scratch the
+# config as it is now runs those 6,000 steps in one schedule: about 85 minutes at 0.85 s a step.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-target/debug/wayfinder}"
