@@ -240,7 +240,7 @@ pub fn host_conv_prepared(
     let [o, kh, kw] = p.dims;
     let g = Window::new(x.dims, [kh, kw], stride, pad, "convolution");
     let bias = p.bias.as_deref();
-    let data = conv_slice_by(&x.data, &g, &p.weight, o, bias, epilogue, Some(p));
+    let data = conv_slice(&x.data, &g, &p.weight, o, bias, epilogue, Some(p));
     HostMap {
         data,
         dims: g.output_dims(o),
@@ -451,20 +451,9 @@ impl Window {
     }
 }
 
-/// [`host_conv_prepared`] of the row-major input `xs` laid out as `g.input`.
+/// [`host_conv_prepared`] of the row-major input `xs` laid out as `g.input`, taking the
+/// Winograd weights from `prepared` (made from `weight`) when given.
 pub(crate) fn conv_slice(
-    xs: &[f32],
-    g: &Window,
-    weight: &[f32],
-    o: usize,
-    bias: Option<&[f32]>,
-    epilogue: Epilogue,
-) -> Vec<f32> {
-    conv_slice_by(xs, g, weight, o, bias, epilogue, None)
-}
-
-/// [`conv_slice`], taking the Winograd weights from `prepared` (made from `weight`) when given.
-fn conv_slice_by(
     xs: &[f32],
     g: &Window,
     weight: &[f32],

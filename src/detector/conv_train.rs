@@ -121,6 +121,7 @@ fn forward(
         o,
         bias.as_deref(),
         Epilogue::default(),
+        None,
     );
     tensor(out, g.output_dims(o))
 }
@@ -385,7 +386,7 @@ mod tests {
     fn small_gradients_by_hand() {
         let g = Window::new([1, 1, 2, 2], [2, 2], [1, 1], [0; 4], "test");
         let (x, w) = ([1.0, 2.0, 3.0, 4.0], [10.0, 20.0, 30.0, 40.0]);
-        let y = conv_slice(&x, &g, &w, 1, Some(&[0.5]), Epilogue::default());
+        let y = conv_slice(&x, &g, &w, 1, Some(&[0.5]), Epilogue::default(), None);
         assert_eq!(y, [300.5]);
         let got = gradients(&g, 1, &x, &w, &[2.0], ALL);
         assert_eq!(got.x.unwrap(), [20.0, 40.0, 60.0, 80.0]);
@@ -395,7 +396,7 @@ mod tests {
         let g = Window::new([1, 1, 3, 3], [3, 3], [2, 2], [1; 4], "test");
         let x: Vec<f32> = (1..=9).map(|v| v as f32).collect();
         let ones = [1.0; 9];
-        let y = conv_slice(&x, &g, &ones, 1, None, Epilogue::default());
+        let y = conv_slice(&x, &g, &ones, 1, None, Epilogue::default(), None);
         assert_eq!(y, [12.0, 16.0, 24.0, 28.0]);
         let got = gradients(&g, 1, &x, &ones, &[1.0; 4], ALL);
         assert_eq!(
