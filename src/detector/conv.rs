@@ -260,8 +260,15 @@ pub(crate) struct Columns(Vec<f32>, usize);
 
 impl Columns {
     pub(crate) fn take(len: usize) -> Self {
+        if len == 0 {
+            return Self(Vec::new(), 0);
+        }
+        // The largest kept (they are kept largest first), so that it grows least.
         let mut v = KEPT_COLUMNS
-            .with(|k| k.borrow_mut().pop())
+            .with(|k| {
+                let mut kept = k.borrow_mut();
+                (!kept.is_empty()).then(|| kept.remove(0))
+            })
             .unwrap_or_default();
         if v.len() < len {
             v.resize(len, 0.0);
@@ -273,6 +280,9 @@ impl Columns {
 impl Drop for Columns {
     fn drop(&mut self) {
         let v = std::mem::take(&mut self.0);
+        if v.is_empty() {
+            return;
+        }
         KEPT_COLUMNS.with(|k| {
             let mut kept = k.borrow_mut();
             kept.push(v);
