@@ -286,7 +286,8 @@ mod x86 {
     }
 
     /// Packs `a[i0..i0+mc, p0..p0+kc]` as panels of `R` rows, each `kc` steps of `R` values
-    /// (rows past `mc` are zeros), in plain loops: along whichever side is contiguous.
+    /// (rows past `mc` are zeros), in plain loops along whichever side is contiguous (rows
+    /// contiguous: [`pack_contiguous_rows`]).
     ///
     /// # Safety
     /// The block lies inside `a`; `out` holds `mc.div_ceil(R) * R * kc` values.
@@ -298,6 +299,11 @@ mod x86 {
         kc: usize,
         out: &mut [f32],
     ) {
+        if a.rs != 1 && a.cs == 1 {
+            // SAFETY: the caller's contract (every caller runs on a CPU with AVX2).
+            unsafe { pack_contiguous_rows::<R>(a, i0, mc, p0, kc, out) };
+            return;
+        }
         let full = if a.rs == 1 { mc / R } else { 0 };
         // Contiguous whole panels: a few steps of every panel at a time, so that the source is
         // read as a few sequential streams (one panel after another would read one line from
@@ -346,6 +352,125 @@ mod x86 {
                 }
             }
         }
+    }
+
+    /// [`pack_rows`] for a block whose rows are contiguous (`a.cs == 1`): eight steps of up to
+    /// eight rows at a time are read as eight vectors and transposed in registers, so that each
+    /// step's `R` values are written as whole vectors (element by element, the stores of a step
+    /// were `R` apart and the loop ran at a value a cycle). Partial panels and the last `kc % 8`
+    /// steps are copied one value at a time.
+    ///
+    /// # Safety
+    /// As [`pack_rows`]; the CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    unsafe fn pack_contiguous_rows<const R: usize>(
+        a: Mat,
+        i0: usize,
+        mc: usize,
+        p0: usize,
+        kc: usize,
+        out: &mut [f32],
+    ) {
+        use std::arch::x86_64::*;
+        assert!(out.len() >= mc.div_ceil(R) * R * kc);
+        let (full, whole) = (mc / R, kc / 8 * 8);
+        let row = |i: usize| {
+            // SAFETY: row i of the block (i < mc) starts inside `a`.
+            unsafe { a.ptr.offset((i0 + i) as isize * a.rs + p0 as isize) }
+        };
+        let lanes = |n: usize| {
+            _mm256_cmpgt_epi32(
+                _mm256_set1_epi32(n as i32),
+                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+            )
+        };
+        for q in 0..full {
+            let panel = out[q * R * kc..].as_mut_ptr();
+            for g in (0..R).step_by(8) {
+                let rows = (R - g).min(8);
+                let mask = lanes(rows);
+                let src: [*const f32; 8] =
+                    std::array::from_fn(|r| row(q * R + g + r.min(rows - 1)));
+                for p in (0..whole).step_by(8) {
+                    // SAFETY: eight values of each of the panel's rows g..g+rows (the missing
+                    // ones repeat the last, and are masked off); the stores write lanes g..g+rows
+                    // of steps p..p+8 of this panel.
+                    unsafe {
+                        let r: [__m256; 8] =
+                            std::array::from_fn(|r| _mm256_loadu_ps(src[r].add(p)));
+                        for (s, v) in transpose8(r).into_iter().enumerate() {
+                            let at = panel.add((p + s) * R + g);
+                            if rows == 8 {
+                                _mm256_storeu_ps(at, v);
+                            } else {
+                                _mm256_maskstore_ps(at, mask, v);
+                            }
+                        }
+                    }
+                }
+            }
+            for p in whole..kc {
+                for i in 0..R {
+                    // SAFETY: inside the block and the panel.
+                    unsafe { *panel.add(p * R + i) = *row(q * R + i).add(p) };
+                }
+            }
+        }
+        for q in full..mc.div_ceil(R) {
+            let panel = &mut out[q * R * kc..(q + 1) * R * kc];
+            let rows = mc - q * R;
+            for p in 0..kc {
+                for i in 0..R {
+                    // SAFETY: inside the block.
+                    panel[p * R + i] = if i < rows {
+                        unsafe { *row(q * R + i).add(p) }
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        }
+    }
+
+    /// The transpose of the 8 x 8 matrix whose rows are `r`: element `j` of result `i` is
+    /// element `i` of `r[j]`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn transpose8(r: [std::arch::x86_64::__m256; 8]) -> [std::arch::x86_64::__m256; 8] {
+        use std::arch::x86_64::*;
+        let lo = |x, y| _mm256_unpacklo_ps(x, y);
+        let hi = |x, y| _mm256_unpackhi_ps(x, y);
+        let t = [
+            lo(r[0], r[1]),
+            hi(r[0], r[1]),
+            lo(r[2], r[3]),
+            hi(r[2], r[3]),
+            lo(r[4], r[5]),
+            hi(r[4], r[5]),
+            lo(r[6], r[7]),
+            hi(r[6], r[7]),
+        ];
+        // Columns 0 and 4, 1 and 5, 2 and 6, 3 and 7 of rows 0-3 (then 4-7), one per 128-bit lane.
+        let u = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+            _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+            _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+        ];
+        [
+            _mm256_permute2f128_ps::<0x20>(u[0], u[4]),
+            _mm256_permute2f128_ps::<0x20>(u[1], u[5]),
+            _mm256_permute2f128_ps::<0x20>(u[2], u[6]),
+            _mm256_permute2f128_ps::<0x20>(u[3], u[7]),
+            _mm256_permute2f128_ps::<0x31>(u[0], u[4]),
+            _mm256_permute2f128_ps::<0x31>(u[1], u[5]),
+            _mm256_permute2f128_ps::<0x31>(u[2], u[6]),
+            _mm256_permute2f128_ps::<0x31>(u[3], u[7]),
+        ]
     }
 
     thread_local! {
