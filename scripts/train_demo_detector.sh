@@ -12,7 +12,10 @@
 # drops at 3,050 and 3,200; about 30 minutes, 2026-12-17), then CONTINUE=1 to 6,000 steps with the
 # config as it is now (the rate back at 0.005 from step 3,300, drops at 5,500 and 5,850; 0.85 s a
 # step on a quiet 2-core machine, more beside other work; a later session of 2026-12-17). From scratch the
-# config as it is now runs those 6,000 steps in one schedule: about 85 minutes at 0.85 s a step.
+# config as it is now runs those 6,000 steps in one schedule: measured once (RUN=runs/detector_scratch,
+# a later session of 2026-12-17), 96 minutes of training on a machine that slowed from 0.83 to
+# 1.0-1.2 s a step halfway (about 83 minutes at the first pace), box AP 0.149 and mask AP 0.146 on
+# the unseen houses (results/detector/scratch/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-target/debug/wayfinder}"
