@@ -409,20 +409,19 @@ mod x86 {
                     }
                 }
             }
-            for p in whole..kc {
-                for i in 0..R {
-                    // SAFETY: inside the block and the panel.
-                    unsafe { *panel.add(p * R + i) = *row(q * R + i).add(p) };
-                }
-            }
         }
-        for q in full..mc.div_ceil(R) {
-            let panel = &mut out[q * R * kc..(q + 1) * R * kc];
-            let rows = mc - q * R;
-            for p in 0..kc {
+        // The rest one value at a time: the last steps of whole panels, then the partial panel
+        // (rows past `mc` zeros).
+        for q in 0..mc.div_ceil(R) {
+            let (rows, steps) = if q < full {
+                (R, whole)
+            } else {
+                (mc - q * R, 0)
+            };
+            for p in steps..kc {
                 for i in 0..R {
-                    // SAFETY: inside the block.
-                    panel[p * R + i] = if i < rows {
+                    out[(q * kc + p) * R + i] = if i < rows {
+                        // SAFETY: inside the block.
                         unsafe { *row(q * R + i).add(p) }
                     } else {
                         0.0
