@@ -360,20 +360,39 @@ impl ResNetBody {
     /// Whether [`Self::forward`] runs on the host: inference on `flex`, torchvision's max pool
     /// (no dilation, floor mode) and the convolutions' usual form.
     fn on_host(&self, device: &Device) -> bool {
-        let p = &self.maxpool;
         let convs = self.blocks().flat_map(|b| {
             let d = b.downsample.as_ref().map(|d| &d.conv);
             [&b.conv1, &b.conv2, &b.conv3].into_iter().chain(d)
         });
         conv::host_inference(device)
-            && p.dilation == [1, 1]
-            && !p.ceil_mode
-            && conv::explicit_padding(&p.padding).is_some_and(|[t, l, b, r]| {
-                2 * t.max(b) <= p.kernel_size[0] && 2 * l.max(r) <= p.kernel_size[1]
-            })
+            && self.host_pool_padding().is_some()
             && std::iter::once(&self.conv1)
                 .chain(convs)
                 .all(|c| c.groups == 1 && c.dilation == [1, 1] && conv::padding(c).is_some())
+    }
+
+    /// The stem pool's padding `[top, left, bottom, right]` where the host pools take it:
+    /// torchvision's max pool (no dilation, floor mode, at most half the kernel padded).
+    fn host_pool_padding(&self) -> Option<[usize; 4]> {
+        let p = &self.maxpool;
+        conv::explicit_padding(&p.padding).filter(|&[t, l, b, r]| {
+            p.dilation == [1, 1]
+                && !p.ceil_mode
+                && 2 * t.max(b) <= p.kernel_size[0]
+                && 2 * l.max(r) <= p.kernel_size[1]
+        })
+    }
+
+    /// The stem's max pool: in training on `flex` the host operation with its own backward
+    /// ([`super::max_pool_train`]) where it takes the pool, else Burn's.
+    fn stem_pool(&self, x: Tensor<4>) -> Tensor<4> {
+        let (p, device) = (&self.maxpool, x.device());
+        match self.host_pool_padding() {
+            Some(pad) if device.is_autodiff() && device == Device::flex() => {
+                super::max_pool_train::max_pool2d(x, p.kernel_size, p.stride, pad)
+            }
+            _ => p.forward(x),
+        }
     }
 
     fn blocks(&self) -> impl Iterator<Item = &Bottleneck> {
@@ -388,7 +407,7 @@ impl ResNetBody {
         let x = HostMap::from_tensor(x);
         let h = host_conv_bn(&self.conv1, &self.bn1, &x, Epilogue::RELU);
         let p = &self.maxpool;
-        let pad = conv::explicit_padding(&p.padding).expect("checked by on_host");
+        let pad = self.host_pool_padding().expect("checked by on_host");
         let mut h = conv::host_max_pool(&h, p.kernel_size, p.stride, pad);
         let mut outs = Vec::with_capacity(4);
         for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
@@ -406,9 +425,7 @@ impl ResNetBody {
         if self.on_host(&x.device()) {
             return self.forward_host(x);
         }
-        let mut h = self
-            .maxpool
-            .forward(relu(self.bn1.after_conv(&self.conv1, x)));
+        let mut h = self.stem_pool(relu(self.bn1.after_conv(&self.conv1, x)));
         let mut outs = Vec::with_capacity(4);
         for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
             for block in layer {

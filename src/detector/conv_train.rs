@@ -72,7 +72,7 @@ pub fn conv2d(
 }
 
 /// The values of an f32 tensor, borrowed where contiguous.
-fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
+pub(super) fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
     assert_eq!(t.dtype(), DType::F32, "host convolution: an f32 tensor");
     match t.as_slice::<f32>() {
         Some(v) => Cow::Borrowed(v),
@@ -85,7 +85,7 @@ fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
     }
 }
 
-fn tensor<const D: usize>(data: Vec<f32>, dims: [usize; D]) -> FlexTensor {
+pub(super) fn tensor<const D: usize>(data: Vec<f32>, dims: [usize; D]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, dims))
 }
 

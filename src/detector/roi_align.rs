@@ -62,9 +62,12 @@ pub fn roi_align(
     let mut kinds = grids.clone();
     kinds.sort_unstable();
     kinds.dedup();
-    // Training takes the row-gathering form, whose backward is cheap; inference on `flex` pools on
-    // the host, and on other devices with the sampler, where the features already are.
-    let pool = if device.is_autodiff() {
+    // Training on `flex` pools on the host with its own backward, on other devices takes the
+    // row-gathering form, whose backward is cheap; inference on `flex` pools on the host, and on
+    // other devices with the sampler, where the features already are.
+    let pool = if device.is_autodiff() && device == Device::flex() {
+        roi_align_train_host
+    } else if device.is_autodiff() {
         roi_align_rows
     } else if device == Device::flex() {
         roi_align_host
@@ -277,6 +280,38 @@ fn roi_align_rows(
         .permute([0, 3, 1, 2])
 }
 
+/// [`roi_align_grid`] for training on `flex`: the sample points' corners and weights handed to
+/// [`super::roi_align_train`]'s operation, which pools on the host and has its own backward.
+fn roi_align_train_host(
+    features: Tensor<4>,
+    boxes: &[Box4],
+    scale: f32,
+    out: usize,
+    (gh, gw): (usize, usize),
+) -> Tensor<4> {
+    let [_, _, h, w] = features.dims();
+    let k = gh * gw * 4;
+    let entries = boxes.len() * out * out * k;
+    let (mut index, mut weight) = (Vec::with_capacity(entries), Vec::with_capacity(entries));
+    for b in boxes {
+        for (_, corners) in bin_samples(b, scale, out, (gh, gw), (h, w)) {
+            for (i, wt) in corners.unwrap_or([(0, 0.0); 4]) {
+                index.push(i as u32);
+                weight.push(wt);
+            }
+        }
+    }
+    let samples = super::roi_align_train::Samples {
+        boxes: boxes.len(),
+        out,
+        k,
+        count: (gh * gw) as f32,
+        index,
+        weight,
+    };
+    super::roi_align_train::roi_align(features, samples)
+}
+
 /// [`roi_align_grid`] for inference on a CPU device: the features copied out channels-last, so each
 /// sample's four corners are four runs of C values added with their weights, torchvision's kernel
 /// with the channel loop innermost; boxes in parallel. A fifth of `flex`'s inference time went to
@@ -403,49 +438,101 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
 
-    /// The training form (row gathering, on autodiff) and the host form (inference on `flex`) give
-    /// the sampler's numbers, for boxes inside, across the border and wholly outside, with fixed
-    /// and adaptive sampling.
-    #[test]
-    fn row_gathering_and_host_pooling_equal_the_sampler() {
-        let cpu = Device::flex();
-        cpu.seed(5);
-        let x = Tensor::<4>::random([1, 3, 9, 12], Distribution::Normal(0.0, 1.0), &cpu);
-        let ad = cpu.clone().autodiff();
-        let xa = Tensor::<4>::from_data(x.to_data(), &ad);
-        let boxes: Vec<Box4> = vec![
+    fn boxes() -> Vec<Box4> {
+        vec![
             [4.0, 4.0, 30.0, 20.0],
             [-10.0, -6.0, 12.0, 9.0],
             [40.0, 30.0, 52.0, 44.0],
             [100.0, 100.0, 120.0, 110.0],
             [8.0, 2.0, 9.0, 2.5],
-        ];
-        let flat = |t: Tensor<4>| t.into_data().try_into_vec_as::<f32>().unwrap();
+            [5.0, 3.0, 28.0, 22.0],
+        ]
+    }
+
+    fn flat(t: Tensor<4>) -> Vec<f32> {
+        t.into_data().try_into_vec_as::<f32>().unwrap()
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max)
+    }
+
+    /// The row-gathering form of `boxes`, box by box with each box's grid.
+    fn by_rows(x: &Tensor<4>, boxes: &[Box4], sampling: i32) -> Tensor<4> {
+        let parts = boxes
+            .iter()
+            .map(|b| roi_align_rows(x.clone(), &[*b], 0.25, 7, grid_of(b, 0.25, 7, sampling)))
+            .collect();
+        Tensor::cat(parts, 0)
+    }
+
+    /// The training forms (the host operation on autodiff `flex`, row gathering elsewhere) and the
+    /// host form (inference on `flex`) give the sampler's numbers, for boxes inside, across the
+    /// border and wholly outside, with fixed and adaptive sampling; 37 channels, more than two of
+    /// the host backward's channel blocks.
+    #[test]
+    fn training_and_host_forms_equal_the_sampler() {
+        let cpu = Device::flex();
+        cpu.seed(5);
+        let x = Tensor::<4>::random([1, 37, 9, 12], Distribution::Normal(0.0, 1.0), &cpu);
+        let ad = cpu.clone().autodiff();
+        let xa = Tensor::<4>::from_data(x.to_data(), &ad);
+        let boxes = boxes();
         for sampling in [2, -1] {
-            let grids: Vec<(usize, usize)> = boxes
-                .iter()
-                .map(|b| grid_of(b, 0.25, 7, sampling))
-                .collect();
             // The sampler itself, box by box (each with its own grid).
             let want: Vec<f32> = boxes
                 .iter()
-                .zip(&grids)
-                .flat_map(|(b, &g)| flat(roi_align_grid(x.clone(), &[*b], 0.25, 7, g)))
+                .flat_map(|b| {
+                    let g = grid_of(b, 0.25, 7, sampling);
+                    flat(roi_align_grid(x.clone(), &[*b], 0.25, 7, g))
+                })
                 .collect();
             for got in [
                 roi_align(xa.clone(), &boxes, 0.25, 7, sampling),
                 roi_align(x.clone(), &boxes, 0.25, 7, sampling),
+                by_rows(&xa, &boxes, sampling),
             ] {
                 let got = flat(got);
-                assert_eq!(want.len(), got.len());
-                let diff = want
-                    .iter()
-                    .zip(&got)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f32::max);
+                let diff = max_diff(&want, &got);
                 assert!(diff < 1e-5, "sampling {sampling}: {diff}");
                 assert!(got.iter().any(|&v| v != 0.0));
             }
+        }
+    }
+
+    /// The host training operation's gradient equals the row-gathering form's (Burn's own
+    /// `select` and product backward), with boxes that overlap and boxes outside the map.
+    #[test]
+    fn host_training_gradient_equals_row_gathering() {
+        let cpu = Device::flex();
+        cpu.seed(6);
+        let x = Tensor::<4>::random([1, 37, 9, 12], Distribution::Normal(0.0, 1.0), &cpu);
+        let boxes = boxes();
+        let ad = cpu.clone().autodiff();
+        let r = Tensor::<4>::random([boxes.len(), 37, 7, 7], Distribution::Normal(0.0, 1.0), &ad);
+        for sampling in [2, -1] {
+            let grad = |rows: bool| {
+                let xa = Tensor::<4>::from_data(x.to_data(), &ad).require_grad();
+                let out = if rows {
+                    by_rows(&xa, &boxes, sampling)
+                } else {
+                    roi_align(xa.clone(), &boxes, 0.25, 7, sampling)
+                };
+                let grads = (out * r.clone()).sum().backward();
+                xa.grad(&grads)
+                    .unwrap()
+                    .into_data()
+                    .try_into_vec_as::<f32>()
+                    .unwrap()
+            };
+            let (host, rows) = (grad(false), grad(true));
+            let diff = max_diff(&host, &rows);
+            assert!(diff < 1e-5, "sampling {sampling}: {diff}");
+            assert!(host.iter().filter(|&&v| v != 0.0).count() > host.len() / 4);
         }
     }
 }
