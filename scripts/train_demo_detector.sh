@@ -7,15 +7,12 @@
 # configs/detector_demo.json, then
 #   CONTINUE=1 scripts/train_demo_detector.sh
 #   HOUSES=12 scripts/train_demo_detector.sh
-# The shipped model was made in three runs: 2,300 steps with drops at 1,800 and 2,150 (86 minutes on
-# 2 cores, 2026-12-14), then CONTINUE=1 to 3,300 steps (the rate back at 0.005 from step 2,300,
-# drops at 3,050 and 3,200; about 30 minutes, 2026-12-17), then CONTINUE=1 to 6,000 steps with the
-# config as it is now (the rate back at 0.005 from step 3,300, drops at 5,500 and 5,850; 0.85 s a
-# step on a quiet 2-core machine, more beside other work; a later session of 2026-12-17). From scratch the
-# config as it is now runs those 6,000 steps in one schedule: measured once (RUN=runs/detector_scratch,
-# a later session of 2026-12-17), 96 minutes of training on a machine that slowed from 0.83 to
-# 1.0-1.2 s a step halfway (about 83 minutes at the first pace), box AP 0.149 and mask AP 0.146 on
-# the unseen houses (results/detector/scratch/).
+# The shipped model is one run from scratch with the config as it is now (6,000 steps, warm-up 200,
+# drops at 5,500 and 5,850): 3,375 s of training (56 minutes; 58 with the merge and the evaluation)
+# on 2 cores, 2026-12-17 evening, 0.46-0.55 s a step on a quiet machine (0.70 while a cargo build
+# shared it); box AP 0.155 and mask AP 0.150 on the unseen houses. The build before the host
+# RoIAlign and max-pool training operations ran the same schedule in 96 minutes
+# (results/detector/scratch/, box AP 0.149).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-target/debug/wayfinder}"
