@@ -11,6 +11,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use rayon::prelude::*;
 
 use super::boxes::Box4;
+use super::roi_align_train::{Samples, pool};
 
 /// `MultiScaleRoIAlign`'s scale of a feature map: the power of two nearest to feature size over
 /// image size.
@@ -280,6 +281,44 @@ fn roi_align_rows(
         .permute([0, 3, 1, 2])
 }
 
+/// Every sample point of `boxes` (bins of `gh x gw` points) as its four corners on an `h x w`
+/// map, for [`super::roi_align_train`]'s pooling; boxes in parallel.
+fn samples_of(
+    boxes: &[Box4],
+    scale: f32,
+    out: usize,
+    (gh, gw): (usize, usize),
+    (h, w): (usize, usize),
+) -> Samples {
+    let k = gh * gw * 4;
+    let per_box = out * out * k;
+    let (mut index, mut weight) = (
+        vec![0u32; boxes.len() * per_box],
+        vec![0f32; boxes.len() * per_box],
+    );
+    if per_box > 0 {
+        index
+            .par_chunks_mut(per_box)
+            .zip(weight.par_chunks_mut(per_box))
+            .zip(boxes.par_iter())
+            .for_each(|((index, weight), b)| {
+                let corners = bin_samples(b, scale, out, (gh, gw), (h, w))
+                    .flat_map(|(_, corners)| corners.unwrap_or([(0, 0.0); 4]));
+                for ((i, wt), (ci, cw)) in index.iter_mut().zip(weight.iter_mut()).zip(corners) {
+                    (*i, *wt) = (ci as u32, cw);
+                }
+            });
+    }
+    Samples {
+        boxes: boxes.len(),
+        out,
+        k,
+        count: (gh * gw) as f32,
+        index,
+        weight,
+    }
+}
+
 /// [`roi_align_grid`] for training on `flex`: the sample points' corners and weights handed to
 /// [`super::roi_align_train`]'s operation, which pools on the host and has its own backward.
 fn roi_align_train_host(
@@ -287,41 +326,24 @@ fn roi_align_train_host(
     boxes: &[Box4],
     scale: f32,
     out: usize,
-    (gh, gw): (usize, usize),
+    grid: (usize, usize),
 ) -> Tensor<4> {
     let [_, _, h, w] = features.dims();
-    let k = gh * gw * 4;
-    let entries = boxes.len() * out * out * k;
-    let (mut index, mut weight) = (Vec::with_capacity(entries), Vec::with_capacity(entries));
-    for b in boxes {
-        for (_, corners) in bin_samples(b, scale, out, (gh, gw), (h, w)) {
-            for (i, wt) in corners.unwrap_or([(0, 0.0); 4]) {
-                index.push(i as u32);
-                weight.push(wt);
-            }
-        }
-    }
-    let samples = super::roi_align_train::Samples {
-        boxes: boxes.len(),
-        out,
-        k,
-        count: (gh * gw) as f32,
-        index,
-        weight,
-    };
+    let samples = samples_of(boxes, scale, out, grid, (h, w));
     super::roi_align_train::roi_align(features, samples)
 }
 
 /// [`roi_align_grid`] for inference on a CPU device: the features copied out channels-last, so each
 /// sample's four corners are four runs of C values added with their weights, torchvision's kernel
-/// with the channel loop innermost; boxes in parallel. A fifth of `flex`'s inference time went to
-/// the sampler's gathers before.
+/// with the channel loop innermost; boxes in parallel (the pooling of the training operation,
+/// [`super::roi_align_train`]). A fifth of `flex`'s inference time went to the sampler's gathers
+/// before.
 fn roi_align_host(
     features: Tensor<4>,
     boxes: &[Box4],
     scale: f32,
     out: usize,
-    (gh, gw): (usize, usize),
+    grid: (usize, usize),
 ) -> Tensor<4> {
     let [_, c, h, w] = features.dims();
     let device = features.device();
@@ -331,35 +353,7 @@ fn roi_align_host(
         .into_data()
         .try_into_vec_as::<f32>()
         .expect("f32 features");
-    let count = (gh * gw) as f32;
-    let n_bins = out * out;
-    let mut pooled = vec![0f32; boxes.len() * c * n_bins];
-    pooled
-        .par_chunks_mut(c * n_bins)
-        .zip(boxes.par_iter())
-        .for_each(|(dst, b)| {
-            // One bin's channels summed contiguously, then written out strided.
-            let mut acc = vec![0f32; c];
-            let mut flush = |acc: &mut [f32], bin: usize| {
-                for (ch, a) in acc.iter_mut().enumerate() {
-                    dst[ch * n_bins + bin] = *a / count;
-                    *a = 0.0;
-                }
-            };
-            let mut current = 0;
-            for (bin, corners) in bin_samples(b, scale, out, (gh, gw), (h, w)) {
-                if bin != current {
-                    flush(&mut acc, current);
-                    current = bin;
-                }
-                for (i, wt) in corners.into_iter().flatten() {
-                    for (a, v) in acc.iter_mut().zip(&hwc[i * c..(i + 1) * c]) {
-                        *a += wt * v;
-                    }
-                }
-            }
-            flush(&mut acc, current);
-        });
+    let pooled = pool(&hwc, c, &samples_of(boxes, scale, out, grid, (h, w)));
     Tensor::<4>::from_data(TensorData::new(pooled, [boxes.len(), c, out, out]), &device)
 }
 

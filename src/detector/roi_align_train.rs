@@ -87,8 +87,10 @@ fn channels_last(planes: &[f32], c: usize, hw: usize) -> Vec<f32> {
     rows
 }
 
-/// The pooled values `[boxes, c, out * out]` of the channels-last map `rows` (`[hw, c]`).
-fn pool(rows: &[f32], c: usize, s: &Samples) -> Vec<f32> {
+/// The pooled values `[boxes, c, out * out]` of the channels-last map `rows` (`[hw, c]`): boxes
+/// in parallel, each bin's channels summed contiguously (torchvision's kernel with the channel loop
+/// innermost), then written out strided. Inference on `flex` pools with it too.
+pub(super) fn pool(rows: &[f32], c: usize, s: &Samples) -> Vec<f32> {
     let bins = s.out * s.out;
     let mut pooled = vec![0f32; s.boxes * c * bins];
     if pooled.is_empty() {
