@@ -25,6 +25,23 @@ impl Canvas {
         }
     }
 
+    /// A canvas over viewpoints seen from above (60 pixels a metre, 1 m margin) and their
+    /// positions `[x, y]`, in order.
+    pub fn over_viewpoints(viewpoints: &[crate::matterport::Viewpoint]) -> (Self, Vec<[f32; 2]>) {
+        let pos: Vec<[f32; 2]> = viewpoints
+            .iter()
+            .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
+            .collect();
+        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+        for p in &pos {
+            for a in 0..2 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        (Self::new([lo[0], lo[1], hi[0], hi[1]], 60.0, 1.0), pos)
+    }
+
     /// Pixel coordinates of a world point.
     pub fn to_px(&self, p: [f32; 2]) -> (f32, f32) {
         ((p[0] - self.x0) * self.scale, (self.y1 - p[1]) * self.scale)

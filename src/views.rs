@@ -253,3 +253,53 @@ fn face_path(
 pub fn view_file_name(viewpoint: &str, index: usize) -> String {
     format!("{viewpoint}_{index}.jpg")
 }
+
+/// How `write_views` cuts a viewpoint's views: `headings` views evenly spaced from heading 0.
+#[derive(Clone, Copy, Debug)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    pub vfov_deg: f64,
+    pub headings: usize,
+    pub elevation_deg: f64,
+}
+
+/// Cuts `camera`'s views of every viewpoint of `scan` (or only `viewpoint`) from their skyboxes
+/// and writes them to `out` as `{viewpoint}_{index}.jpg`, all at once when every one is made
+/// (staged in `out/.views`). Each viewpoint is a unit of `progress`. Returns the number written.
+pub fn write_views(
+    scans: &ScansDir,
+    scan: &str,
+    viewpoint: Option<&str>,
+    camera: &Camera,
+    out: &Path,
+    progress: &dyn crate::progress::Progress,
+) -> Result<usize> {
+    let all = scans.viewpoints(scan)?;
+    let selected: Vec<&Viewpoint> = match viewpoint {
+        Some(id) => vec![crate::matterport::find_viewpoint(&all, scan, id)?],
+        None => all.iter().collect(),
+    };
+    check_skyboxes(scans, scan, &selected)?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let staged = crate::io::StagedDir::new(&out.join(".views"))?;
+    progress.start("views", selected.len() as u64);
+    selected.par_iter().try_for_each(|v| -> Result<()> {
+        let skybox = Skybox::load(scans, scan, &v.image_id)?;
+        for i in 0..camera.headings {
+            let spec = ViewSpec {
+                width: camera.width,
+                height: camera.height,
+                vfov_deg: camera.vfov_deg,
+                heading_deg: i as f64 * 360.0 / camera.headings as f64,
+                elevation_deg: camera.elevation_deg,
+            };
+            let image = skybox.view(v, &spec);
+            crate::io::write_image(&staged.path().join(view_file_name(&v.image_id, i)), &image)?;
+        }
+        progress.advance(1);
+        Ok(())
+    })?;
+    progress.finish();
+    staged.move_files_into(out)
+}

@@ -1,24 +1,24 @@
 #!/usr/bin/env bash
 # The demo detector's COCO box and mask AP on generated houses it never saw (seeds 2000..), and a
-# picture of its detections on one view. TRAIN=1 first retrains it (scripts/train_demo_detector.sh,
+# picture of its detections on one view. TRAIN=1 first retrains it (scripts/train/train_demo_detector.sh,
 # 45-70 minutes on 2 cores); otherwise the shipped models/detector is evaluated.
-#   BIN=target/debug/wayfinder scripts/reproduce/detector.sh
+#   BIN=target/release/wayfinder scripts/reproduce/detector.sh
 # Writes results/detector/{scores.json, table.md, detections.png, detections.json, curves.png}.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-bin="${BIN:-target/debug/wayfinder}"
+bin="${BIN:-target/release/wayfinder}"
 data="${DATA:-runs/detector_data}"
 out=results/detector
 mkdir -p "$out"
 if [ -n "${TRAIN:-}" ]; then
-  BIN="$bin" scripts/train_demo_detector.sh
+  BIN="$bin" scripts/train/train_demo_detector.sh
 fi
 if [ ! -f "$data/test/scans.txt" ]; then
   "$bin" world --out "$data/test" --seed 2000 --houses 3 --face-size 256 --view-size 320x240
 fi
 if [ ! -f "$data/test/coco.json" ]; then
-  # One COCO file over the three test houses (as scripts/train_demo_detector.sh writes it).
-  python3 scripts/merge_coco.py "$data/test"
+  # One COCO file over the three test houses (as scripts/train/train_demo_detector.sh writes it).
+  python3 scripts/train/merge_coco.py "$data/test"
 fi
 "$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk \
   --coco "$data/test/coco.json" --images "$data/test" --json > "$out/scores.json"

@@ -2,14 +2,14 @@
 # Table TC5.1 (thesis section 5.2): the thesis's plain GRU encoder-decoder (configs/nmt_thesis.json,
 # Appendix B's settings) trained on R2R, with train loss, validation loss and unigram BLEU per epoch,
 # beside our attention model (configs/nmt_attention.json, the shipped models/nmt).
-#   BIN=target/debug/wayfinder STOP_AFTER=10 scripts/reproduce/nmt_tc5_1.sh [R2R_DIR]
+#   BIN=target/release/wayfinder STOP_AFTER=10 scripts/reproduce/nmt_tc5_1.sh [R2R_DIR]
 # The thesis model's 72 epochs take about 6 hours on 2 cores: the script trains at most STOP_AFTER
 # more epochs per call (all by default) and resumes where the last call stopped.
 # Writes results/nmt/{thesis_metrics.csv, thesis_curves.png, attention_metrics.csv, table.md,
 # val_unseen_{thesis,attention}.json}.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-bin="${BIN:-target/debug/wayfinder}"
+bin="${BIN:-target/release/wayfinder}"
 r2r="${1:-../shared/data/r2r}"
 out=results/nmt
 run="${RUN:-runs/nmt_thesis}"

@@ -2,7 +2,7 @@
 # Chooses the mapper's own rule (configs/mapper_ours.json) on generated houses and scores it on
 # houses it was not chosen on: seed 100 (the houses of mapping_5_1.sh) tunes, seed 300 tests.
 # Every candidate pair up to 3.5 m is decided once with its features kept (`map --decisions`), then
-# scripts/tune_mapper_rule.py searches the rule family and prints the best rules on both sets.
+# scripts/reproduce/tune_mapper_rule.py searches the rule family and prints the best rules on both sets.
 #   BIN=target/release/wayfinder HOUSES=5 scripts/reproduce/tune_mapper.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -21,4 +21,4 @@ for set in tune:100 test:300; do
       --out "$world/$scan.graph.json" --decisions "$out/$name/$scan.dec.json" >/dev/null
   done
 done
-python3 scripts/tune_mapper_rule.py --tune "$out/tune" "$out/world-100" --test "$out/test" "$out/world-300" | tee "$out/rules.txt"
+python3 scripts/reproduce/tune_mapper_rule.py --tune "$out/tune" "$out/world-100" --test "$out/test" "$out/world-300" | tee "$out/rules.txt"

@@ -4,14 +4,16 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
-use image::{Rgb, RgbImage};
 use serde::Serialize;
 
 use crate::coco::{Rle, Segmentation};
+use crate::detector::overlay::overlay;
 use crate::detector::transform::Chw;
-use crate::detector::{Detection, MaskRcnn, MaskRcnnConfig};
+use crate::detector::{MaskRcnn, MaskRcnnConfig};
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
+use crate::progress::Progress;
+use crate::stats::median;
 
 #[derive(Debug, Args)]
 pub struct DetectArgs {
@@ -111,92 +113,19 @@ struct JsonImage {
     detections: Vec<JsonDetection>,
 }
 
-/// A model and its configuration from files.
+/// A model and its configuration from files, on `device`.
 pub fn load_model(
     config: &Path,
     weights: &Path,
     device: DeviceChoice,
 ) -> Result<(MaskRcnnConfig, MaskRcnn)> {
-    let cfg = MaskRcnnConfig::load(config)?;
-    let mut model = cfg.init(&device.device()?);
-    if weights.extension().is_some_and(|e| e == "bpk") {
-        use burn::store::{BurnpackStore, ModuleSnapshot};
-        let mut store = BurnpackStore::from_file(weights);
-        let r = model
-            .load_from(&mut store)
-            .map_err(|e| Error::format(weights, e.to_string()))?;
-        if let Some((key, _)) = r.missing.first() {
-            return Err(Error::format(weights, format!("missing weight `{key}`")));
-        }
-        if let Some(e) = r.errors.first() {
-            return Err(Error::format(weights, format!("{e:?}")));
-        }
-    } else {
-        crate::detector::weights::load_torchvision(&mut model, weights, "")?;
-    }
-    Ok((cfg, model))
-}
-
-/// The colour of class `label` in overlays.
-fn color(label: usize) -> [u8; 3] {
-    const P: [[u8; 3]; 8] = [
-        [230, 25, 75],
-        [60, 180, 75],
-        [255, 225, 25],
-        [0, 130, 200],
-        [245, 130, 48],
-        [145, 30, 180],
-        [70, 240, 240],
-        [240, 50, 230],
-    ];
-    P[label % P.len()]
-}
-
-/// Boxes, half-transparent masks and class names over the image.
-pub fn overlay(img: &RgbImage, dets: &[Detection], names: &[String]) -> RgbImage {
-    let mut out = img.clone();
-    let w = img.width() as usize;
-    for d in dets {
-        let c = color(d.label);
-        for (i, &p) in d.mask.iter().enumerate() {
-            if p > 0.5 {
-                let px = out.get_pixel_mut((i % w) as u32, (i / w) as u32);
-                for (v, &ck) in px.0.iter_mut().zip(&c) {
-                    *v = ((*v as u16 + ck as u16) / 2) as u8;
-                }
-            }
-        }
-    }
-    for d in dets {
-        let c = color(d.label);
-        let b = d.bbox;
-        crate::guide::route::rectangle(
-            &mut out,
-            [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64],
-            c,
-        );
-        let name = names
-            .get(d.label.wrapping_sub(1))
-            .map(String::as_str)
-            .unwrap_or("?");
-        let label = format!("{name} {:.2}", d.score);
-        let (x, y) = (b[0].max(0.0) as i64 + 3, (b[1] as i64 - 10).max(0));
-        let tw = crate::font::text_width(&label, 1) as i64;
-        for yy in y..y + 9 {
-            for xx in x - 1..x + tw + 1 {
-                if xx >= 0 && yy >= 0 && (xx as u32) < out.width() && (yy as u32) < out.height() {
-                    out.put_pixel(xx as u32, yy as u32, Rgb([0, 0, 0]));
-                }
-            }
-        }
-        crate::font::draw_text(&mut out, x, y + 1, &label, [255, 255, 255], 1);
-    }
-    out
+    crate::detector::load::load_model(config, weights, &device.device()?)
 }
 
 pub fn detect(args: &DetectArgs, device: DeviceChoice) -> Result<()> {
     let (cfg, model) = load_model(&args.config, &args.weights, device)?;
-    let bar = crate::cli::progress(args.image.len() as u64, "detecting");
+    let bars = super::progress::Bars::new();
+    bars.start("detecting", args.image.len() as u64);
     let mut out = Vec::with_capacity(args.image.len());
     for (k, path) in args.image.iter().enumerate() {
         let img = crate::io::read_rgb(path)?;
@@ -229,9 +158,9 @@ pub fn detect(args: &DetectArgs, device: DeviceChoice) -> Result<()> {
                 })
                 .collect(),
         });
-        bar.inc(1);
+        bars.advance(1);
     }
-    bar.finish_and_clear();
+    bars.finish();
     crate::io::write_json(&args.out, &out)?;
     let n: usize = out.iter().map(|i| i.detections.len()).sum();
     println!(
@@ -243,16 +172,11 @@ pub fn detect(args: &DetectArgs, device: DeviceChoice) -> Result<()> {
 }
 
 /// A random model for the benchmarks, its residual branches damped (bn3 = 0.2, as
-/// scripts/bench_maskrcnn_torch.py does) so that its activations stay finite.
+/// scripts/reference/bench_maskrcnn_torch.py does) so that its activations stay finite.
 fn damped(cfg: &MaskRcnnConfig, dev: &burn::tensor::Device) -> crate::detector::MaskRcnn {
     let mut model = cfg.init(dev);
     model.backbone.body = model.backbone.body.damp_residuals(0.2);
     model
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
@@ -262,7 +186,7 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         .split_once('x')
         .and_then(|(h, w)| Some((h.parse::<usize>().ok()?, w.parse::<usize>().ok()?)))
         .ok_or_else(|| Error::Invalid(format!("--size `{}`: expected HEIGHTxWIDTH", args.size)))?;
-    let mut cfg = MaskRcnnConfig::load(&crate::cli::guide::resolve_shipped(&args.config))?;
+    let mut cfg = MaskRcnnConfig::load(&crate::shipped::resolve_shipped(&args.config))?;
     cfg.min_size = h.min(w) as f64;
     cfg.max_size = h.max(w) as f64;
     // Random weights score everything low: keep every box so the heads see 100 detections.
@@ -300,7 +224,7 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
     };
     for i in 0..=args.repeat.max(1) {
         // As the first detection with these weights: nothing prepared yet.
-        crate::detector::prepared::clear();
+        wayfinder_ops::conv::prepared::clear();
         let c = run_backbone();
         let b = run_backbone();
         let t = Instant::now();
@@ -317,12 +241,12 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         "mask r-cnn ({}, {h}x{w}, {} threads, {count} detections): backbone + FPN {:.0} ms, end to end {:.0} ms",
         device.name(),
         rayon::current_num_threads(),
-        median(backbone) * 1e3,
-        median(total) * 1e3
+        median(&backbone) * 1e3,
+        median(&total) * 1e3
     );
     println!(
         "  backbone + FPN of a first detection (weights not yet prepared): {:.0} ms",
-        median(cold) * 1e3
+        median(&cold) * 1e3
     );
     // Where the time goes: each stage's median over the repetitions.
     let mut stages: Vec<(&'static str, Vec<f64>)> = Vec::new();
@@ -340,23 +264,30 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
     }
     let parts: Vec<String> = stages
         .into_iter()
-        .map(|(name, times)| format!("{name} {:.0}", median(times) * 1e3))
+        .map(|(name, times)| format!("{name} {:.0}", median(&times) * 1e3))
         .collect();
     println!("  stages (ms): {}", parts.join(", "));
-    let (kept, hits) = crate::detector::prepared::stats();
+    let (kept, hits) = wayfinder_ops::conv::prepared::stats();
     println!("  inference weights prepared once: {kept} kept, {hits} uses of kept ones");
     Ok(())
 }
 
 pub fn train(args: &TrainDetectorArgs, device: DeviceChoice) -> Result<()> {
-    use crate::detector::trainer::{DetectorPaths, train};
+    use crate::detector::training::{DetectorPaths, train};
     let paths = DetectorPaths {
         config: args.config.clone(),
         coco: args.coco.clone(),
         images: args.images.clone(),
         out: args.out.clone(),
     };
-    let metrics = train(&paths, &device.device()?, args.resume, args.stop_after)?;
+    let bars = super::progress::Bars::new();
+    let metrics = train(
+        &paths,
+        &device.device()?,
+        args.resume,
+        args.stop_after,
+        &bars,
+    )?;
     if let Some(m) = metrics.last() {
         println!(
             "train-detector: step {}: loss {:.4}; model {}, curves {}",
@@ -371,8 +302,14 @@ pub fn train(args: &TrainDetectorArgs, device: DeviceChoice) -> Result<()> {
 
 pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice) -> Result<()> {
     let (cfg, model) = load_model(&args.config, &args.weights, device)?;
-    let (boxes, masks, n) =
-        crate::detector::trainer::eval(&cfg, &model, &args.coco, &args.images, args.limit)?;
+    let (boxes, masks, n) = crate::detector::training::eval(
+        &cfg,
+        &model,
+        &args.coco,
+        &args.images,
+        args.limit,
+        &super::progress::Bars::new(),
+    )?;
     if args.json {
         println!(
             "{}",
@@ -406,7 +343,7 @@ fn bench_train(
     let dev = device.device()?.autodiff();
     dev.seed(0);
     let mut model =
-        crate::detector::trainer::freeze_layers(damped(cfg, &dev), cfg.trainable_layers);
+        crate::detector::training::freeze_layers(damped(cfg, &dev), cfg.trainable_layers);
     let mut optim = SgdConfig::new()
         .with_momentum(Some(MomentumConfig {
             momentum: 0.9,
@@ -436,7 +373,7 @@ fn bench_train(
                 .collect()
         })
         .collect();
-    let target = crate::detector::train::Target {
+    let target = crate::detector::losses::Target {
         boxes,
         labels: vec![1, 2, 3],
         masks,
@@ -461,7 +398,7 @@ fn bench_train(
             padded,
             size,
             &target,
-            crate::detector::train::Sampling::Random(&mut rng),
+            crate::detector::losses::Sampling::Random(&mut rng),
         );
         let total = l.total();
         let _ = total.to_data();
@@ -479,7 +416,7 @@ fn bench_train(
             }
         }
     }
-    let [forward, backward, optimiser, step] = times.map(|v| median(v) * 1e3);
+    let [forward, backward, optimiser, step] = times.map(|v| median(&v) * 1e3);
     println!(
         "mask r-cnn training step ({}, {h}x{w}, trainable_layers {}, {} threads): {step:.0} ms \
          (forward {forward:.0}, backward {backward:.0}, optimiser {optimiser:.0})",

@@ -4,9 +4,11 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use super::progress::Bars;
 use crate::device::DeviceChoice;
 use crate::error::Result;
 use crate::nmt::model::ModelConfig;
+use crate::progress::Progress;
 
 #[derive(Debug, Args)]
 pub struct BenchNmtArgs {
@@ -136,7 +138,14 @@ pub fn train(args: &TrainNmtArgs, device: DeviceChoice) -> Result<()> {
         tagger: args.tagger.clone(),
         out: args.out.clone(),
     };
-    let metrics = train(&paths, &device.device()?, args.resume, args.stop_after)?;
+    let progress = Bars::new();
+    let metrics = train(
+        &paths,
+        &device.device()?,
+        args.resume,
+        args.stop_after,
+        &progress,
+    )?;
     if let Some(last) = metrics.last() {
         println!(
             "train-nmt: epoch {} of {}: val_seen BLEU-1 {:.4}, BLEU-4 {:.4}; curves in {}",
@@ -153,7 +162,7 @@ pub fn train(args: &TrainNmtArgs, device: DeviceChoice) -> Result<()> {
 }
 
 pub fn translate(args: &TranslateArgs, device: DeviceChoice) -> Result<()> {
-    let mut t = crate::nmt::train::Translator::load(&args.model, &device.device()?)?;
+    let mut t = crate::nmt::translate::Translator::load(&args.model, &device.device()?)?;
     if let Some(b) = args.beam {
         t.config.decode.beam = b;
     }
@@ -178,7 +187,8 @@ struct Prediction<'a> {
 }
 
 pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
-    use crate::nmt::train::{Translator, bleu_scores, evaluate_loss, path_references, prepare};
+    use crate::nmt::train::{bleu_scores, evaluate_loss, path_references, prepare};
+    use crate::nmt::translate::Translator;
     let mut t = Translator::load(&args.model, &device.device()?)?;
     if let Some(b) = args.beam {
         t.config.decode.beam = b;
@@ -191,13 +201,14 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
         examples.truncate(n);
     }
     let data = prepare(examples, &t.vocab, &t.config.train);
-    let bar = crate::cli::progress(data.sources.len() as u64, "decoding");
+    let bars = Bars::new();
+    bars.start("decoding", data.sources.len() as u64);
     let mut predictions = Vec::with_capacity(data.sources.len());
     for chunk in data.sources.chunks(64) {
         predictions.extend(t.translate(chunk));
-        bar.inc(chunk.len() as u64);
+        bars.advance(chunk.len() as u64);
     }
-    bar.finish_and_clear();
+    bars.finish();
     let refs = path_references(&entries);
     let (b1, b4) = bleu_scores(&predictions, &data.examples, &refs, false);
     let (l1, l4) = bleu_scores(&predictions, &data.examples, &refs, true);

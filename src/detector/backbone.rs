@@ -14,8 +14,13 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::conv::{self, Epilogue, HostMap, conv2d, host_vec};
-use super::prepared::{self, Key, Prepared};
+use wayfinder_ops::HostMap;
+use wayfinder_ops::conv::prepared::{self, Key, Prepared};
+use wayfinder_ops::conv::{Epilogue, host_conv_prepared, train as host_train};
+use wayfinder_ops::dispatch::{
+    self, conv2d, explicit_padding, inference_padding, is_host_inference, training_padding,
+};
+use wayfinder_ops::host::to_vec as host_vec;
 
 /// How the body normalises: torchvision builds `FrozenBatchNorm2d` for a pretrained backbone and a
 /// trainable `BatchNorm2d` for one trained from scratch (`maskrcnn_resnet50_fpn(weights=None,
@@ -84,12 +89,12 @@ impl BatchNorm2d {
     /// training on `flex` with fixed statistics: the convolution of the scaled weight (a
     /// differentiable product) with the shift as its bias.
     pub fn after_conv(&self, c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-        if conv::host_padding(c, &x).is_some() {
+        if inference_padding(c, &x).is_some() {
             let device = x.device();
             let x = HostMap::from_tensor(x);
             return host_conv_bn(c, self, &x, Epilogue::default()).into_tensor(&device);
         }
-        if let Some(pad) = conv::train_padding(c, &x).filter(|_| !self.batch_stats) {
+        if let Some(pad) = training_padding(c, &x).filter(|_| !self.batch_stats) {
             let (scale, shift) = self.scale_shift();
             let o = scale.dims()[0];
             let weight = c.weight.val() * scale.clone().reshape([o, 1, 1, 1]);
@@ -97,7 +102,7 @@ impl BatchNorm2d {
                 Some(b) => b.val() * scale + shift,
                 None => shift,
             };
-            return conv::train_conv2d(x, weight, Some(bias), c.stride, pad);
+            return host_train::conv2d(x, weight, Some(bias), c.stride, pad);
         }
         self.forward(conv2d(c, x))
     }
@@ -211,7 +216,7 @@ pub struct Bottleneck {
 /// convolution's weights and bias (fixed statistics: inference).
 fn host_conv_bn(c: &Conv2d, bn: &BatchNorm2d, x: &HostMap, epilogue: Epilogue) -> HostMap {
     // The body's convolutions are built with explicit padding (`conv`); `after_conv` checks.
-    let pad = conv::padding(c).expect("explicit padding");
+    let pad = explicit_padding(&c.padding).expect("explicit padding");
     let key = Key::default()
         .with(c.weight.val())
         .with_opt(c.bias.as_ref().map(|b| b.val()))
@@ -235,7 +240,7 @@ fn host_conv_bn(c: &Conv2d, bn: &BatchNorm2d, x: &HostMap, epilogue: Epilogue) -
         }
         Prepared::new(w, Some(bias), [o, kh, kw])
     });
-    conv::host_conv_prepared(x, &p, c.stride, pad, epilogue)
+    host_conv_prepared(x, &p, c.stride, pad, epilogue)
 }
 
 impl Bottleneck {
@@ -364,35 +369,16 @@ impl ResNetBody {
             let d = b.downsample.as_ref().map(|d| &d.conv);
             [&b.conv1, &b.conv2, &b.conv3].into_iter().chain(d)
         });
-        conv::host_inference(device)
-            && self.host_pool_padding().is_some()
+        is_host_inference(device)
+            && dispatch::host_max_pool_padding(&self.maxpool).is_some()
             && std::iter::once(&self.conv1)
                 .chain(convs)
-                .all(|c| c.groups == 1 && c.dilation == [1, 1] && conv::padding(c).is_some())
+                .all(|c| dispatch::host_conv_padding(c).is_some())
     }
 
-    /// The stem pool's padding `[top, left, bottom, right]` where the host pools take it:
-    /// torchvision's max pool (no dilation, floor mode, at most half the kernel padded).
-    fn host_pool_padding(&self) -> Option<[usize; 4]> {
-        let p = &self.maxpool;
-        conv::explicit_padding(&p.padding).filter(|&[t, l, b, r]| {
-            p.dilation == [1, 1]
-                && !p.ceil_mode
-                && 2 * t.max(b) <= p.kernel_size[0]
-                && 2 * l.max(r) <= p.kernel_size[1]
-        })
-    }
-
-    /// The stem's max pool: in training on `flex` the host operation with its own backward
-    /// ([`super::max_pool_train`]) where it takes the pool, else Burn's.
+    /// The stem's max pool (in training on `flex` the host operation with its own backward).
     fn stem_pool(&self, x: Tensor<4>) -> Tensor<4> {
-        let (p, device) = (&self.maxpool, x.device());
-        match self.host_pool_padding() {
-            Some(pad) if device.is_autodiff() && device == Device::flex() => {
-                super::max_pool_train::max_pool2d(x, p.kernel_size, p.stride, pad)
-            }
-            _ => p.forward(x),
-        }
+        dispatch::max_pool2d(&self.maxpool, x)
     }
 
     fn blocks(&self) -> impl Iterator<Item = &Bottleneck> {
@@ -407,8 +393,8 @@ impl ResNetBody {
         let x = HostMap::from_tensor(x);
         let h = host_conv_bn(&self.conv1, &self.bn1, &x, Epilogue::RELU);
         let p = &self.maxpool;
-        let pad = self.host_pool_padding().expect("checked by on_host");
-        let mut h = conv::host_max_pool(&h, p.kernel_size, p.stride, pad);
+        let pad = dispatch::host_max_pool_padding(p).expect("checked by on_host");
+        let mut h = wayfinder_ops::pool::host_max_pool(&h, p.kernel_size, p.stride, pad);
         let mut outs = Vec::with_capacity(4);
         for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
             for block in layer {

@@ -9,7 +9,7 @@ use rand::Rng;
 use rayon::prelude::*;
 
 use super::boxes::Box4;
-use super::train::Target;
+use super::losses::Target;
 use super::transform::Chw;
 use crate::coco::{Dataset, Rle, RleCounts, Segmentation};
 use crate::error::{Error, Result};

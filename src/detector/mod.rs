@@ -6,31 +6,28 @@
 
 pub mod backbone;
 pub mod boxes;
-pub mod conv;
-mod conv_train;
 pub mod data;
-mod max_pool_train;
-pub mod prepared;
+pub mod load;
+pub mod losses;
+pub mod overlay;
 pub mod roi_align;
-mod roi_align_train;
+pub mod roi_heads;
 pub mod rpn;
-pub mod train;
-pub mod trainer;
+pub mod training;
 pub mod transform;
 pub mod weights;
-pub mod winograd;
 
 use burn::module::{Module, Param};
-use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
-use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::{relu, sigmoid, softmax};
+use burn::nn::LinearConfig;
+use burn::nn::conv::ConvTranspose2dConfig;
+use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use self::backbone::{Backbone, ResNetConfig};
-use self::boxes::{Box4, batched_nms, big_enough, clip, decode};
-use self::conv::{Epilogue, HostMap, conv_transpose2d, conv2d};
-use self::rpn::{ProposalSettings, RpnHead};
+use self::boxes::Box4;
+use self::roi_heads::{FastRcnnPredictor, MaskRcnnPredictor, RoiHeads, TwoMlpHead};
+use self::rpn::{ProposalSettings, Rpn, RpnHead};
 use crate::error::{Error, Result};
 
 fn default_mean() -> [f32; 3] {
@@ -191,41 +188,6 @@ impl MaskRcnnConfig {
     }
 }
 
-#[derive(Module, Debug)]
-pub struct Rpn {
-    pub head: RpnHead,
-}
-
-/// torchvision's `TwoMLPHead`.
-#[derive(Module, Debug)]
-pub struct TwoMlpHead {
-    pub fc6: Linear,
-    pub fc7: Linear,
-}
-
-/// torchvision's `FastRCNNPredictor`.
-#[derive(Module, Debug)]
-pub struct FastRcnnPredictor {
-    pub cls_score: Linear,
-    pub bbox_pred: Linear,
-}
-
-/// torchvision's `MaskRCNNPredictor`.
-#[derive(Module, Debug)]
-pub struct MaskRcnnPredictor {
-    pub conv5_mask: ConvTranspose2d,
-    pub mask_fcn_logits: Conv2d,
-}
-
-#[derive(Module, Debug)]
-pub struct RoiHeads {
-    pub box_head: TwoMlpHead,
-    pub box_predictor: FastRcnnPredictor,
-    /// `MaskRCNNHeads`: 3x3 convolutions with ReLU (torchvision: `mask_head.i.0`).
-    pub mask_head: Vec<Conv2d>,
-    pub mask_predictor: MaskRcnnPredictor,
-}
-
 /// The whole model.
 #[derive(Module, Debug)]
 pub struct MaskRcnn {
@@ -263,7 +225,7 @@ pub struct Trace {
 }
 
 fn host(t: Tensor<2>) -> Vec<f32> {
-    t.into_data().try_into_vec_as::<f32>().unwrap_or_default()
+    wayfinder_ops::host::to_vec(t)
 }
 
 impl MaskRcnn {
@@ -273,37 +235,12 @@ impl MaskRcnn {
 
     /// The mask head's logits for RoI features `[R, C, 14, 14]`: `[R, classes, 28, 28]`.
     pub fn mask_logits(&self, x: Tensor<4>) -> Tensor<4> {
-        let p = &self.roi_heads.mask_predictor;
-        let convs = || self.roi_heads.mask_head.iter().chain([&p.mask_fcn_logits]);
-        if conv::host_inference(&x.device())
-            && convs().all(|c| conv::host_takes(c).is_some())
-            && conv::host_takes_deconv(&p.conv5_mask)
-        {
-            // Inference on flex: the whole head on the host, each ReLU in its layer's last pass.
-            let device = x.device();
-            let mut h = HostMap::from_tensor(x);
-            for c in &self.roi_heads.mask_head {
-                h = conv::host_conv_module(c, &h, Epilogue::RELU);
-            }
-            let h = conv::host_deconv_module(&p.conv5_mask, &h, true);
-            let y = conv::host_conv_module(&p.mask_fcn_logits, &h, Epilogue::default());
-            return y.into_tensor(&device);
-        }
-        let mut h = x;
-        for conv in &self.roi_heads.mask_head {
-            h = relu(conv2d(conv, h));
-        }
-        conv2d(&p.mask_fcn_logits, relu(conv_transpose2d(&p.conv5_mask, h)))
+        self.roi_heads.mask_logits(x)
     }
 
     /// The box head's class logits and box regression for RoI features.
     pub fn box_outputs(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
-        let [r, c, h, w] = x.dims();
-        let x = x.reshape([r, c * h * w]);
-        let b = &self.roi_heads.box_head;
-        let x = relu(b.fc7.forward(relu(b.fc6.forward(x))));
-        let p = &self.roi_heads.box_predictor;
-        (p.cls_score.forward(x.clone()), p.bbox_pred.forward(x))
+        self.roi_heads.box_outputs(x)
     }
 
     /// Inference on one prepared image (`[3][ph * pw]`, padded size, resized size).
@@ -364,9 +301,9 @@ impl MaskRcnn {
             cfg.box_sampling_ratio as i32,
         );
         stage("box RoIAlign");
-        let (class_logits, box_regression) = self.box_outputs(box_features.clone());
+        let (class_logits, box_regression) = self.roi_heads.box_outputs(box_features.clone());
         stage("box head");
-        let (boxes, scores, labels) = self.postprocess(
+        let (boxes, scores, labels) = self.roi_heads.postprocess(
             cfg,
             &proposals,
             class_logits.clone(),
@@ -383,7 +320,7 @@ impl MaskRcnn {
             cfg.mask_sampling_ratio as i32,
         );
         stage("mask RoIAlign");
-        let mask_logits = self.mask_logits(mask_features.clone());
+        let mask_logits = self.roi_heads.mask_logits(mask_features.clone());
         stage("mask head");
         Trace {
             padded_size: padded,
@@ -399,49 +336,6 @@ impl MaskRcnn {
             mask_features,
             mask_logits,
         }
-    }
-
-    /// torchvision's `postprocess_detections` for one image.
-    fn postprocess(
-        &self,
-        cfg: &MaskRcnnConfig,
-        proposals: &[Box4],
-        class_logits: Tensor<2>,
-        box_regression: Tensor<2>,
-        image_size: [usize; 2],
-    ) -> (Vec<Box4>, Vec<f32>, Vec<usize>) {
-        let k = cfg.num_classes();
-        let scores = host(softmax(class_logits, 1));
-        let reg = host(box_regression);
-        let (h, w) = (image_size[0] as f32, image_size[1] as f32);
-        let (mut boxes, mut s, mut labels) = (Vec::new(), Vec::new(), Vec::new());
-        for (i, p) in proposals.iter().enumerate() {
-            for c in 1..k {
-                let score = scores[i * k + c];
-                if score <= cfg.box_score_thresh {
-                    continue;
-                }
-                let d = &reg[(i * k + c) * 4..(i * k + c) * 4 + 4];
-                let b = clip(
-                    decode([d[0], d[1], d[2], d[3]], *p, cfg.bbox_reg_weights),
-                    h,
-                    w,
-                );
-                if !big_enough(&b, 1e-2) {
-                    continue;
-                }
-                boxes.push(b);
-                s.push(score);
-                labels.push(c);
-            }
-        }
-        let mut keep = batched_nms(&boxes, &s, &labels, cfg.box_nms_thresh);
-        keep.truncate(cfg.box_detections_per_img);
-        (
-            keep.iter().map(|&i| boxes[i]).collect(),
-            keep.iter().map(|&i| s[i]).collect(),
-            keep.iter().map(|&i| labels[i]).collect(),
-        )
     }
 
     /// Detects the objects of an image: boxes, labels, scores and mask probabilities in the

@@ -6,9 +6,10 @@ use burn::module::Module;
 use burn::nn::Initializer;
 use burn::nn::conv::Conv2d;
 
-use super::conv::conv2d;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
+use wayfinder_ops::dispatch::conv2d;
+use wayfinder_ops::host::data_to_vec;
 
 use super::backbone::conv_init;
 use super::boxes::{Box4, batched_nms, big_enough, clip, decode};
@@ -113,19 +114,14 @@ impl RpnHead {
 /// objectness `[H * W * A]` and deltas `[H * W * A][4]`.
 pub fn flatten_level(objectness: Tensor<4>, deltas: Tensor<4>) -> (Vec<f32>, Vec<[f32; 4]>) {
     let [_, a, h, w] = objectness.dims();
-    let o = objectness
-        .narrow(0, 0, 1)
-        .permute([0, 2, 3, 1])
-        .into_data()
-        .try_into_vec_as::<f32>()
-        .unwrap_or_default();
+    let o = objectness.narrow(0, 0, 1).permute([0, 2, 3, 1]).into_data();
+    let o = data_to_vec(o);
     let d = deltas
         .narrow(0, 0, 1)
         .reshape([1, a, 4, h, w])
         .permute([0, 3, 4, 1, 2])
-        .into_data()
-        .try_into_vec_as::<f32>()
-        .unwrap_or_default();
+        .into_data();
+    let d = data_to_vec(d);
     let d = d
         .chunks_exact(4)
         .map(|c| [c[0], c[1], c[2], c[3]])
@@ -176,4 +172,10 @@ pub fn proposals(
         keep.iter().map(|&i| boxes[i]).collect(),
         keep.iter().map(|&i| scores[i]).collect(),
     )
+}
+
+/// torchvision's `RegionProposalNetwork`'s learned part: its head.
+#[derive(Module, Debug)]
+pub struct Rpn {
+    pub head: RpnHead,
 }

@@ -1,10 +1,15 @@
 //! The guide (thesis chapter 4): the path between two viewpoints on the reachability graph by
 //! Dijkstra (Algorithm 3), a keyword object per viewpoint by a Pareto front of prominence and
 //! relevance (Algorithm 4), and the keyword phrase that the encoder-decoder turns into English.
+//! [`query`] answers a query from files and an instruction model, [`eval`] measures the answers,
+//! [`route`] draws them.
 
+pub mod eval;
+pub mod query;
 pub mod route;
 
-use petgraph::graph::{NodeIndex, UnGraph};
+pub use query::{answer, demo_routes, hops_from, load_objects, view_image, viewpoint_index};
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -27,15 +32,16 @@ pub enum EdgeWeight {
 }
 
 /// The shortest path from `from` to `to` (indices into `viewpoints`) over the navigable edges of
-/// included viewpoints; `None` when the goal cannot be reached.
+/// included viewpoints (`unobstructed` read above the diagonal), by Dijkstra's algorithm
+/// ([`crate::graph::dijkstra_path`], edges in row order, so ties go the same way on every run);
+/// `None` when the goal cannot be reached.
 pub fn shortest_path(
     viewpoints: &[Viewpoint],
     from: usize,
     to: usize,
     weight: EdgeWeight,
 ) -> Option<Vec<usize>> {
-    let mut g: UnGraph<(), f64> = UnGraph::default();
-    let nodes: Vec<NodeIndex> = viewpoints.iter().map(|_| g.add_node(())).collect();
+    let mut edges = Vec::new();
     for (i, a) in viewpoints.iter().enumerate() {
         for (j, b) in viewpoints.iter().enumerate().skip(i + 1) {
             if a.included && b.included && a.unobstructed.get(j).copied().unwrap_or(false) {
@@ -46,20 +52,11 @@ pub fn shortest_path(
                         (p[0] - q[0]).hypot(p[1] - q[1])
                     }
                 };
-                g.add_edge(nodes[i], nodes[j], w);
+                edges.push((i, j, w));
             }
         }
     }
-    // A* with a zero heuristic is Dijkstra's algorithm that also returns the path; ties between
-    // equally short paths go the same way on every run.
-    petgraph::algo::astar(
-        &g,
-        nodes[from],
-        |n| n == nodes[to],
-        |e| *e.weight(),
-        |_| 0.0,
-    )
-    .map(|(_, path)| path.into_iter().map(|n| n.index()).collect())
+    crate::graph::dijkstra_path(viewpoints.len(), edges, from, to)
 }
 
 /// Where an object is relative to the walking direction.

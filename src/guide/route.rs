@@ -18,18 +18,7 @@ pub fn render(
     mut view_image: impl FnMut(&str, usize) -> Option<RgbImage>,
 ) -> RgbImage {
     let index = |id: &str| viewpoints.iter().position(|v| v.image_id == id);
-    let pos: Vec<[f32; 2]> = viewpoints
-        .iter()
-        .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
-        .collect();
-    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-    for p in &pos {
-        for a in 0..2 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    let mut canvas = Canvas::new([lo[0], lo[1], hi[0], hi[1]], 60.0, 1.0);
+    let (mut canvas, pos) = Canvas::over_viewpoints(viewpoints);
     for (i, v) in viewpoints.iter().enumerate() {
         for j in i + 1..viewpoints.len() {
             if v.unobstructed.get(j).copied().unwrap_or(false) {

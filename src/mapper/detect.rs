@@ -7,7 +7,6 @@
 use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
 
-use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 
 use crate::coco::{Annotation, Category, Dataset, Image, Rle, Segmentation};
@@ -15,6 +14,7 @@ use crate::detector::transform::Chw;
 use crate::detector::{MaskRcnn, MaskRcnnConfig};
 use crate::error::Result;
 use crate::matterport::{ScansDir, Viewpoint};
+use crate::progress::Progress;
 use crate::views::{Skybox, VIEWS_PER_VIEWPOINT, ViewSpec};
 
 /// The detections file of a scan, beside its `views_coco.json`.
@@ -80,21 +80,23 @@ fn cache_key(scans: &ScansDir, scan: &str, viewpoints: &[&Viewpoint], d: &ViewDe
 
 /// Detects the objects of the 8 views of every included viewpoint and writes them to
 /// `{scan}/views_detected.json` (atomically), unless that file already holds detections with the
-/// same key. Returns the file's path.
+/// same key (when `reuse`). Each viewpoint is a unit of `progress`. Returns the file's path.
 pub fn detect_scan(
     scans: &ScansDir,
     scan: &str,
     viewpoints: &[Viewpoint],
     detector: &ViewDetector,
-    progress: &ProgressBar,
+    reuse: bool,
+    progress: &dyn Progress,
 ) -> Result<PathBuf> {
     let included: Vec<&Viewpoint> = viewpoints.iter().filter(|v| v.included).collect();
     let path = scans.root().join(scan).join(DETECTIONS_FILE);
     let key = cache_key(scans, scan, &included, detector);
-    if let Ok(old) = crate::io::read_json::<Detections>(&path)
+    if reuse
+        && let Ok(old) = crate::io::read_json::<Detections>(&path)
         && old.info.key == key
     {
-        progress.inc(included.len() as u64);
+        progress.advance(included.len() as u64);
         return Ok(path);
     }
     let categories: Vec<Category> = detector
@@ -156,7 +158,7 @@ pub fn detect_scan(
                 });
             }
         }
-        progress.inc(1);
+        progress.advance(1);
     }
     let out = Detections {
         info: DetectionInfo {

@@ -2,47 +2,17 @@
 //! connected pairs that stay connected, and the thesis's own measure (section 5.1): of random
 //! start/goal pairs, how many predicted paths are fully traversable in the ground truth.
 
-use std::collections::VecDeque;
-
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
+use crate::graph::{bfs_path, components};
 use crate::matterport::Viewpoint;
-use crate::world::nav::component_labels;
 
 /// Edge sets as adjacency lists over included viewpoints (the simulator's rule).
 fn adjacency(vps: &[Viewpoint]) -> Vec<Vec<usize>> {
-    (0..vps.len())
-        .map(|i| {
-            (0..vps.len())
-                .filter(|&j| j != i && vps[i].unobstructed[j] && vps[i].included && vps[j].included)
-                .collect()
-        })
-        .collect()
-}
-
-/// The shortest path (fewest edges, as the thesis's unit weights) from `s` to `g`.
-pub fn shortest_path(adj: &[Vec<usize>], s: usize, g: usize) -> Option<Vec<usize>> {
-    let mut prev = vec![usize::MAX; adj.len()];
-    prev[s] = s;
-    let mut queue = VecDeque::from([s]);
-    while let Some(u) = queue.pop_front() {
-        if u == g {
-            let mut path = vec![g];
-            while *path.last().expect("non-empty") != s {
-                path.push(prev[*path.last().expect("non-empty")]);
-            }
-            path.reverse();
-            return Some(path);
-        }
-        for &v in &adj[u] {
-            if prev[v] == usize::MAX {
-                prev[v] = u;
-                queue.push_back(v);
-            }
-        }
-    }
-    None
+    crate::graph::adjacency(vps.len(), |i, j| {
+        j != i && vps[i].unobstructed[j] && vps[i].included && vps[j].included
+    })
 }
 
 /// A predicted graph's scores against the ground truth.
@@ -108,7 +78,7 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
         })
         .sum::<usize>();
     let (true_edges, predicted_edges) = (edges(&ta), edges(&pa));
-    let (pc, tc) = (component_labels(&pa), component_labels(&ta));
+    let (pc, tc) = (components(&pa), components(&ta));
     let (mut connected, mut kept) = (0usize, 0usize);
     for i in 0..n {
         for j in i + 1..n {
@@ -118,7 +88,8 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
             }
         }
     }
-    // The thesis's measure: random pairs, the predicted path, every step a true edge.
+    // The thesis's measure: random pairs, the predicted path (fewest edges, the thesis's unit
+    // weights), every step a true edge.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let candidates: Vec<usize> = (0..n)
         .filter(|&i| truth[i].included && !ta[i].is_empty())
@@ -134,7 +105,7 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
                 continue;
             }
             paths += 1;
-            if let Some(path) = shortest_path(&pa, s, g) {
+            if let Some(path) = bfs_path(&pa, s, g) {
                 found += 1;
                 traversable += path.windows(2).all(|w| ta[w[0]].contains(&w[1])) as usize;
             }

@@ -6,7 +6,6 @@ use std::collections::HashMap;
 use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
 
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 use super::MapperConfig;
@@ -14,6 +13,7 @@ use super::floor::{self, FloorMap};
 use crate::coco::Dataset;
 use crate::error::{Error, IoContext, Result};
 use crate::matterport::{SKYBOX_FACES, ScansDir, Viewpoint};
+use crate::progress::Progress;
 use crate::sift::{self, Descriptor, Plane, SiftParams};
 use crate::views::{Skybox, VIEWS_PER_VIEWPOINT, ViewSpec};
 
@@ -254,7 +254,7 @@ pub fn compute(
     objects: &ObjectMap,
     config: &MapperConfig,
     cache: Option<&Path>,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<Vec<ViewpointFeatures>> {
     if let Some(dir) = cache {
         std::fs::create_dir_all(dir).at(dir)?;
@@ -268,7 +268,7 @@ pub fn compute(
             } else {
                 (vec![Vec::new(); VIEWS_PER_VIEWPOINT], None)
             };
-            progress.inc(1);
+            progress.advance(1);
             let mut f = ViewpointFeatures::assemble(v, objects, descriptors);
             f.floor = floor;
             Ok(f)

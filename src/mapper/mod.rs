@@ -10,6 +10,7 @@ pub mod detect;
 pub mod eval;
 pub mod features;
 pub mod floor;
+pub mod pipeline;
 
 use std::collections::HashMap;
 
@@ -358,10 +359,6 @@ pub fn decide(
 /// navigable (and `joined`) where they join two pieces, as Kruskal's algorithm grows a spanning
 /// forest. Pairs where every point differs (walled off, or on different floors) are never joined.
 pub fn connect_components(n: usize, decisions: &mut [PairDecision]) {
-    let mut pieces = petgraph::unionfind::UnionFind::<usize>::new(n);
-    for d in decisions.iter().filter(|d| d.navigable) {
-        pieces.union(d.a, d.b);
-    }
     let mismatch = |d: &PairDecision| d.floor.unwrap_or(0.0);
     let mut order: Vec<usize> = (0..decisions.len())
         .filter(|&k| !decisions[k].navigable && mismatch(&decisions[k]) < 1.0)
@@ -372,11 +369,15 @@ pub fn connect_components(n: usize, decisions: &mut [PairDecision]) {
             .total_cmp(&mismatch(q))
             .then(p.distance.total_cmp(&q.distance))
     });
-    for k in order {
-        let d = &mut decisions[k];
-        if pieces.union(d.a, d.b) {
-            d.navigable = true;
-            d.joined = true;
+    let taken = crate::graph::join_pieces(
+        n,
+        decisions.iter().filter(|d| d.navigable).map(|d| (d.a, d.b)),
+        order.iter().map(|&k| (decisions[k].a, decisions[k].b)),
+    );
+    for (k, taken) in order.into_iter().zip(taken) {
+        if taken {
+            decisions[k].navigable = true;
+            decisions[k].joined = true;
         }
     }
 }

@@ -1,5 +1,5 @@
 //! Timing of one training step and of greedy decoding on synthetic batches of a fixed shape (the
-//! shape of `scripts/bench_nmt_torch.py`, so the two can be run side by side).
+//! shape of `scripts/reference/bench_nmt_torch.py`, so the two can be run side by side).
 
 use std::time::Instant;
 
@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::model::{ModelConfig, Padded};
 use crate::error::Result;
+use crate::stats::median;
 
 /// The benchmark's shape.
 #[derive(Clone, Debug)]
@@ -26,11 +27,6 @@ pub struct BenchShape {
 pub struct BenchTimes {
     pub train_step: f64,
     pub greedy: f64,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Random token batches of `shape` (ids from 3, so no special token inside).
@@ -91,7 +87,7 @@ pub fn run(
         }
     }
     Ok(BenchTimes {
-        train_step: median(steps),
-        greedy: median(decodes),
+        train_step: median(&steps),
+        greedy: median(&decodes),
     })
 }

@@ -1,94 +1,26 @@
 //! Greedy decoding on the host for inference on `flex`: the encoder (all steps' input projections
 //! as one product, masked GRU steps both ways, the attention keys) and the decoder's step
 //! (embedding, GRU, attention, output layer, argmax) as plain loops and `crates/gemm` products
-//! over `Vec<f32>`, with the GRU's gates vectorised and split over the threads, instead of the two
-//! dozen tensor operations (each allocating its result, each sigmoid and tanh a scalar libm call)
-//! Burn needs per step. Same arithmetic as [`Seq2Seq::greedy`]'s tensor path (tested equal),
+//! over `Vec<f32>`, with [`wayfinder_ops::gru`]'s vectorised GRU step, instead of the two dozen
+//! tensor operations Burn needs per step. Same arithmetic as [`Seq2Seq::greedy`]'s tensor path (tested equal),
 //! rounded in a different order.
 
-use rayon::prelude::*;
+use wayfinder_ops::gru::HostGru;
+use wayfinder_ops::host::to_vec as host_vec;
+use wayfinder_ops::matmul::product as matmul;
 
 use super::gru::Gru;
 use super::model::{Padded, Seq2Seq, greedy_words};
 use super::vocab::{PAD, UNK};
-use crate::detector::conv::host_vec;
-use crate::matmul::{Mat, matmul as matmul_into};
-use crate::sift::simd;
 
-/// `a [m, k] x b [k, n] (+ bias [n])`, all row-major, on all threads.
-fn matmul(
-    a: &[f32],
-    (m, k): (usize, usize),
-    b: &[f32],
-    n: usize,
-    bias: Option<&[f32]>,
-) -> Vec<f32> {
-    assert!(a.len() == m * k && b.len() == k * n);
-    let mut out = match bias {
-        Some(bias) => bias.iter().copied().cycle().take(m * n).collect(),
-        None => vec![0f32; m * n],
-    };
-    let (lhs, rhs) = (Mat::rows(a, m, k, k), Mat::rows(b, k, n, n));
-    matmul_into(&mut out, n, lhs, rhs, bias.is_some(), true);
-    out
-}
-
-simd::multiversion!(
-    /// `h = n + z (h - n)` for one row: `r, z = sigmoid(gi + gh)` (first `2 hd` columns), `n =
-    /// tanh(gi_n + r gh_n)`, with `sigmoid(x) = 1 / (1 + e^-x)` and `tanh(x) = 1 - 2 / (e^2x + 1)`.
-    fn gates(gi: &[f32], gh: &[f32], h: &mut [f32]) => gates_body
-);
-
-#[inline(always)]
-fn gates_body(gi: &[f32], gh: &[f32], h: &mut [f32]) {
-    let hd = h.len();
-    let (gi_r, rest) = gi.split_at(hd);
-    let (gi_z, gi_n) = rest.split_at(hd);
-    let (gh_r, rest) = gh.split_at(hd);
-    let (gh_z, gh_n) = rest.split_at(hd);
-    for j in 0..hd {
-        let r = 1.0 / (1.0 + simd::exp(-(gi_r[j] + gh_r[j])));
-        let z = 1.0 / (1.0 + simd::exp(-(gi_z[j] + gh_z[j])));
-        let n = 1.0 - 2.0 / (simd::exp(2.0 * (gi_n[j] + r * gh_n[j])) + 1.0);
-        h[j] = n + z * (h[j] - n);
-    }
-}
-
-/// A GRU's weights on the host.
-struct HostGru {
-    h: usize,
-    w_ih: Vec<f32>,
-    b_ih: Vec<f32>,
-    w_hh: Vec<f32>,
-    b_hh: Vec<f32>,
-}
-
-impl HostGru {
-    fn new(g: &Gru) -> Self {
-        Self {
-            h: g.d_hidden,
-            w_ih: host_vec(g.weight_ih.val()),
-            b_ih: host_vec(g.bias_ih.val()),
-            w_hh: host_vec(g.weight_hh.val()),
-            b_hh: host_vec(g.bias_hh.val()),
-        }
-    }
-
-    /// The input projections `x W_ih + b_ih` of `rows` inputs of `e` values.
-    fn project(&self, x: &[f32], rows: usize, e: usize) -> Vec<f32> {
-        matmul(x, (rows, e), &self.w_ih, 3 * self.h, Some(&self.b_ih))
-    }
-
-    /// One step of every row of `state` (`[b, h]`) from its projected input (row `i` of `gi` at
-    /// `gi[i * gi_rs..]`); rows whose `keep` is false stay as they are (padding).
-    fn step(&self, gi: &[f32], gi_rs: usize, state: &mut [f32], keep: Option<&[bool]>) {
-        let (h, b) = (self.h, state.len() / self.h);
-        let gh = matmul(state, (b, h), &self.w_hh, 3 * h, Some(&self.b_hh));
-        state
-            .par_chunks_mut(h)
-            .enumerate()
-            .filter(|(i, _)| keep.is_none_or(|k| k[*i]))
-            .for_each(|(i, row)| gates(&gi[i * gi_rs..][..3 * h], &gh[i * 3 * h..][..3 * h], row));
+/// A GRU's weights copied to the host.
+fn host_gru(g: &Gru) -> HostGru {
+    HostGru {
+        hidden: g.d_hidden,
+        w_ih: host_vec(g.weight_ih.val()),
+        b_ih: host_vec(g.bias_ih.val()),
+        w_hh: host_vec(g.weight_hh.val()),
+        b_hh: host_vec(g.bias_hh.val()),
     }
 }
 
@@ -139,8 +71,8 @@ fn encode(model: &Seq2Seq, source: &Padded) -> HostEncoded {
         .collect();
     // One direction: every step's state [s, b, hd] and the last one [b, hd].
     let run = |g: &Gru, reverse: bool| {
-        let g = HostGru::new(g);
-        let hd = g.h;
+        let g = host_gru(g);
+        let hd = g.hidden;
         let gi = g.project(&x, s * b, e);
         let mut state = vec![0f32; b * hd];
         let mut steps = vec![0f32; s * b * hd];
@@ -204,7 +136,7 @@ impl Decoder {
             h: model.decoder.d_hidden,
             vocab,
             embedding: host_vec(model.target_embedding.weight.val()),
-            gru: HostGru::new(&model.decoder),
+            gru: host_gru(&model.decoder),
             attention,
             w_out: host_vec(model.output.weight.val()),
             b_out: model

@@ -11,6 +11,7 @@ pub mod model;
 pub mod r2r;
 pub mod tagger;
 pub mod train;
+pub mod translate;
 pub mod vocab;
 
 /// Joins tokens into a sentence: words spaced, no space before `, . ; : ! ? )` or after `(`, the

@@ -303,7 +303,7 @@ impl Seq2Seq {
     /// Greedy decoding of a batch, at most `max_len` words each (without the final `<EOS>`).
     /// On `flex` (inference) the decoder runs on the host ([`super::host`]).
     pub fn greedy(&self, source: &Padded, max_len: usize) -> Vec<Vec<usize>> {
-        if crate::detector::conv::host_inference(&self.device()) {
+        if wayfinder_ops::dispatch::is_host_inference(&self.device()) {
             return super::host::greedy(self, source, max_len);
         }
         self.greedy_tensors(&self.encode(source), max_len)
@@ -488,8 +488,8 @@ pub struct TorchTensor {
 
 impl Seq2Seq {
     /// Builds the model of `config` from the state dict of its PyTorch twin
-    /// (`scripts/nmt_torch.py`: `src`, `tgt`, `enc`, `dec`, `w_a`, `w_c`, `out`); a missing tensor or
-    /// a wrong shape is an error naming the key.
+    /// (`scripts/reference/nmt_torch.py`: `src`, `tgt`, `enc`, `dec`, `w_a`, `w_c`, `out`); a
+    /// missing tensor or a wrong shape is an error naming the key.
     pub fn from_torch(
         config: &ModelConfig,
         vocab: usize,

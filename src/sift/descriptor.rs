@@ -5,7 +5,8 @@
 
 use rayon::prelude::*;
 
-use super::{Descriptor, Keypoint, Plane, ScaleSpace, SiftParams, simd};
+use super::{Descriptor, Keypoint, Plane, ScaleSpace, SiftParams};
+use wayfinder_ops::simd;
 
 /// Descriptors of `keypoints` (in input pixels, OpenCV's packed octaves) from the scale space.
 pub fn describe(
@@ -92,7 +93,7 @@ fn inside_run(
     (j0 <= j1).then_some((j0, j1))
 }
 
-super::simd::multiversion!(
+wayfinder_ops::simd::multiversion!(
     /// One descriptor at `(x, y)` of `img`, orientation `ori` (degrees), scale `scl`.
     pub fn descriptor(img: &Plane, x: f32, y: f32, ori: f32, scl: f32, params: &SiftParams, scratch: &mut Scratch) -> Descriptor => descriptor_body
 );

@@ -5,7 +5,8 @@
 
 use rayon::prelude::*;
 
-use super::{Keypoint, Plane, ScaleSpace, SiftParams, simd};
+use super::{Keypoint, Plane, ScaleSpace, SiftParams};
+use wayfinder_ops::simd;
 
 /// A discrete extremum: octave, layer (1..=n_spo), row and column.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -121,7 +122,7 @@ impl CubeRows {
     }
 }
 
-super::simd::multiversion!(
+wayfinder_ops::simd::multiversion!(
     /// The 3x3 maximum and minimum around every interior pixel of row `r` (0 < r < height - 1) into
     /// `mx` and `mn` (their first and last entries are left alone), through the vertical 3-maxima
     /// and minima in `vx` and `vn`.
@@ -162,7 +163,7 @@ fn max_min_row_body(
     }
 }
 
-super::simd::multiversion!(
+wayfinder_ops::simd::multiversion!(
     /// Flags (`flags[c] != 0`) the pixels of row `r` of `cur` (DoG layer `layer`) beyond
     /// `threshold` that equal the maximum (or minimum) of their 3x3x3 cube.
     fn flag_row(cur: &Plane, rows: &CubeRows, layer: usize, r: usize, threshold: f32, flags: &mut [u8]) => flag_row_body
@@ -331,7 +332,7 @@ fn refine_one(space: &ScaleSpace, cand: Candidate, params: &SiftParams) -> Optio
     })
 }
 
-super::simd::multiversion!(
+wayfinder_ops::simd::multiversion!(
     /// The smoothed `n`-bin gradient-orientation histogram of a disc around `(col, row)` of `img`.
     pub fn orientation_histogram(img: &Plane, col: usize, row: usize, radius: isize, sigma: f32, n: usize) -> Vec<f32> => orientation_histogram_body
 );

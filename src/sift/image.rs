@@ -206,7 +206,7 @@ pub fn gaussian_blur_and_difference(src: &Plane, sigma: f32) -> (Plane, Plane) {
 /// as one tap at a time over the row would, so blocking changes no bit.
 const LANES: usize = 32;
 
-crate::sift::simd::multiversion!(
+wayfinder_ops::simd::multiversion!(
     /// The horizontal pass into `out`, the rows of `src` from `y0` on. The kernel is symmetric:
     /// `k[r] c + sum_i k[r + i] (c[-i] + c[+i])`, summed as OpenCV's symmetric row filter does.
     fn blur_rows_horizontal(src: &Plane, k: &[f32], y0: usize, out: &mut [MaybeUninit<f32>]) => blur_rows_horizontal_body
@@ -249,7 +249,7 @@ fn blur_rows_horizontal_body(src: &Plane, k: &[f32], y0: usize, out: &mut [Maybe
     }
 }
 
-crate::sift::simd::multiversion!(
+wayfinder_ops::simd::multiversion!(
     /// The vertical pass into `dst`, output rows from `y0` on, summed like the horizontal one.
     /// With `diff = Some((src, out))`, also writes `blurred - src` into `out`.
     fn blur_rows_vertical(tmp: &Plane, k: &[f32], y0: usize, dst: &mut [MaybeUninit<f32>], diff: Option<(&Plane, &mut [MaybeUninit<f32>])>) => blur_rows_vertical_body

@@ -14,7 +14,6 @@ pub mod descriptor;
 pub mod detect;
 pub mod image;
 pub mod matching;
-pub(crate) mod simd;
 
 use serde::{Deserialize, Serialize};
 
@@ -222,4 +221,13 @@ pub fn load_plane(path: &std::path::Path) -> Result<Plane> {
         return Err(Error::format(path, "empty image"));
     }
     Ok(Plane::from_rgb(&rgb))
+}
+
+/// SIFT keypoints and descriptors of an image file (an error names the file).
+pub fn features_of_file(path: &std::path::Path) -> Result<(Vec<Keypoint>, Vec<Descriptor>)> {
+    let plane = load_plane(path)?;
+    detect_and_compute(&plane, &SiftParams::default()).map_err(|e| match e {
+        crate::error::Error::Invalid(m) => crate::error::Error::format(path, m),
+        other => other,
+    })
 }

@@ -14,9 +14,10 @@ pub mod render;
 pub mod scene;
 pub mod texture;
 
+pub mod generate;
+
 use std::path::{Path, PathBuf};
 
-use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -25,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::coco::{self, Rle, Segmentation};
 use crate::error::{Error, IoContext, Result};
 use crate::matterport::{self, ScansDir, Viewpoint};
+use crate::progress::Progress;
 use crate::views::{self, VIEWS_PER_VIEWPOINT, ViewSpec};
 use furnish::Object;
 use plan::{Plan, Rect};
@@ -183,7 +185,8 @@ impl House {
     }
 }
 
-type Graph = (Vec<[f32; 2]>, Vec<Vec<bool>>, Vec<Vec<bool>>);
+/// The kept viewpoints with their unobstructed (walkable) and visible adjacency matrices.
+type ConnectedViewpoints = (Vec<[f32; 2]>, Vec<Vec<bool>>, Vec<Vec<bool>>);
 
 /// Computes the ground truth and makes the graph connected: a component apart from the largest is
 /// bridged by a viewpoint on free floor from which both sides can be walked to; components that
@@ -195,7 +198,7 @@ fn connect(
     obstacles: &[Rect],
     scene: &Scene,
     max_edge: f32,
-) -> Graph {
+) -> ConnectedViewpoints {
     let largest = |comp: &[usize]| {
         let n = comp.iter().max().map_or(0, |m| m + 1);
         let mut sizes = vec![0; n];
@@ -347,12 +350,13 @@ fn render_viewpoint(
 }
 
 /// Writes `house` into the scans folder `root` in Matterport's layout; the scan folder is staged and
-/// renamed into place, so an error leaves no half-written scan.
+/// renamed into place, so an error leaves no half-written scan. Each rendered viewpoint advances
+/// `progress` by one.
 pub fn write_house(
     house: &House,
     root: &Path,
     config: &WorldConfig,
-    progress: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<HouseSummary> {
     let scans = ScansDir::new(root);
     let dest = root.join(&house.scan);
@@ -362,7 +366,7 @@ pub fn write_house(
         .par_iter()
         .map(|v| {
             let out = render_viewpoint(house, v, config, &scans, staged.path());
-            progress.inc(1);
+            progress.advance(1);
             out
         })
         .collect();

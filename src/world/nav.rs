@@ -91,41 +91,10 @@ pub fn ground_truth(
     (unobstructed, visible)
 }
 
-/// The connected components of an adjacency matrix, as a component index (0, 1, ...) per node.
+/// The connected components of an adjacency matrix, as a component index (0, 1, ...) per node in
+/// the order of each component's first node ([`crate::graph::components`]).
 pub fn components(adjacency: &[Vec<bool>]) -> Vec<usize> {
-    let lists: Vec<Vec<usize>> = adjacency
-        .iter()
-        .map(|row| {
-            row.iter()
-                .enumerate()
-                .filter(|(_, e)| **e)
-                .map(|(j, _)| j)
-                .collect()
-        })
-        .collect();
-    component_labels(&lists)
-}
-
-/// The connected components of a graph given as adjacency lists, numbered 0, 1, ... in the order
-/// of their first node.
-pub fn component_labels(adjacency: &[Vec<usize>]) -> Vec<usize> {
-    let mut comp = vec![usize::MAX; adjacency.len()];
-    let mut next = 0;
-    for s in 0..adjacency.len() {
-        if comp[s] != usize::MAX {
-            continue;
-        }
-        comp[s] = next;
-        let mut stack = vec![s];
-        while let Some(u) = stack.pop() {
-            for &v in &adjacency[u] {
-                if comp[v] == usize::MAX {
-                    comp[v] = next;
-                    stack.push(v);
-                }
-            }
-        }
-        next += 1;
-    }
-    comp
+    crate::graph::components(&crate::graph::adjacency(adjacency.len(), |i, j| {
+        adjacency[i][j]
+    }))
 }

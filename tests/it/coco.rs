@@ -1,4 +1,4 @@
-//! COCO RLE against pycocotools (fixture from scripts/make_rle_fixture.py).
+//! COCO RLE against pycocotools (fixture from scripts/fixtures/make_rle_fixture.py).
 
 use serde::Deserialize;
 use wayfinder::coco::{Dataset, Rle, RleCounts, Segmentation};

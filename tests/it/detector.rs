@@ -1,4 +1,4 @@
-//! The detector's stages against torchvision (`scripts/make_detector_fixture.py`).
+//! The detector's stages against torchvision (`scripts/fixtures/make_detector_fixture.py`).
 
 use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::SafeTensors;
@@ -435,7 +435,7 @@ fn full_size_resnet101_runs_on_480x640() {
 
 mod training {
     use super::*;
-    use wayfinder::detector::train::{Sampling, Target};
+    use wayfinder::detector::losses::{Sampling, Target};
 
     fn train_fixture() -> Fixture {
         Fixture {
@@ -621,7 +621,13 @@ mod training {
             for r in rois.chunks_exact(5) {
                 let b = [r[1], r[2], r[3], r[4]];
                 let img = x.clone().narrow(0, r[0] as usize, 1);
-                outs.push(roi_align::roi_align(img, &[b], 0.25, 7, ratio));
+                outs.push(wayfinder_ops::roi_align::roi_align(
+                    img,
+                    &[b],
+                    0.25,
+                    7,
+                    ratio,
+                ));
             }
             let out = Tensor::cat(outs, 0);
             let (_, want) = fx.tensor(&format!("roialign.{name}.out"));
@@ -743,7 +749,7 @@ mod cli_training {
         // The weights, batch norm's running statistics among them, resume too.
         let cfg_model = MaskRcnnConfig::load(&whole.join("config.json")).unwrap();
         let load = |p: &std::path::Path| {
-            let m = wayfinder::detector::trainer::load_bpk(
+            let m = wayfinder::detector::training::load_bpk(
                 &cfg_model,
                 &p.join("model.bpk"),
                 &Device::flex(),

@@ -1,9 +1,13 @@
-//! The guide end to end through the CLI on a tiny house with a tiny instruction model, and its
-//! errors.
+//! The guide end to end through the CLI and through the library on a tiny house with a tiny
+//! instruction model, and its errors.
 
 use std::path::Path;
 
-use wayfinder::matterport;
+use wayfinder::guide::eval::{EvalScan, EvalSummary, evaluate};
+use wayfinder::guide::{self, EdgeWeight, Query};
+use wayfinder::matterport::{self, ScansDir};
+use wayfinder::nmt::translate::Translator;
+use wayfinder::progress::Silent;
 
 use crate::common::wayfinder;
 use crate::seq2seq::{run_ok, tagger, tiny_r2r};
@@ -61,7 +65,7 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
         .iter()
         .map(|v| (0..n).filter(|&j| v.unobstructed[j]).collect())
         .collect();
-    let bfs = |a: usize, b: usize| wayfinder::mapper::eval::shortest_path(&adj, a, b);
+    let bfs = |a: usize, b: usize| wayfinder::graph::bfs_path(&adj, a, b);
     let (from, to) = (0..n)
         .flat_map(|a| (0..n).map(move |b| (a, b)))
         .max_by_key(|&(a, b)| bfs(a, b).map_or(0, |p| p.len()))
@@ -134,6 +138,34 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
         "3",
     ]);
     assert_eq!(out, again);
+
+    // The library answers the same query as the command line.
+    let translator = Translator::load(
+        Path::new(&model),
+        &wayfinder::device::DeviceChoice::default().device().unwrap(),
+    )
+    .unwrap();
+    let (objects, spec) = guide::load_objects(dir.path(), &scan, None).unwrap();
+    let q = Query {
+        scan: &scan,
+        viewpoints: &truth,
+        objects: &objects,
+        from,
+        to,
+        weight: EdgeWeight::Hops,
+        spec,
+        seed: 3,
+    };
+    let answer = guide::answer(&q, &translator).unwrap();
+    assert_eq!(
+        serde_json::to_string_pretty(&answer).unwrap(),
+        out.trim_end()
+    );
+    // The goal is as many hops away as the breadth-first path has edges.
+    assert_eq!(
+        guide::hops_from(&truth, from)[to],
+        Some(bfs(from, to).unwrap().len() - 1)
+    );
 
     // Bad queries.
     let fail = |args: &[&str], needle: &str| {
@@ -212,6 +244,17 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
         report.contains("name only objects visible") && report.contains("latency"),
         "{report}"
     );
+    // The library's evaluation answers as many of the same pairs.
+    let scans_dir = ScansDir::new(dir.path());
+    let loaded = [EvalScan::load(&scans_dir, &scan, None, None).unwrap()];
+    let records = evaluate(&loaded, 5, 0, &translator, &Silent);
+    let summary = EvalSummary::of(&records);
+    assert_eq!(
+        report.split(' ').next().unwrap().parse::<usize>().unwrap(),
+        summary.queries,
+        "{report}"
+    );
+    assert_eq!(summary.traversable, summary.queries);
     // On the scan's own graph, given as a map, every route walks true edges.
     let own = format!("{scans}/connectivity/{{scan}}_connectivity.json");
     let report = run_ok(&[eval_guide, &["--pairs", "5", "--map", &own]].concat());

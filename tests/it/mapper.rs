@@ -1,33 +1,29 @@
-//! The mapper on a tiny generated house, through the CLI, and its evaluation.
+//! The mapper on a tiny generated house, through the library's pipeline and the CLI, and its
+//! evaluation.
 
 use std::path::Path;
 
+use wayfinder::mapper::MapperConfig;
 use wayfinder::mapper::eval;
+use wayfinder::mapper::pipeline::{MapRequest, Objects, map_picture, map_scan};
 use wayfinder::matterport::{self, ScansDir};
+use wayfinder::progress::Silent;
+use wayfinder::world::WorldConfig;
+use wayfinder::world::generate::generate_world;
 
 use crate::common::wayfinder;
 
 fn tiny_house(dir: &Path) -> String {
-    let o = wayfinder(&[
-        "world",
-        "--out",
-        dir.to_str().unwrap(),
-        "--seed",
-        "2",
-        "--min-rooms",
-        "3",
-        "--max-rooms",
-        "3",
-        "--face-size",
-        "64",
-        "--view-size",
-        "96x72",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    std::fs::read_to_string(dir.join("scans.txt"))
-        .unwrap()
-        .trim()
-        .to_string()
+    let config = WorldConfig {
+        min_rooms: 3,
+        max_rooms: 3,
+        face_size: 64,
+        view_width: 96,
+        view_height: 72,
+        ..WorldConfig::default()
+    };
+    let houses = generate_world(dir, 2, 1, &config, &Silent).unwrap();
+    houses[0].scan.clone()
 }
 
 fn config(dir: &Path, name: &str, use_objects: bool, use_sift: bool) -> String {
@@ -39,26 +35,23 @@ fn config(dir: &Path, name: &str, use_objects: bool, use_sift: bool) -> String {
     path.to_str().unwrap().to_string()
 }
 
-/// Maps `scan` of the scans folder `dir` with config `cfg` into `out` (and `png`), asserting success.
+/// Maps `scan` of the scans folder `dir` with the rule in the file `cfg` into `out` (and `png`)
+/// through the library's pipeline, as `wayfinder map --objects annotations` does.
 fn map(dir: &Path, scan: &str, cfg: &str, out: &Path, png: Option<&Path>) {
-    let mut args = vec![
-        "map",
-        "--scans",
-        dir.to_str().unwrap(),
-        "--scan",
+    let config = MapperConfig::read(Path::new(cfg)).unwrap();
+    let request = MapRequest {
+        scans: dir,
         scan,
-        "--config",
-        cfg,
-        "--objects",
-        "annotations",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+        objects: Objects::Annotations,
+        config: &config,
+        cache: true,
+    };
+    let outcome = map_scan(&request, &Silent).unwrap();
+    assert_eq!(outcome.graph.len(), outcome.viewpoints.len());
+    matterport::write_connectivity(out, &outcome.graph).unwrap();
     if let Some(p) = png {
-        args.extend(["--png", p.to_str().unwrap()]);
+        wayfinder::io::write_image(p, &map_picture(&outcome.graph, &outcome.viewpoints)).unwrap();
     }
-    let o = wayfinder(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]
@@ -257,14 +250,6 @@ fn the_truth_scores_perfectly_and_an_empty_graph_scores_nothing() {
         ),
         (0, 0.0, 0, 0)
     );
-}
-
-#[test]
-fn shortest_path_by_hand() {
-    // 0 - 1 - 2 - 3 and a shortcut 0 - 2: the path from 0 to 3 is 0, 2, 3.
-    let adj = vec![vec![1, 2], vec![0, 2], vec![1, 0, 3], vec![2]];
-    assert_eq!(eval::shortest_path(&adj, 0, 3), Some(vec![0, 2, 3]));
-    assert_eq!(eval::shortest_path(&[vec![], vec![]], 0, 1), None);
 }
 
 #[test]

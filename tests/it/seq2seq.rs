@@ -1,5 +1,5 @@
-//! The GRU and the encoder-decoder against PyTorch (`scripts/make_nmt_fixture.py`), and the
-//! `train-nmt` / `translate` / `eval-nmt` commands on a tiny R2R excerpt.
+//! The GRU and the encoder-decoder against PyTorch (`scripts/fixtures/make_nmt_fixture.py`), and
+//! the `train-nmt` / `translate` / `eval-nmt` commands on a tiny R2R excerpt.
 
 use std::collections::BTreeMap;
 

@@ -1,4 +1,5 @@
-//! SIFT against OpenCV (fixtures from scripts/make_sift_fixture.py) and on hand-made images.
+//! SIFT against OpenCV (fixtures from scripts/fixtures/make_sift_fixture.py) and on hand-made
+//! images.
 
 use serde::Deserialize;
 use wayfinder::sift::{self, Descriptor, Keypoint, Plane, SiftParams, matching};

@@ -187,13 +187,8 @@ fn written_scan_has_matterport_layout_and_coco_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_world();
     let house = House::generate(5, 0, &config);
-    let summary = world::write_house(
-        &house,
-        dir.path(),
-        &config,
-        &indicatif::ProgressBar::hidden(),
-    )
-    .unwrap();
+    let summary =
+        world::write_house(&house, dir.path(), &config, &wayfinder::progress::Silent).unwrap();
     let scans = ScansDir::new(dir.path());
     assert_eq!(scans.scans().unwrap(), vec![house.scan.clone()]);
     let vps = scans.viewpoints(&house.scan).unwrap();

@@ -1,0 +1,252 @@
+//! `map`, `eval-map` and `floor-pair`: mapping a scan, scoring a map, and our free-floor test of
+//! one pair.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::progress::Bars;
+use crate::detector::load::{load_model, weights_in};
+use crate::device::DeviceChoice;
+use crate::error::Result;
+use crate::mapper::MapperConfig;
+use crate::mapper::pipeline::{self, MapOutcome, MapRequest, Objects};
+use crate::shipped::resolve_shipped;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObjectSource {
+    /// The scan's COCO annotations of its views (`{scan}/views_coco.json`): the oracle.
+    Annotations,
+    /// Mask R-CNN on every view (`--detector`); the detections are written to
+    /// `{scan}/views_detected.json` and reused while the detector and the scan are unchanged.
+    Detector,
+}
+
+#[derive(Debug, Args)]
+pub struct FloorPairArgs {
+    /// Scans folder (Matterport layout).
+    #[arg(long)]
+    pub scans: PathBuf,
+    /// Scan id.
+    #[arg(long)]
+    pub scan: String,
+    /// The two viewpoints: ids, or indices in the connectivity file.
+    #[arg(num_args = 2, required = true)]
+    pub viewpoints: Vec<String>,
+    /// Mapper settings (JSON; default: our rule, configs/mapper_ours.json's values).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The picture: both floor maps (north up), the walk's points green where they agree, red where not.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct MapArgs {
+    /// Scans folder (Matterport layout).
+    #[arg(long)]
+    pub scans: PathBuf,
+    /// Scan id.
+    #[arg(long)]
+    pub scan: String,
+    /// Object source: a detector (the shipped demo detector by default; a real scan has no
+    /// annotations) or the scan's annotations (the oracle of generated houses, for experiments).
+    #[arg(long, value_enum, default_value_t = ObjectSource::Detector)]
+    pub objects: ObjectSource,
+    /// The detector folder for `--objects detector`: config.json and model.bpk (ours) or
+    /// model.safetensors / model.pth (torchvision's key names).
+    #[arg(long, default_value = "models/detector")]
+    pub detector: PathBuf,
+    /// The detector's configuration, instead of `--detector`'s config.json.
+    #[arg(long)]
+    pub detector_config: Option<PathBuf>,
+    /// The detector's weights, instead of `--detector`'s model file.
+    #[arg(long)]
+    pub detector_weights: Option<PathBuf>,
+    /// Detections below this score are not objects.
+    #[arg(long, default_value_t = 0.5)]
+    pub score: f32,
+    /// Mapper settings (JSON, see configs/mapper.json).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output connectivity JSON.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also draw the map: predicted edges green where the scan's own graph has them, red where not,
+    /// missing true edges dashed.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Also write every candidate pair's decision (JSON: the two viewpoint ids, their distance,
+    /// the object similarities and SIFT matches in both directions, the free-floor test's share of
+    /// differing points, navigable or not, and joined or not by `connect_components`).
+    #[arg(long)]
+    pub decisions: Option<PathBuf>,
+    /// Recompute everything (SIFT features, floor maps, detections) instead of reusing what the
+    /// scan's caches hold.
+    #[arg(long)]
+    pub no_cache: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalMapArgs {
+    /// The predicted connectivity JSON.
+    #[arg(long, required_unless_present = "distance_rule")]
+    pub pred: Option<PathBuf>,
+    /// The ground-truth connectivity JSON (with --distance-rule: a file, or a folder of them).
+    #[arg(long)]
+    pub truth: PathBuf,
+    /// Instead of --pred, score the distance rule alone (thesis condition 1) at this distance (m),
+    /// computed from the truth's poses.
+    #[arg(long, conflicts_with = "pred")]
+    pub distance_rule: Option<f64>,
+    /// Random start/goal pairs for the traversability measure (the thesis: 30).
+    #[arg(long, default_value_t = 30)]
+    pub paths: usize,
+    /// Seed of those pairs.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the scores as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl MapArgs {
+    /// The mapper's settings: `--config`, else the thesis's rule.
+    fn rule(&self) -> Result<MapperConfig> {
+        match &self.config {
+            Some(p) => MapperConfig::read(p),
+            None => Ok(MapperConfig::default()),
+        }
+    }
+}
+
+pub fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
+    map_with(args, &args.rule()?, device).map(drop)
+}
+
+/// `map` with the rule `config` (`args.config` is not looked at): maps, writes the graph, the
+/// picture and the decisions asked for, and prints where they went.
+pub fn map_with(args: &MapArgs, config: &MapperConfig, device: DeviceChoice) -> Result<MapOutcome> {
+    let bars = Bars::new();
+    let outcome = match args.objects {
+        ObjectSource::Annotations => {
+            let request = MapRequest {
+                scans: &args.scans,
+                scan: &args.scan,
+                objects: Objects::Annotations,
+                config,
+                cache: !args.no_cache,
+            };
+            pipeline::map_scan(&request, &bars)?
+        }
+        ObjectSource::Detector => {
+            let dir = resolve_shipped(&args.detector);
+            let cfg_path = args
+                .detector_config
+                .clone()
+                .unwrap_or_else(|| dir.join("config.json"));
+            // Our checkpoint, or a torchvision state_dict with the same configuration.
+            let weights = args
+                .detector_weights
+                .clone()
+                .unwrap_or_else(|| weights_in(&dir));
+            let (det_cfg, model) = load_model(&cfg_path, &weights, &device.device()?)?;
+            let request = MapRequest {
+                scans: &args.scans,
+                scan: &args.scan,
+                objects: Objects::Detector {
+                    model: &model,
+                    config: &det_cfg,
+                    weights: &weights,
+                    score_thresh: args.score,
+                },
+                config,
+                cache: !args.no_cache,
+            };
+            pipeline::map_scan(&request, &bars)?
+        }
+    };
+    if let Some(path) = &outcome.detections {
+        println!("objects detected -> {}", path.display());
+    }
+    crate::matterport::write_connectivity(&args.out, &outcome.graph)?;
+    println!(
+        "{} viewpoints, {} candidate pairs, {} edges -> {}",
+        outcome.viewpoints.len(),
+        outcome.decisions.len(),
+        outcome.edges(),
+        args.out.display()
+    );
+    if let Some(png) = &args.png {
+        let picture = pipeline::map_picture(&outcome.graph, &outcome.viewpoints);
+        crate::io::write_image(png, &picture)?;
+        println!("map picture -> {}", png.display());
+    }
+    if let Some(path) = &args.decisions {
+        crate::io::write_json(path, &pipeline::decision_records(&outcome))?;
+        println!("pair decisions -> {}", path.display());
+    }
+    Ok(outcome)
+}
+
+pub fn eval_map_cmd(args: &EvalMapArgs) -> Result<()> {
+    let pred = match (&args.pred, args.distance_rule) {
+        (Some(p), _) => pipeline::Prediction::Graph(p),
+        (None, Some(d)) => pipeline::Prediction::DistanceRule(d),
+        (None, None) => unreachable!("clap requires one of them"),
+    };
+    let (files, s) = pipeline::score_maps(pred, &args.truth, args.paths, args.seed)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&s).expect("serialisable")
+        );
+    } else {
+        if files > 1 {
+            println!("{files} graphs (edges summed; connected pairs and paths pooled)");
+        }
+        println!(
+            "edges: predicted {} true {} correct {}",
+            s.predicted_edges, s.true_edges, s.correct_edges
+        );
+        println!(
+            "precision {:.3} recall {:.3} F1 {:.3}",
+            s.precision, s.recall, s.f1
+        );
+        println!("connected pairs kept {:.3}", s.connected_pairs_kept);
+        println!(
+            "paths traversable {} of {} ({} found)",
+            s.paths_traversable, s.paths, s.paths_found
+        );
+    }
+    Ok(())
+}
+
+pub fn floor_pair(args: &FloorPairArgs) -> Result<()> {
+    let config = match &args.config {
+        Some(p) => MapperConfig::read(p)?,
+        None => MapperConfig::ours(),
+    };
+    let [a, b] = [&args.viewpoints[0], &args.viewpoints[1]];
+    let t = pipeline::floor_pair(&args.scans, &args.scan, [a, b], &config)?;
+    if !t.same_floor {
+        println!("the two viewpoints stand on different floors");
+    }
+    println!(
+        "{} -> {}: {:.2} m, {} test points, {:.1}% differ ({} at most {:.1}%)",
+        t.ids[0],
+        t.ids[1],
+        t.distance,
+        t.points,
+        100.0 * t.mismatch,
+        if t.mismatch <= config.floor_max_mismatch {
+            "passes:"
+        } else {
+            "fails:"
+        },
+        100.0 * config.floor_max_mismatch
+    );
+    crate::io::write_image(&args.out, &t.picture)?;
+    println!("picture -> {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,412 @@
+//! Mask R-CNN's training loop (`train-detector`): SGD with momentum 0.9 and weight decay 1e-4 (the
+//! thesis's setting, Figure FA1.2), linear warm-up, a step schedule, gradient clipping, checkpoints
+//! every N steps with resume in a [`RunDir`], a clear stop on a NaN or infinite loss,
+//! `metrics.csv` and a PNG of the loss curves. And `eval-detector`: COCO box and mask AP of a model
+//! on a COCO set.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::momentum::MomentumConfig;
+use burn::optim::{GradientsParams, SgdConfig};
+use burn::tensor::Device;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::data::{self, Entry};
+use super::losses::Sampling;
+use super::{MaskRcnn, MaskRcnnConfig};
+use crate::coco::{Rle, Segmentation};
+use crate::coco_eval::{DetectionResult, IouType, Summary, evaluate};
+use crate::error::{Error, Result};
+use crate::plot::{Chart, Panel};
+use crate::progress::Progress;
+use crate::run_dir::{self, MetricsRow, RunDir};
+
+/// How the detector trains (`configs/detector_*.json`: `{"model": ..., "train": ...}`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorTrainConfig {
+    pub batch_size: usize,
+    pub steps: usize,
+    pub lr: f64,
+    pub momentum: f64,
+    pub weight_decay: f64,
+    pub warmup_steps: usize,
+    pub warmup_factor: f64,
+    /// Steps at which the learning rate is multiplied by `gamma`.
+    pub milestones: Vec<usize>,
+    pub gamma: f64,
+    #[serde(default)]
+    pub grad_clip: Option<f32>,
+    pub hflip_prob: f64,
+    pub checkpoint_every: usize,
+    pub log_every: usize,
+    pub seed: u64,
+}
+
+/// A model and its training settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorRunConfig {
+    pub model: MaskRcnnConfig,
+    pub train: DetectorTrainConfig,
+}
+
+impl DetectorTrainConfig {
+    /// The learning rate at `step` (0-based): linear warm-up from `warmup_factor`, then the steps.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        let warm = if step < self.warmup_steps {
+            let a = step as f64 / self.warmup_steps as f64;
+            self.warmup_factor * (1.0 - a) + a
+        } else {
+            1.0
+        };
+        let decays = self.milestones.iter().filter(|&&m| step >= m).count();
+        self.lr * warm * self.gamma.powi(decays as i32)
+    }
+}
+
+/// The trainable part: the stages below `trainable_layers` (counted from layer4) are frozen, as
+/// torchvision's `resnet_fpn_backbone(trainable_layers=...)`; frozen batch norm never trains.
+pub fn freeze_layers(mut m: MaskRcnn, trainable: usize) -> MaskRcnn {
+    let b = &mut m.backbone.body;
+    if trainable < 5 {
+        b.conv1 = b.conv1.clone().no_grad();
+    }
+    let freeze = |layer: &mut Vec<super::backbone::Bottleneck>| {
+        *layer = layer.drain(..).map(|blk| blk.no_grad()).collect();
+    };
+    if trainable < 4 {
+        freeze(&mut b.layer1);
+    }
+    if trainable < 3 {
+        freeze(&mut b.layer2);
+    }
+    if trainable < 2 {
+        freeze(&mut b.layer3);
+    }
+    if trainable < 1 {
+        freeze(&mut b.layer4);
+    }
+    m
+}
+
+/// One row of `metrics.csv`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StepMetrics {
+    pub step: usize,
+    pub lr: f64,
+    pub total: f64,
+    pub objectness: f64,
+    pub rpn_box_reg: f64,
+    pub classifier: f64,
+    pub box_reg: f64,
+    pub mask: f64,
+    pub seconds: f64,
+}
+
+impl MetricsRow for StepMetrics {
+    const HEADER: &'static str =
+        "step,lr,total,objectness,rpn_box_reg,classifier,box_reg,mask,seconds";
+
+    fn csv(&self) -> String {
+        format!(
+            "{},{:.6},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.1}",
+            self.step,
+            self.lr,
+            self.total,
+            self.objectness,
+            self.rpn_box_reg,
+            self.classifier,
+            self.box_reg,
+            self.mask,
+            self.seconds
+        )
+    }
+
+    fn chart(rows: &[Self]) -> Chart {
+        let x = run_dir::column(rows, |r| r.step as f64);
+        let s = |f: fn(&Self) -> f64| run_dir::column(rows, f);
+        Chart {
+            title: "DETECTOR TRAINING".into(),
+            x_label: "STEP".into(),
+            panels: vec![
+                Panel {
+                    y_label: "TOTAL LOSS".into(),
+                    series: vec![("TOTAL".into(), x.clone(), s(|r| r.total))],
+                },
+                Panel {
+                    y_label: "LOSS TERMS".into(),
+                    series: vec![
+                        ("RPN OBJ".into(), x.clone(), s(|r| r.objectness)),
+                        ("CLASS".into(), x.clone(), s(|r| r.classifier)),
+                        ("BOX".into(), x.clone(), s(|r| r.box_reg + r.rpn_box_reg)),
+                        ("MASK".into(), x, s(|r| r.mask)),
+                    ],
+                },
+            ],
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct RunState {
+    step: usize,
+    metrics: Vec<StepMetrics>,
+}
+
+/// Loads our own checkpoint (`.bpk`) into a model of `cfg`.
+pub fn load_bpk(cfg: &MaskRcnnConfig, path: &Path, device: &Device) -> Result<MaskRcnn> {
+    let mut m = cfg.init(device);
+    run_dir::load_weights(&mut m, path, "detector weights")?;
+    Ok(m)
+}
+
+/// Where the training reads and writes.
+pub struct DetectorPaths {
+    pub config: PathBuf,
+    pub coco: PathBuf,
+    pub images: PathBuf,
+    pub out: PathBuf,
+}
+
+/// Trains (or resumes) a detector; returns the logged metrics. Reports a bar over the steps, the
+/// data's warnings and a resume as `info`, and a line per logged step as `detail`.
+pub fn train(
+    paths: &DetectorPaths,
+    device: &Device,
+    resume: bool,
+    stop_after: Option<usize>,
+    progress: &dyn Progress,
+) -> Result<Vec<StepMetrics>> {
+    let run_config: DetectorRunConfig = crate::io::read_json(&paths.config)?;
+    run_config
+        .model
+        .check()
+        .map_err(|e| Error::format(&paths.config, e.to_string()))?;
+    let (cfg, t) = (&run_config.model, &run_config.train);
+    if t.batch_size == 0 || t.checkpoint_every == 0 || t.log_every == 0 {
+        return Err(Error::format(
+            &paths.config,
+            "train: batch_size, checkpoint_every and log_every must be positive",
+        ));
+    }
+    let run = RunDir::create(&paths.out, 6)?;
+    let previous = run.resume_point(resume)?;
+    let loaded = data::load(&paths.coco, &paths.images, &cfg.class_names)?;
+    for w in &loaded.warnings {
+        progress.info(&format!("warning: {}: {w}", paths.coco.display()));
+    }
+    let entries: Vec<Entry> = loaded
+        .entries
+        .into_iter()
+        .filter(|e| !e.objects.is_empty())
+        .collect();
+    if entries.is_empty() {
+        return Err(Error::format(&paths.coco, "no image with a usable object"));
+    }
+    crate::io::write_json(&paths.out.join("config.json"), &run_config)?;
+    let train_device = device.clone().autodiff();
+    train_device.seed(t.seed);
+    let mut sgd = SgdConfig::new()
+        .with_momentum(Some(MomentumConfig {
+            momentum: t.momentum,
+            dampening: 0.0,
+            nesterov: false,
+        }))
+        .with_weight_decay(Some(WeightDecayConfig::new(t.weight_decay as f32)));
+    if let Some(c) = t.grad_clip {
+        sgd = sgd.with_gradient_clipping(Some(GradientClippingConfig::Norm(c)));
+    }
+    let mut optim = sgd.init();
+    let mut model = freeze_layers(cfg.init(&train_device), cfg.trainable_layers);
+    let mut state = RunState {
+        step: 0,
+        metrics: Vec::new(),
+    };
+    if let Some(checkpoint) = &previous {
+        model = freeze_layers(
+            load_bpk(cfg, &checkpoint.model_path(), &train_device)?,
+            cfg.trainable_layers,
+        );
+        optim = checkpoint.load_optimizer(optim)?;
+        state = checkpoint.state()?;
+        progress.info(&format!(
+            "train-detector: resuming after step {}",
+            checkpoint.number
+        ));
+    }
+    let last = run_dir::stop_at(state.step, t.steps, stop_after);
+    let per_epoch = entries.len().div_ceil(t.batch_size);
+    progress.start("training", (last - state.step) as u64);
+    let start = std::time::Instant::now();
+    let mut sums = [0f64; 6];
+    let mut n_sum = 0usize;
+    for step in state.step..last {
+        // The order of an epoch is seeded by (seed, epoch); the flips and samples by (seed, step).
+        let epoch = step / per_epoch;
+        let mut order: Vec<usize> = (0..entries.len()).collect();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            t.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9),
+        ));
+        let k = step % per_epoch;
+        let batch: Vec<&Entry> = order[k * t.batch_size..((k + 1) * t.batch_size).min(order.len())]
+            .iter()
+            .map(|&i| &entries[i])
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(t.seed.wrapping_add(1 + step as u64));
+        train_device.seed(t.seed.wrapping_add(step as u64));
+        let samples = data::decode_batch(&batch, t.hflip_prob, &mut rng)?;
+        let mut total = None;
+        let mut parts = [0f64; 5];
+        for s in &samples {
+            let (input, padded, size) = super::transform::prepare(
+                &s.image,
+                cfg.image_mean,
+                cfg.image_std,
+                cfg.min_size,
+                cfg.max_size,
+                32,
+            );
+            let target = data::resize_target(&s.target, size);
+            let l = model.losses(
+                cfg,
+                input,
+                padded,
+                size,
+                &target,
+                Sampling::Random(&mut rng),
+            );
+            for (p, v) in parts.iter_mut().zip([
+                &l.objectness,
+                &l.rpn_box_reg,
+                &l.classifier,
+                &l.box_reg,
+                &l.mask,
+            ]) {
+                *p += v.clone().into_scalar::<f64>() / samples.len() as f64;
+            }
+            let tl = l.total().div_scalar(samples.len() as f64);
+            total = Some(match total {
+                None => tl,
+                Some(acc) => acc + tl,
+            });
+        }
+        let Some(total) = total else { continue };
+        let value: f64 = parts.iter().sum();
+        if !value.is_finite() {
+            progress.finish();
+            return Err(Error::Invalid(format!(
+                "train-detector: the loss became {value} at step {step} (terms {parts:?}): lower the learning rate or set grad_clip"
+            )));
+        }
+        let grads = GradientsParams::from_grads(total.backward(), &model);
+        let lr = t.lr_at(step);
+        model = optim.step(lr, model, grads);
+        sums[0] += value;
+        for i in 0..5 {
+            sums[i + 1] += parts[i];
+        }
+        n_sum += 1;
+        progress.advance(1);
+        progress.status(&format!("loss {value:.3}"));
+        let done = step + 1;
+        if done % t.log_every == 0 || done == last {
+            let n = n_sum.max(1) as f64;
+            state.metrics.push(StepMetrics {
+                step: done,
+                lr,
+                total: sums[0] / n,
+                objectness: sums[1] / n,
+                rpn_box_reg: sums[2] / n,
+                classifier: sums[3] / n,
+                box_reg: sums[4] / n,
+                mask: sums[5] / n,
+                seconds: start.elapsed().as_secs_f64(),
+            });
+            progress.detail(&format!(
+                "step {done}/{}: loss {:.4} (lr {lr:.5})",
+                t.steps,
+                sums[0] / n
+            ));
+            sums = [0.0; 6];
+            n_sum = 0;
+        }
+        if done % t.checkpoint_every == 0 || done == last {
+            state.step = done;
+            // `valid` also folds batch norm's pending running-statistics update into the shared
+            // state, which saving alone would miss.
+            let inference = model.valid();
+            run.save_checkpoint(done, &model, &optim, &state)?;
+            run_dir::save_weights(&inference, &paths.out.join("model.bpk"))?;
+            run.write_metrics(&state.metrics)?;
+            run.prune(2)?;
+        }
+    }
+    progress.finish();
+    Ok(state.metrics)
+}
+
+/// COCO box and mask AP of `model` on a COCO set (`limit` images at most), with a bar over the
+/// images.
+pub fn eval(
+    cfg: &MaskRcnnConfig,
+    model: &MaskRcnn,
+    coco: &Path,
+    images: &Path,
+    limit: Option<usize>,
+    progress: &dyn Progress,
+) -> Result<(Summary, Summary, usize)> {
+    let loaded = data::load(coco, images, &cfg.class_names)?;
+    let category_of: std::collections::HashMap<usize, u32> =
+        loaded.class_of.iter().map(|(&c, &k)| (k, c)).collect();
+    let mut gt = loaded.coco.clone();
+    let entries: Vec<&Entry> = loaded
+        .entries
+        .iter()
+        .take(limit.unwrap_or(usize::MAX))
+        .collect();
+    let keep: std::collections::HashSet<u64> = entries.iter().map(|e| e.image_id).collect();
+    gt.images.retain(|i| keep.contains(&i.id));
+    gt.annotations.retain(|a| keep.contains(&a.image_id));
+    progress.start("evaluating", entries.len() as u64);
+    let mut results = Vec::new();
+    for e in &entries {
+        let s = data::decode(e, false)?;
+        for d in model.detect(cfg, &s.image) {
+            let Some(&category_id) = category_of.get(&d.label) else {
+                continue;
+            };
+            let bits: Vec<bool> = d.mask.iter().map(|&p| p > 0.5).collect();
+            let b = d.bbox;
+            results.push(DetectionResult {
+                image_id: e.image_id,
+                category_id,
+                bbox: [
+                    b[0] as f64,
+                    b[1] as f64,
+                    (b[2] - b[0]) as f64,
+                    (b[3] - b[1]) as f64,
+                ],
+                score: d.score as f64,
+                segmentation: Some(Segmentation::from_rle(&Rle::encode(
+                    &bits,
+                    e.width as u32,
+                    e.height as u32,
+                ))),
+            });
+        }
+        progress.advance(1);
+    }
+    progress.finish();
+    Ok((
+        evaluate(&gt, &results, IouType::Bbox),
+        evaluate(&gt, &results, IouType::Segm),
+        entries.len(),
+    ))
+}

@@ -1,0 +1,109 @@
+//! Writing instructions with a trained encoder-decoder: a model folder (a `train-nmt` run or a
+//! shipped model: `config.json`, `vocab.json`, `model.safetensors`) loaded as a [`Translator`],
+//! keyword phrases to ids, and greedy or beam decoding as the configuration says.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+
+use super::data::{ordered_batches, source_ids};
+use super::model::{ModelConfig, Padded, Seq2Seq};
+use super::train::NmtConfig;
+use super::vocab::Vocab;
+use crate::error::{Error, Result};
+use crate::run_dir;
+
+/// A trained model ready to write instructions.
+pub struct Translator {
+    pub config: NmtConfig,
+    pub vocab: Vocab,
+    pub model: Seq2Seq,
+}
+
+impl Translator {
+    /// Loads a run folder (or a shipped model folder): `config.json`, `vocab.json` and
+    /// `model.safetensors`.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self> {
+        let config = NmtConfig::load(&dir.join("config.json"))?;
+        let vocab = read_vocab(dir)?;
+        let model = load_model(
+            &config.model,
+            vocab.len(),
+            &dir.join("model.safetensors"),
+            device,
+        )?;
+        Ok(Self {
+            config,
+            vocab,
+            model,
+        })
+    }
+
+    /// The ids of a keyword phrase; an error when none of its words is known.
+    pub fn phrase_ids(&self, words: &[String]) -> Result<Vec<usize>> {
+        let ids = source_ids(&self.vocab, words, self.config.train.max_source_len);
+        if ids.iter().all(|&i| i == super::vocab::UNK) {
+            return Err(Error::Invalid(format!(
+                "the phrase `{}` has no word the instruction model knows",
+                words.join(" ")
+            )));
+        }
+        Ok(ids)
+    }
+
+    /// Writes instructions for tokenised phrases with the configured decoding.
+    pub fn translate(&self, phrases: &[Vec<usize>]) -> Vec<Vec<String>> {
+        let d = &self.config.decode;
+        let ids: Vec<Vec<usize>> = if d.beam <= 1 {
+            ordered_batches(phrases.len(), 64)
+                .into_iter()
+                .flat_map(|b| {
+                    self.model.greedy(
+                        &Padded::new(b.iter().map(|&i| phrases[i].clone()).collect()),
+                        d.max_len,
+                    )
+                })
+                .collect()
+        } else {
+            phrases
+                .iter()
+                .map(|p| self.model.beam(p, d.beam, d.max_len, self.vocab.get(".")))
+                .collect()
+        };
+        ids.into_iter()
+            .map(|s| s.into_iter().map(|i| self.vocab.words[i].clone()).collect())
+            .collect()
+    }
+}
+
+/// A model of `config` with the parameters of `path`: a model folder's `model.safetensors` or a
+/// checkpoint's `model.bpk`; a missing or misshapen tensor is an error naming it.
+pub fn load_model(
+    config: &ModelConfig,
+    vocab: usize,
+    path: &Path,
+    device: &Device,
+) -> Result<Seq2Seq> {
+    let mut model = config.init(vocab, device)?;
+    run_dir::load_weights(&mut model, path, "model weights")?;
+    Ok(model)
+}
+
+/// The vocabulary of a model folder (`vocab.json`).
+pub(crate) fn read_vocab(dir: &Path) -> Result<Vocab> {
+    let path = dir.join("vocab.json");
+    if !path.exists() {
+        return Err(Error::Missing {
+            path,
+            what: "the model's vocabulary (vocab.json)".into(),
+        });
+    }
+    let words: Vec<String> = crate::io::read_json(&path)?;
+    if words.len() < 3 || words[..3] != super::vocab::SPECIALS {
+        return Err(Error::format(
+            &path,
+            "a vocabulary starts with <PAD>, <UNK>, <EOS>",
+        ));
+    }
+    Ok(Vocab::from_words(words))
+}

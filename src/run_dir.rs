@@ -1,0 +1,276 @@
+//! A training run's folder, shared by `train-detector` and `train-nmt`: numbered checkpoints
+//! (`checkpoint-NNN/` with `model.bpk`, `optimizer.bpk` and `state.json`), each staged under a
+//! hidden name and renamed into place once complete, the newest found again on resume and the
+//! older ones removed; `metrics.csv`, a row per logged step or epoch, and `curves.png` drawn from
+//! it; and model weights saved and loaded as burnpack or safetensors.
+
+use std::path::{Path, PathBuf};
+
+use burn::optim::ModuleOptimizer;
+use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::error::{Error, IoContext, Result};
+use crate::plot::Chart;
+
+const PREFIX: &str = "checkpoint-";
+const MODEL: &str = "model.bpk";
+const OPTIMIZER: &str = "optimizer.bpk";
+const STATE: &str = "state.json";
+
+/// A row of `metrics.csv`.
+pub trait MetricsRow: Sized {
+    /// The column names, comma-separated.
+    const HEADER: &'static str;
+    /// The row's values, comma-separated, in the order of [`Self::HEADER`].
+    fn csv(&self) -> String;
+    /// The training curves of `rows`.
+    fn chart(rows: &[Self]) -> Chart;
+}
+
+/// A run folder whose checkpoints are numbered (by step or epoch) with `digits` digits.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    root: PathBuf,
+    digits: usize,
+}
+
+/// A checkpoint of a run: its number and its folder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checkpoint {
+    pub number: usize,
+    pub path: PathBuf,
+}
+
+impl RunDir {
+    /// Opens the run folder `root`, creating it when needed; its checkpoints are
+    /// `checkpoint-` and the number with `digits` digits.
+    pub fn create(root: &Path, digits: usize) -> Result<Self> {
+        std::fs::create_dir_all(root).at(root)?;
+        Ok(Self {
+            root: root.to_path_buf(),
+            digits,
+        })
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.root
+    }
+
+    /// The folder of checkpoint `number`.
+    pub fn checkpoint_path(&self, number: usize) -> PathBuf {
+        self.root
+            .join(format!("{PREFIX}{number:0width$}", width = self.digits))
+    }
+
+    /// Every `checkpoint-N` folder, complete or not, in increasing order of N.
+    fn checkpoints(&self) -> Result<Vec<Checkpoint>> {
+        let mut found = Vec::new();
+        for entry in std::fs::read_dir(&self.root).at(&self.root)? {
+            let entry = entry.at(&self.root)?;
+            let name = entry.file_name().to_string_lossy().to_string();
+            if let Some(number) = name.strip_prefix(PREFIX).and_then(|s| s.parse().ok()) {
+                found.push(Checkpoint {
+                    number,
+                    path: entry.path(),
+                });
+            }
+        }
+        found.sort_by_key(|c| c.number);
+        Ok(found)
+    }
+
+    /// The newest complete checkpoint (one with its `state.json`).
+    pub fn latest(&self) -> Result<Option<Checkpoint>> {
+        Ok(self
+            .checkpoints()?
+            .into_iter()
+            .rev()
+            .find(|c| c.path.join(STATE).exists()))
+    }
+
+    /// Where a run starts: with `resume`, its newest checkpoint (none in a fresh folder); without,
+    /// none, and a folder that already holds a checkpoint is an error.
+    pub fn resume_point(&self, resume: bool) -> Result<Option<Checkpoint>> {
+        let latest = self.latest()?;
+        if latest.is_some() && !resume {
+            return Err(Error::Invalid(format!(
+                "{} already holds checkpoints: pass --resume to continue it, or choose another --out",
+                self.root.display()
+            )));
+        }
+        Ok(latest.filter(|_| resume))
+    }
+
+    /// Writes checkpoint `number`: the model as burnpack (which keeps the parameter ids that the
+    /// optimiser's state is keyed by), the optimiser's state and `state`. The folder appears only
+    /// once complete, replacing any earlier one of that number.
+    pub fn save_checkpoint<M: ModuleSnapshot>(
+        &self,
+        number: usize,
+        model: &M,
+        optimizer: &ModuleOptimizer,
+        state: &impl Serialize,
+    ) -> Result<()> {
+        let staged = crate::io::StagedDir::new(&self.checkpoint_path(number))?;
+        save_weights(model, &staged.path().join(MODEL))?;
+        let path = staged.path().join(OPTIMIZER);
+        optimizer
+            .save(&path)
+            .map_err(|e| Error::format(&path, format!("{e:?}")))?;
+        crate::io::write_json(&staged.path().join(STATE), state)?;
+        staged.commit()
+    }
+
+    /// Removes every checkpoint but the `keep` newest.
+    pub fn prune(&self, keep: usize) -> Result<()> {
+        let all = self.checkpoints()?;
+        for old in &all[..all.len().saturating_sub(keep)] {
+            std::fs::remove_dir_all(&old.path).at(&old.path)?;
+        }
+        Ok(())
+    }
+
+    /// Writes `metrics.csv` (a header, then a line per row) and `curves.png`.
+    pub fn write_metrics<R: MetricsRow>(&self, rows: &[R]) -> Result<()> {
+        let mut csv = format!("{}\n", R::HEADER);
+        for r in rows {
+            csv.push_str(&r.csv());
+            csv.push('\n');
+        }
+        crate::io::write_atomic(&self.root.join("metrics.csv"), csv.as_bytes())?;
+        crate::io::write_image(&self.root.join("curves.png"), &R::chart(rows).render())
+    }
+}
+
+impl Checkpoint {
+    /// The checkpoint's model weights (burnpack), for [`load_weights`].
+    pub fn model_path(&self) -> PathBuf {
+        self.path.join(MODEL)
+    }
+
+    /// `optimizer` with the checkpoint's optimiser state.
+    pub fn load_optimizer(&self, optimizer: ModuleOptimizer) -> Result<ModuleOptimizer> {
+        let path = self.path.join(OPTIMIZER);
+        optimizer
+            .load(&path)
+            .map_err(|e| Error::format(&path, format!("{e:?}")))
+    }
+
+    /// The run state saved with the checkpoint.
+    pub fn state<S: DeserializeOwned>(&self) -> Result<S> {
+        crate::io::read_json(&self.path.join(STATE))
+    }
+}
+
+/// One column of `rows`: a series of a training curve.
+pub fn column<R>(rows: &[R], value: impl Fn(&R) -> f64) -> Vec<f64> {
+    rows.iter().map(value).collect()
+}
+
+/// How far a run at `done` (steps or epochs) of `total` goes in one invocation: to `total`, or
+/// `stop_after` (at least one) more.
+pub fn stop_at(done: usize, total: usize, stop_after: Option<usize>) -> usize {
+    total.min(done.saturating_add(stop_after.unwrap_or(usize::MAX).max(1)))
+}
+
+fn is_burnpack(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "bpk")
+}
+
+/// Saves a module's parameters to `path` atomically: burnpack for a `.bpk` path, safetensors
+/// otherwise.
+pub fn save_weights<M: ModuleSnapshot>(model: &M, path: &Path) -> Result<()> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_extension(format!("{ext}.tmp"));
+    let saved = if is_burnpack(path) {
+        model
+            .save_into(&mut BurnpackStore::from_file(&tmp))
+            .map_err(|e| e.to_string())
+    } else {
+        model
+            .save_into(&mut SafetensorsStore::from_file(&tmp))
+            .map_err(|e| e.to_string())
+    };
+    saved.map_err(|e| Error::format(&tmp, e))?;
+    std::fs::rename(&tmp, path).at(path)
+}
+
+/// Loads parameters saved by [`save_weights`] into `model` (burnpack for a `.bpk` path,
+/// safetensors otherwise). A missing file is [`Error::Missing`] of `what`; a missing or misshapen
+/// tensor is an error naming it.
+pub fn load_weights<M: ModuleSnapshot>(model: &mut M, path: &Path, what: &str) -> Result<()> {
+    if !path.is_file() {
+        return Err(Error::Missing {
+            path: path.to_path_buf(),
+            what: what.into(),
+        });
+    }
+    let result = if is_burnpack(path) {
+        model
+            .load_from(&mut BurnpackStore::from_file(path))
+            .map_err(|e| e.to_string())
+    } else {
+        model
+            .load_from(&mut SafetensorsStore::from_file(path))
+            .map_err(|e| e.to_string())
+    }
+    .map_err(|e| Error::format(path, e))?;
+    if let Some((key, _)) = result.missing.first() {
+        return Err(Error::format(path, format!("missing weight `{key}`")));
+    }
+    if let Some(e) = result.errors.first() {
+        return Err(Error::format(
+            path,
+            format!("weights do not fit the configuration: {e:?}"),
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoints_are_found_newest_first_and_pruned() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = RunDir::create(dir.path(), 3).unwrap();
+        assert_eq!(run.resume_point(false).unwrap(), None);
+        assert_eq!(run.resume_point(true).unwrap(), None);
+        for n in [1, 2, 10] {
+            let p = run.checkpoint_path(n);
+            std::fs::create_dir_all(&p).unwrap();
+            std::fs::write(p.join(STATE), "{}").unwrap();
+        }
+        // Incomplete: no state.json.
+        std::fs::create_dir_all(run.checkpoint_path(11)).unwrap();
+        assert!(run.checkpoint_path(10).ends_with("checkpoint-010"));
+        let latest = run.latest().unwrap().unwrap();
+        assert_eq!(latest.number, 10);
+        assert_eq!(run.resume_point(true).unwrap(), Some(latest));
+        let err = run.resume_point(false).unwrap_err().to_string();
+        assert!(err.contains("--resume"), "{err}");
+        run.prune(2).unwrap();
+        let left: Vec<usize> = run
+            .checkpoints()
+            .unwrap()
+            .iter()
+            .map(|c| c.number)
+            .collect();
+        assert_eq!(left, [10, 11]);
+    }
+
+    #[test]
+    fn a_run_stops_after_the_asked_count_or_at_the_end() {
+        assert_eq!(stop_at(0, 10, None), 10);
+        assert_eq!(stop_at(2, 10, Some(3)), 5);
+        assert_eq!(stop_at(8, 10, Some(3)), 10);
+        assert_eq!(stop_at(2, 10, Some(0)), 3);
+    }
+}
