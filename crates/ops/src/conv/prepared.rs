@@ -1,8 +1,7 @@
 //! Inference weights prepared once: a convolution's weights with its batch normalisation folded
 //! in, and their Winograd transforms, kept while the parameter tensors they were made from live
-//! unchanged. Without it every detection copied, folded and transformed all of ResNet-101's
-//! 170 MB of weights again: about a fifth of a backbone pass on the 2-core test machine, for the
-//! mapper's thousands of views and the benchmarks' repeats alike.
+//! unchanged, so that a detection does not copy, fold and transform all of ResNet-101's 170 MB of
+//! weights again (the mapper detects on thousands of views).
 //!
 //! A parameter is known by its `flex` storage. An entry holds a reference to that storage, so
 //! `flex`, which writes into a buffer in place only when nothing else holds it, cannot change the

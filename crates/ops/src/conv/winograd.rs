@@ -204,11 +204,8 @@ fn tiles_per_pass(t: usize, c: usize, o: usize) -> usize {
 /// mask head's RoIs, where the direct path's im2col copies short rows and its product has to be
 /// reordered image by image; on large maps the direct path measured as fast or faster). With
 /// AVX2 (half the multiplications a cycle), [`F4`] wherever it has the tiles, else [`F2`] for
-/// small images or from 256 channels. Measured on a 2-core AVX2 EPYC, 2 threads, shapes of
-/// ResNet-101 FPN at 480 x 640 (F4 / F2 / direct, ms): 256 channels at 120 x 160 (FPN output,
-/// RPN head) 96 / 146 / 293; the mask head's 100 RoIs of 14 x 14 123 / 148 / 325; 128 at 60 x 80
-/// 13.2 / 20.3 / 21.8; 64 at 120 x 160 17.6 / 27.4 / 28.7; 256 at 30 x 40 (80 F4 tiles) 12.6 /
-/// 12.5 / 20.3; 512 at 15 x 20 (20 F4 tiles, 80 F2 ones: direct) 34.7 / 18.2 / -. The ways round differently,
+/// small images or from 256 channels (the per-shape measurements behind the rule are in
+/// docs/RESULTS.md, 2026-12-17). The ways round differently,
 /// so an RoI's mask logits can differ in the last bits with the number of detections beside it.
 pub fn plan(n: usize, c: usize, ho: usize, wo: usize) -> Option<Plan> {
     let tiles = |m: usize| n * ho.div_ceil(m) * wo.div_ceil(m);
