@@ -6,13 +6,12 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 
 use super::{detect, nmt};
-use crate::detector::load::{load_model, weights_in};
+use crate::detector::load::load_folder;
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
 use crate::mapper::MapperConfig;
 use crate::mapper::pipeline::{MapRequest, Objects, map_scan};
 use crate::progress::Silent;
-use crate::shipped::resolve_shipped;
 use crate::stats::median_ms;
 
 #[derive(Debug, Subcommand)]
@@ -147,12 +146,7 @@ fn bench_sift(args: &BenchSiftArgs) -> Result<()> {
 /// and prints each stage's time per viewpoint.
 fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
     let detector = match &args.detector {
-        Some(dir) => {
-            let dir = resolve_shipped(dir);
-            let weights = weights_in(&dir);
-            let (cfg, model) = load_model(&dir.join("config.json"), &weights, &device.device()?)?;
-            Some((cfg, model, weights))
-        }
+        Some(dir) => Some(load_folder(dir, None, None, &device.device()?)?),
         None => None,
     };
     for (name, config) in [
@@ -160,12 +154,7 @@ fn bench_map(args: &BenchMapArgs, device: DeviceChoice) -> Result<()> {
         ("our rule", MapperConfig::ours()),
     ] {
         let objects = match &detector {
-            Some((cfg, model, weights)) => Objects::Detector {
-                model,
-                config: cfg,
-                weights,
-                score_thresh: 0.5,
-            },
+            Some(d) => Objects::detected_by(d, 0.5),
             None => Objects::Annotations,
         };
         let request = MapRequest {

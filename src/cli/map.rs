@@ -6,12 +6,11 @@ use std::path::PathBuf;
 use clap::Args;
 
 use super::progress::Bars;
-use crate::detector::load::{load_model, weights_in};
+use crate::detector::load::load_folder;
 use crate::device::DeviceChoice;
 use crate::error::Result;
 use crate::mapper::MapperConfig;
 use crate::mapper::pipeline::{self, MapOutcome, MapRequest, Objects};
-use crate::shipped::resolve_shipped;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ObjectSource {
@@ -127,45 +126,27 @@ pub fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
 /// `map` with the rule `config` (`args.config` is not looked at): maps, writes the graph, the
 /// picture and the decisions asked for, and prints where they went.
 pub fn map_with(args: &MapArgs, config: &MapperConfig, device: DeviceChoice) -> Result<MapOutcome> {
-    let bars = Bars::new();
-    let outcome = match args.objects {
-        ObjectSource::Annotations => {
-            let request = MapRequest {
-                scans: &args.scans,
-                scan: &args.scan,
-                objects: Objects::Annotations,
-                config,
-                cache: !args.no_cache,
-            };
-            pipeline::map_scan(&request, &bars)?
-        }
-        ObjectSource::Detector => {
-            let dir = resolve_shipped(&args.detector);
-            let cfg_path = args
-                .detector_config
-                .clone()
-                .unwrap_or_else(|| dir.join("config.json"));
-            // Our checkpoint, or a torchvision state_dict with the same configuration.
-            let weights = args
-                .detector_weights
-                .clone()
-                .unwrap_or_else(|| weights_in(&dir));
-            let (det_cfg, model) = load_model(&cfg_path, &weights, &device.device()?)?;
-            let request = MapRequest {
-                scans: &args.scans,
-                scan: &args.scan,
-                objects: Objects::Detector {
-                    model: &model,
-                    config: &det_cfg,
-                    weights: &weights,
-                    score_thresh: args.score,
-                },
-                config,
-                cache: !args.no_cache,
-            };
-            pipeline::map_scan(&request, &bars)?
-        }
+    // Our checkpoint, or a torchvision state_dict with the same configuration.
+    let detector = match args.objects {
+        ObjectSource::Detector => Some(load_folder(
+            &args.detector,
+            args.detector_config.as_deref(),
+            args.detector_weights.as_deref(),
+            &device.device()?,
+        )?),
+        ObjectSource::Annotations => None,
     };
+    let request = MapRequest {
+        scans: &args.scans,
+        scan: &args.scan,
+        objects: match &detector {
+            Some(d) => Objects::detected_by(d, args.score),
+            None => Objects::Annotations,
+        },
+        config,
+        cache: !args.no_cache,
+    };
+    let outcome = pipeline::map_scan(&request, &Bars::new())?;
     if let Some(path) = &outcome.detections {
         println!("objects detected -> {}", path.display());
     }

@@ -7,6 +7,7 @@ use burn::tensor::Device;
 
 use super::{MaskRcnn, MaskRcnnConfig};
 use crate::error::Result;
+use crate::shipped::resolve_shipped;
 
 /// The weight files a model folder may hold, in the order they are looked for.
 pub const WEIGHT_FILES: [&str; 3] = ["model.bpk", "model.safetensors", "model.pth"];
@@ -37,4 +38,32 @@ pub fn load_model(
         model
     };
     Ok((cfg, model))
+}
+
+/// A detector loaded from files, with the weights file it came from (the mapper keys its cached
+/// detections by it).
+pub struct LoadedDetector {
+    pub config: MaskRcnnConfig,
+    pub model: MaskRcnn,
+    pub weights: PathBuf,
+}
+
+/// The detector of the model folder `dir` (a shipped default found as [`resolve_shipped`] finds
+/// it): its `config.json` and the weights [`weights_in`] finds, unless `config` or `weights` name
+/// other files.
+pub fn load_folder(
+    dir: &Path,
+    config: Option<&Path>,
+    weights: Option<&Path>,
+    device: &Device,
+) -> Result<LoadedDetector> {
+    let dir = resolve_shipped(dir);
+    let config_path = config.map_or_else(|| dir.join("config.json"), Path::to_path_buf);
+    let weights = weights.map_or_else(|| weights_in(&dir), Path::to_path_buf);
+    let (config, model) = load_model(&config_path, &weights, device)?;
+    Ok(LoadedDetector {
+        config,
+        model,
+        weights,
+    })
 }

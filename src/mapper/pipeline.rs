@@ -14,6 +14,7 @@ use super::{
     MapperConfig, PairDecision, candidate_pairs, check_same_viewpoints, decide, same_floor,
     to_connectivity,
 };
+use crate::detector::load::LoadedDetector;
 use crate::detector::{MaskRcnn, MaskRcnnConfig};
 use crate::error::{Error, Result};
 use crate::matterport::{ScansDir, Viewpoint, read_connectivity};
@@ -33,6 +34,18 @@ pub enum Objects<'a> {
         /// Detections scoring below this are dropped.
         score_thresh: f32,
     },
+}
+
+impl<'a> Objects<'a> {
+    /// The objects `detector` finds on the views, those scoring below `score_thresh` dropped.
+    pub fn detected_by(detector: &'a LoadedDetector, score_thresh: f32) -> Self {
+        Objects::Detector {
+            model: &detector.model,
+            config: &detector.config,
+            weights: &detector.weights,
+            score_thresh,
+        }
+    }
 }
 
 /// What to map.
