@@ -2,14 +2,17 @@
 # Real capture, effect by effect: five houses held out from the mapper's tuning (seed 300) rendered
 # `clean`, with each effect of the `real` preset alone (`world --capture-only`), and `real` (all of
 # them), each mapped by our rule (configs/mapper_ours.json), the thesis's rule (configs/mapper.json,
-# objects from the views' annotations) and the distance rule alone (2.25 m).
-#   BIN=target/release/wayfinder HOUSES=5 [SEED=300] scripts/reproduce/capture_effects.sh
+# objects from the views' annotations) and the distance rule alone (2.25 m). `clean` and `real` are
+# scored on HOUSES houses, each effect alone on the first EFFECT_HOUSES of them (the table has `clean`
+# and `real` on those too, to compare row by row).
+#   BIN=target/release/wayfinder HOUSES=5 EFFECT_HOUSES=3 [SEED=300] scripts/reproduce/capture_effects.sh
 # Writes results/mapping/capture/{table.md, rules.csv}; the worlds stay in world-<effect>/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/capture}"
 houses="${HOUSES:-5}"
+effect_houses="${EFFECT_HOUSES:-3}"
 seed="${SEED:-300}"
 effects="${EFFECTS:-clean exposure white_balance tone vignetting noise jpeg tripod shadows gloss rugs real}"
 # RULES="ours distance" leaves out the thesis's rule (its SIFT takes about a minute a house).
@@ -22,12 +25,13 @@ for e in $effects; do
   world="$out/world-$e"
   if [ ! -f "$world/scans.txt" ]; then
     case "$e" in
-      clean|real) capture=(--capture "$e") ;;
-      *) capture=(--capture-only "$e") ;;
+      clean|real) capture=(--capture "$e"); n="$houses" ;;
+      *) capture=(--capture-only "$e"); n="$effect_houses" ;;
     esac
-    "$bin" world --out "$world" --seed "$seed" --houses "$houses" "${capture[@]}"
+    "$bin" world --out "$world" --seed "$seed" --houses "$n" "${capture[@]}"
   fi
-  for scan in $(cat "$world/scans.txt"); do
+  case "$e" in clean|real) n="$houses" ;; *) n="$effect_houses" ;; esac
+  for scan in $(head -n "$n" "$world/scans.txt"); do
     for rule in $rules; do
       "$bin" map --scans "$world" --scan "$scan" --config "$out/$rule.config.json" --objects annotations \
         --out "$world/$scan.$rule.json" >/dev/null
@@ -36,16 +40,18 @@ for e in $effects; do
     done
   done
 done
-python3 - "$out" $effects <<'PY'
+python3 - "$out" "$houses" "$effect_houses" $effects <<'PY'
 import json, os, sys
-out, effects = sys.argv[1], sys.argv[2:]
+out, houses, effect_houses, effects = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4:]
 rules = ["ours", "thesis", "distance"]
 keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable"]
 rows = []
-for e in effects:
+runs = [(e, effect_houses) for e in effects]
+runs += [(e, houses) for e in effects if e in ("clean", "real") and houses != effect_houses]
+for e, n in runs:
     world = os.path.join(out, f"world-{e}")
-    scans = open(os.path.join(world, "scans.txt")).read().split()
-    row = [e]
+    scans = open(os.path.join(world, "scans.txt")).read().split()[:n]
+    row = [e, len(scans)]
     for r in rules:
         s = {k: 0 for k in keys}
         worst = 1.0
@@ -64,14 +70,14 @@ for e in effects:
         row.append((p, rc, f1, worst, s["paths_traversable"], s["paths"]))
     rows.append(row)
 with open(os.path.join(out, "rules.csv"), "w") as f:
-    f.write("capture,rule,precision,recall,f1,worst_house_f1,paths_traversable,paths\n")
+    f.write("capture,houses,rule,precision,recall,f1,worst_house_f1,paths_traversable,paths\n")
     for row in rows:
-        for r, v in zip(rules, row[1:]):
+        for r, v in zip(rules, row[2:]):
             if v is not None:
-                f.write("%s,%s,%.3f,%.3f,%.3f,%.3f,%d,%d\n" % ((row[0], r) + v))
+                f.write("%s,%d,%s,%.3f,%.3f,%.3f,%.3f,%d,%d\n" % ((row[0], row[1], r) + v))
 lines = [
-    "| capture | ours: F1 (worst house) | ours: walkable routes | thesis: F1 | thesis: walkable | distance 2.25 m: F1 | distance: walkable |",
-    "|---|---|---|---|---|---|---|",
+    "| capture | houses | ours: F1 (worst house) | ours: walkable routes | thesis: F1 | thesis: walkable | distance 2.25 m: F1 | distance: walkable |",
+    "|---|---|---|---|---|---|---|---|",
 ]
 def cells(v, worst=False):
     if v is None:
@@ -79,8 +85,8 @@ def cells(v, worst=False):
     f1 = "%.3f (%.3f)" % (v[2], v[3]) if worst else "%.3f" % v[2]
     return [f1, "%d of %d" % (v[4], v[5])]
 for row in rows:
-    o, t, d = row[1:]
-    lines.append("| " + " | ".join([row[0]] + cells(o, True) + cells(t) + cells(d)) + " |")
+    o, t, d = row[2:]
+    lines.append("| " + " | ".join([row[0], str(row[1])] + cells(o, True) + cells(t) + cells(d)) + " |")
 open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY

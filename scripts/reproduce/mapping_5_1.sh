@@ -24,9 +24,11 @@ rule distance 2.25 false false
 rule distance+objects 2.25 true false
 rule distance+sift 2.25 false true
 rule thesis 2.25 true true
-# Our free-floor test (src/mapper/floor.rs) alone beside the distance, and added to the thesis's rule.
-rule distance+floor 2.25 false false '"use_floor": true'
-rule thesis+floor 2.25 true true '"use_floor": true'
+# Our free-floor test (src/mapper/floor.rs, with configs/mapper_ours.json's floor settings) alone
+# beside the distance, and added to the thesis's rule.
+floor=$(python3 -c 'import json; c = json.load(open("configs/mapper_ours.json")); print(", ".join("\"%s\": %s" % (k, json.dumps(v)) for k, v in c.items() if k.startswith("floor_") or k == "use_floor"))')
+rule distance+floor 2.25 false false "$floor"
+rule thesis+floor 2.25 true true "$floor"
 # The thesis's conditions with their thresholds tuned (our rule before the free-floor test): 2.75 m,
 # in either direction more than 10 SIFT matches and an object similarity of at least 0.34.
 rule thesis-tuned 2.75 true true '"object_threshold": 0.34, "object_directions": "either", "sift_min_matches": 10, "sift_directions": "either"'

@@ -10,7 +10,15 @@ bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/tune}"
 houses="${HOUSES:-5}"
 mkdir -p "$out"
-printf '{"max_distance": 3.5, "use_floor": true, "floor_max_mismatch": 1.0}\n' > "$out/all.config.json"
+# Our rule's free-floor comparison with every pair kept and its pieces not joined, and the
+# thesis's object and SIFT conditions computed too, so every rule of the family reads the same
+# decisions.
+python3 - "$out/all.config.json" <<'PY'
+import json, sys
+c = json.load(open("configs/mapper_ours.json"))
+c.update(use_objects=True, use_sift=True, floor_max_mismatch=1.0, floor_max_run=0, connect_components=False)
+json.dump(c, open(sys.argv[1], "w"), indent=2)
+PY
 for set in tune:100 test:300; do
   name="${set%:*}"; seed="${set#*:}"
   world="$out/world-$seed"

@@ -45,6 +45,9 @@ pub struct DemoArgs {
     /// The detector folder (config.json and model.bpk).
     #[arg(long, default_value = "models/detector")]
     pub detector: PathBuf,
+    /// Detections below this score are not objects.
+    #[arg(long, default_value_t = 0.5)]
+    pub score: f32,
 }
 
 pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
@@ -76,7 +79,7 @@ pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
         detector: args.detector.clone(),
         detector_config: None,
         detector_weights: None,
-        score: 0.5,
+        score: args.score,
         config: args.map_config.clone(),
         out: args.out.join(format!("{}_map.json", s.scan)),
         png: Some(args.out.join(format!("{}_map.png", s.scan))),
@@ -95,8 +98,9 @@ pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
         ),
     };
     println!("mapping with {name}");
-    // The guide names the detected objects: detect even when the rule does not use them.
-    let (_, top) = map_with(&map, &rule, true, device)?;
+    // A rule with the object condition detects every view; without it, the guide detects only the
+    // views its routes' keywords read.
+    let (_, top) = map_with(&map, &rule, rule.use_objects, device)?;
     eval_map_cmd(&EvalMapArgs {
         pred: Some(map.out.clone()),
         truth,
@@ -105,33 +109,65 @@ pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
         seed: args.seed,
         json: false,
     })?;
-    demo_routes(args, &s.scan, &map.out, top.as_ref(), device)
+    demo_routes(args, &s.scan, &map.out, &rule, top.as_ref(), device)
 }
 
 /// The demo's guiding: start viewpoints drawn with the seed, each goal the farthest viewpoint on the
 /// map, the instruction printed and the route drawn (over `top`, the map picture's top-down
-/// picture of the house).
+/// picture of the house). With detected objects and a `rule` that did not detect them for the map,
+/// the views the routes' keywords read are detected first.
 fn demo_routes(
     args: &DemoArgs,
     scan: &str,
     map: &Path,
+    rule: &crate::mapper::MapperConfig,
     top: Option<&TopDown>,
     device: DeviceChoice,
 ) -> Result<()> {
     let viewpoints = matterport::read_connectivity(map)?;
-    let detected = args
-        .out
-        .join(scan)
-        .join(crate::mapper::detect::DETECTIONS_FILE);
-    let objects_file = (args.objects == ObjectSource::Detector).then_some(detected.as_path());
-    let (objects, spec) = crate::guide::load_objects(&args.out, scan, objects_file)?;
+    let scans = ScansDir::new(&args.out);
+    let routes = crate::guide::demo_routes(&viewpoints, args.routes, args.seed)
+        .ok_or_else(|| Error::Invalid(format!("the map {} has no edge to walk", map.display())))?;
+    let weight = crate::guide::EdgeWeight::Hops;
+    let objects_file = match args.objects {
+        ObjectSource::Annotations => None,
+        ObjectSource::Detector if rule.use_objects => Some(
+            args.out
+                .join(scan)
+                .join(crate::mapper::detect::DETECTIONS_FILE),
+        ),
+        ObjectSource::Detector => {
+            let detector =
+                crate::detector::load::load_folder(&args.detector, None, None, &device.device()?)?;
+            let paths: Vec<Vec<usize>> = routes
+                .iter()
+                .filter_map(|&(_, from, to)| {
+                    crate::guide::shortest_path(&viewpoints, from, to, weight)
+                })
+                .collect();
+            let path = crate::guide::detect_along(
+                &scans,
+                scan,
+                &viewpoints,
+                &paths,
+                &crate::mapper::detect::ViewDetector {
+                    model: &detector.model,
+                    config: &detector.config,
+                    weights: &detector.weights,
+                    score_thresh: args.score,
+                    view_size: (rule.view_width, rule.view_height),
+                },
+                &Bars::new(),
+            )?;
+            println!("objects along the routes detected -> {}", path.display());
+            Some(path)
+        }
+    };
+    let (objects, spec) = crate::guide::load_objects(&args.out, scan, objects_file.as_deref())?;
     let translator = crate::nmt::translate::Translator::load(
         &crate::shipped::resolve_shipped(&args.nmt),
         &device.device()?,
     )?;
-    let scans = ScansDir::new(&args.out);
-    let routes = crate::guide::demo_routes(&viewpoints, args.routes, args.seed)
-        .ok_or_else(|| Error::Invalid(format!("the map {} has no edge to walk", map.display())))?;
     for (r, from, to) in routes {
         let q = crate::guide::Query {
             scan,
@@ -139,7 +175,7 @@ fn demo_routes(
             objects: &objects,
             from,
             to,
-            weight: crate::guide::EdgeWeight::Hops,
+            weight,
             spec,
             seed: args.seed.wrapping_add(r as u64),
         };

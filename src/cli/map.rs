@@ -111,6 +111,16 @@ pub struct EvalMapArgs {
     pub json: bool,
 }
 
+#[derive(Debug, Args)]
+pub struct GraphStatsArgs {
+    /// Connectivity files or folders of them (each pooled on its own: one column each).
+    #[arg(required = true)]
+    pub graphs: Vec<PathBuf>,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
 impl MapArgs {
     /// The mapper's settings: `--config`, else our rule.
     fn rule(&self) -> Result<MapperConfig> {
@@ -227,21 +237,85 @@ pub fn floor_pair(args: &FloorPairArgs) -> Result<()> {
     if !t.same_floor {
         println!("the two viewpoints stand on different floors");
     }
+    let run = if config.floor_max_run > 0 {
+        format!(
+            ", at most {} in a row ({} here)",
+            config.floor_max_run - 1,
+            t.run
+        )
+    } else {
+        String::new()
+    };
     println!(
-        "{} -> {}: {:.2} m, {} test points, {:.1}% differ ({} at most {:.1}%)",
+        "{} -> {}: {:.2} m, {} test points, {:.1}% differ ({} at most {:.1}%{run})",
         t.ids[0],
         t.ids[1],
         t.distance,
         t.points,
         100.0 * t.mismatch,
-        if t.mismatch <= config.floor_max_mismatch {
-            "passes:"
-        } else {
-            "fails:"
-        },
+        if t.clear { "passes:" } else { "fails:" },
         100.0 * config.floor_max_mismatch
     );
     crate::io::write_image(&args.out, &t.picture)?;
     println!("picture -> {}", args.out.display());
+    Ok(())
+}
+
+pub fn graph_stats_cmd(args: &GraphStatsArgs) -> Result<()> {
+    let shapes = args
+        .graphs
+        .iter()
+        .map(|p| pipeline::graph_shape(p))
+        .collect::<Result<Vec<_>>>()?;
+    if args.json {
+        let named: Vec<serde_json::Value> = args
+            .graphs
+            .iter()
+            .zip(&shapes)
+            .map(|(p, s)| serde_json::json!({"graphs": p.display().to_string(), "shape": s}))
+            .collect();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&named).expect("serialisable")
+        );
+        return Ok(());
+    }
+    use crate::mapper::eval::ShapeSummary;
+    let row = |name: &str, f: &dyn Fn(&ShapeSummary) -> String| {
+        (name.to_string(), shapes.iter().map(f).collect::<Vec<_>>())
+    };
+    let mut rows = vec![
+        row("scans", &|s| s.scans.to_string()),
+        row("viewpoints (included)", &|s| s.viewpoints.to_string()),
+        row("edges", &|s| s.edges.to_string()),
+        row("scans over 2 m of camera height", &|s| {
+            s.multi_storey_scans.to_string()
+        }),
+    ];
+    for k in 0..3 {
+        for q in 0..5 {
+            let name = {
+                let (what, spread) = shapes[0].spreads()[k];
+                format!("{what} {}", spread.quantiles()[q].0)
+            };
+            rows.push(row(&name, &|s| {
+                format!("{:.2}", s.spreads()[k].1.quantiles()[q].1)
+            }));
+        }
+    }
+    rows.push(row("edges climbing > 0.5 m", &|s| {
+        format!("{:.1}%", 100.0 * s.climbing_share)
+    }));
+    rows.push(row("degree mean", &|s| format!("{:.2}", s.degree.mean)));
+    let header: Vec<String> = args
+        .graphs
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
+    println!("| | {} |", header.join(" | "));
+    println!("|---{}|", "|---".repeat(header.len()));
+    for (name, cells) in rows {
+        println!("| {name} | {} |", cells.join(" | "));
+    }
     Ok(())
 }

@@ -45,6 +45,9 @@ pub enum Command {
     Map(map::MapArgs),
     /// Score a predicted graph against the ground truth.
     EvalMap(map::EvalMapArgs),
+    /// The shape of navigation graphs: edge lengths, spacing, climbs, storeys (one column per
+    /// file or folder).
+    GraphStats(map::GraphStatsArgs),
     /// Our free-floor test of two viewpoints: the share of differing points, and a picture of both
     /// floor maps with the walk.
     FloorPair(map::FloorPairArgs),
@@ -101,6 +104,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Views(args) => world::views_cmd(&args),
         Command::Map(args) => map::map_cmd(&args, cli.device),
         Command::EvalMap(args) => map::eval_map_cmd(&args),
+        Command::GraphStats(args) => map::graph_stats_cmd(&args),
         Command::FloorPair(args) => map::floor_pair(&args),
         Command::TrainTagger(args) => tagger::train_tagger(&args),
         Command::TrainNmt(args) => nmt::train(&args, cli.device),

@@ -8,7 +8,9 @@ pub mod eval;
 pub mod query;
 pub mod route;
 
-pub use query::{answer, demo_routes, hops_from, load_objects, view_image, viewpoint_index};
+pub use query::{
+    answer, demo_routes, detect_along, hops_from, load_objects, view_image, viewpoint_index,
+};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -201,6 +203,30 @@ pub fn view_candidates(
         .collect()
 }
 
+/// Each viewpoint of `path` (indices into `viewpoints`) with the heading its keyword looks along:
+/// towards the next viewpoint, and at the goal along the last step.
+pub fn path_headings(viewpoints: &[Viewpoint], path: &[usize]) -> Vec<(usize, f64)> {
+    let mut heading = 0.0;
+    path.iter()
+        .enumerate()
+        .map(|(k, &i)| {
+            if let Some(&next) = path.get(k + 1) {
+                heading = heading_between(viewpoints[i].position(), viewpoints[next].position());
+            }
+            (i, heading)
+        })
+        .collect()
+}
+
+/// The views [`keywords`] reads along `path`: each viewpoint's view index (0 to 7) facing the way
+/// on.
+pub fn keyword_views(viewpoints: &[Viewpoint], path: &[usize]) -> Vec<(usize, usize)> {
+    path_headings(viewpoints, path)
+        .into_iter()
+        .map(|(i, heading)| (i, view_index(heading)))
+        .collect()
+}
+
 /// A keyword per viewpoint of `path` (indices into `viewpoints`): at each viewpoint the view facing
 /// the next one; at the goal the view continuing the last step, naming what is there. Viewpoints
 /// whose view shows nothing get `None`. `rng` draws among each front.
@@ -212,11 +238,7 @@ pub fn keywords(
     rng: &mut impl Rng,
 ) -> Vec<Option<Keyword>> {
     let mut out = Vec::with_capacity(path.len());
-    let mut heading = 0.0;
-    for (k, &i) in path.iter().enumerate() {
-        if let Some(&next) = path.get(k + 1) {
-            heading = heading_between(viewpoints[i].position(), viewpoints[next].position());
-        }
+    for (i, heading) in path_headings(viewpoints, path) {
         let view = view_index(heading);
         let vp = &viewpoints[i].image_id;
         let candidates = view_candidates(objects, vp, view, heading, spec);

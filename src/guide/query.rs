@@ -8,10 +8,48 @@ use image::RgbImage;
 
 use super::{Guidance, Query, plan};
 use crate::error::{Error, Result};
+use crate::mapper::detect::{ROUTE_DETECTIONS_FILE, ViewDetector, detect_views};
 use crate::mapper::features::{ObjectMap, objects_from_annotations};
 use crate::matterport::{self, ScansDir, Viewpoint};
 use crate::nmt::translate::Translator;
+use crate::progress::Progress;
 use crate::views::{Skybox, ViewSpec};
+
+/// Detects the objects of the views the keywords of `paths` (indices into `viewpoints`) read
+/// ([`super::keyword_views`]) and writes them to the scan's [`ROUTE_DETECTIONS_FILE`]: for a map
+/// made without objects, guiding needs these views only, not the whole scan's. Returns the file.
+pub fn detect_along(
+    scans: &ScansDir,
+    scan: &str,
+    viewpoints: &[Viewpoint],
+    paths: &[Vec<usize>],
+    detector: &ViewDetector,
+    progress: &dyn Progress,
+) -> Result<std::path::PathBuf> {
+    let mut wanted: std::collections::BTreeMap<usize, std::collections::BTreeSet<usize>> =
+        Default::default();
+    for path in paths {
+        for (i, view) in super::keyword_views(viewpoints, path) {
+            wanted.entry(i).or_default().insert(view);
+        }
+    }
+    let views: Vec<(&Viewpoint, Vec<usize>)> = wanted
+        .into_iter()
+        .map(|(i, views)| (&viewpoints[i], views.into_iter().collect()))
+        .collect();
+    progress.start("detecting along the routes", views.len() as u64);
+    let path = detect_views(
+        scans,
+        scan,
+        &views,
+        ROUTE_DETECTIONS_FILE,
+        detector,
+        true,
+        progress,
+    )?;
+    progress.finish();
+    Ok(path)
+}
 
 /// The objects of a scan's views (`objects`, or the scan's `views_coco.json` under the scans folder
 /// `scans`) and the camera of those views (R2R's, at the size of the file's images).

@@ -19,6 +19,9 @@ use crate::views::{Skybox, VIEWS_PER_VIEWPOINT, ViewSpec};
 
 /// The detections file of a scan, beside its `views_coco.json`.
 pub const DETECTIONS_FILE: &str = "views_detected.json";
+/// The detections of only the views some routes' keywords read ([`detect_views`]), kept apart so
+/// they are never taken for a whole scan's.
+pub const ROUTE_DETECTIONS_FILE: &str = "views_detected_routes.json";
 
 /// What the detections were made with.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -60,7 +63,12 @@ fn category_id(config: &MaskRcnnConfig, label: usize) -> u32 {
         .unwrap_or(1000 + label as u32)
 }
 
-fn cache_key(scans: &ScansDir, scan: &str, viewpoints: &[&Viewpoint], d: &ViewDetector) -> String {
+fn cache_key(
+    scans: &ScansDir,
+    scan: &str,
+    views: &[(&Viewpoint, Vec<usize>)],
+    d: &ViewDetector,
+) -> String {
     let mut h = std::collections::hash_map::DefaultHasher::new();
     if let Ok(meta) = std::fs::metadata(d.weights) {
         meta.len().hash(&mut h);
@@ -71,8 +79,9 @@ fn cache_key(scans: &ScansDir, scan: &str, viewpoints: &[&Viewpoint], d: &ViewDe
         .hash(&mut h);
     d.view_size.hash(&mut h);
     d.score_thresh.to_bits().hash(&mut h);
-    for v in viewpoints {
+    for (v, headings) in views {
         v.image_id.hash(&mut h);
+        headings.hash(&mut h);
         super::features::hash_skyboxes(scans, scan, &v.image_id, &mut h);
     }
     format!("{:016x}", h.finish())
@@ -89,14 +98,41 @@ pub fn detect_scan(
     reuse: bool,
     progress: &dyn Progress,
 ) -> Result<PathBuf> {
-    let included: Vec<&Viewpoint> = viewpoints.iter().filter(|v| v.included).collect();
-    let path = scans.root().join(scan).join(DETECTIONS_FILE);
-    let key = cache_key(scans, scan, &included, detector);
+    let views: Vec<(&Viewpoint, Vec<usize>)> = viewpoints
+        .iter()
+        .filter(|v| v.included)
+        .map(|v| (v, (0..VIEWS_PER_VIEWPOINT).collect()))
+        .collect();
+    detect_views(
+        scans,
+        scan,
+        &views,
+        DETECTIONS_FILE,
+        detector,
+        reuse,
+        progress,
+    )
+}
+
+/// Detects the objects of the given views (a viewpoint and its view indices, 0 to 7) and writes
+/// them to `{scan}/{file}` in the schema of [`detect_scan`]'s file, with the same reuse rule (the
+/// key covers the views chosen). Each viewpoint is a unit of `progress`.
+pub fn detect_views(
+    scans: &ScansDir,
+    scan: &str,
+    views: &[(&Viewpoint, Vec<usize>)],
+    file: &str,
+    detector: &ViewDetector,
+    reuse: bool,
+    progress: &dyn Progress,
+) -> Result<PathBuf> {
+    let path = scans.root().join(scan).join(file);
+    let key = cache_key(scans, scan, views, detector);
     if reuse
         && let Ok(old) = crate::io::read_json::<Detections>(&path)
         && old.info.key == key
     {
-        progress.advance(included.len() as u64);
+        progress.advance(views.len() as u64);
         return Ok(path);
     }
     let categories: Vec<Category> = detector
@@ -121,9 +157,9 @@ pub fn detect_scan(
         box_score_thresh: detector.config.box_score_thresh.max(detector.score_thresh),
         ..detector.config.clone()
     };
-    for v in &included {
+    for (v, headings) in views {
         let skybox = Skybox::load(scans, scan, &v.image_id)?;
-        for i in 0..VIEWS_PER_VIEWPOINT {
+        for &i in headings {
             let image = skybox.view(v, &ViewSpec::r2r(i).with_size(w, h));
             let image_id = dataset.images.len() as u64 + 1;
             dataset.images.push(Image {

@@ -124,3 +124,216 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
     }
     .finish()
 }
+
+/// Percentiles of a sample (linear interpolation between order statistics), with its mean.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Spread {
+    pub count: usize,
+    pub mean: f64,
+    pub p5: f64,
+    pub p25: f64,
+    pub median: f64,
+    pub p75: f64,
+    pub p90: f64,
+    pub p95: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    /// The quantiles a table shows, named.
+    pub fn quantiles(&self) -> [(&'static str, f64); 5] {
+        [
+            ("p5", self.p5),
+            ("median", self.median),
+            ("p90", self.p90),
+            ("p99", self.p99),
+            ("max", self.max),
+        ]
+    }
+
+    /// The spread of `values` (all zero when there are none).
+    pub fn of(values: &[f64]) -> Self {
+        if values.is_empty() {
+            return Self::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            let x = q * (v.len() - 1) as f64;
+            let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+            v[lo] + (v[hi] - v[lo]) * (x - lo as f64)
+        };
+        Self {
+            count: v.len(),
+            mean: v.iter().sum::<f64>() / v.len() as f64,
+            p5: at(0.05),
+            p25: at(0.25),
+            median: at(0.5),
+            p75: at(0.75),
+            p90: at(0.9),
+            p95: at(0.95),
+            p99: at(0.99),
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// The shape of navigation graphs, pooled over scans: what the world's houses are compared with
+/// the real Matterport3D graphs on (edges between included viewpoints, the simulator's rule).
+#[derive(Clone, Debug, Default)]
+pub struct GraphShape {
+    scans: usize,
+    viewpoints: usize,
+    /// Scans whose camera heights span more than [`STOREY_SPAN`].
+    multi_storey: usize,
+    lengths: Vec<f64>,
+    climbs: Vec<f64>,
+    spacing: Vec<f64>,
+    degrees: Vec<f64>,
+}
+
+/// A scan whose cameras' heights span more than this (m) has more than one storey.
+pub const STOREY_SPAN: f64 = 2.0;
+/// An edge whose ends' camera heights differ by more than this (m) climbs (stairs).
+pub const CLIMB: f64 = 0.5;
+
+/// [`GraphShape`]'s figures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ShapeSummary {
+    pub scans: usize,
+    pub viewpoints: usize,
+    pub edges: usize,
+    pub multi_storey_scans: usize,
+    /// Horizontal edge length (m).
+    pub edge_length: Spread,
+    /// |height difference| of an edge's ends (m).
+    pub edge_climb: Spread,
+    /// The share of edges climbing more than [`CLIMB`].
+    pub climbing_share: f64,
+    /// Each viewpoint's distance to its nearest other viewpoint (3D, m).
+    pub nearest_spacing: Spread,
+    pub degree: Spread,
+}
+
+impl ShapeSummary {
+    /// The spreads a table shows, named with their unit.
+    pub fn spreads(&self) -> [(&'static str, &Spread); 3] {
+        [
+            ("edge length (m)", &self.edge_length),
+            ("nearest viewpoint (m)", &self.nearest_spacing),
+            ("edge climb (m)", &self.edge_climb),
+        ]
+    }
+}
+
+impl GraphShape {
+    /// Adds one scan's graph.
+    pub fn add(&mut self, vps: &[Viewpoint]) {
+        let adj = adjacency(vps);
+        let pos: Vec<[f64; 3]> = vps.iter().map(Viewpoint::position).collect();
+        let included: Vec<usize> = (0..vps.len()).filter(|&i| vps[i].included).collect();
+        self.scans += 1;
+        self.viewpoints += included.len();
+        let z: Vec<f64> = included.iter().map(|&i| pos[i][2]).collect();
+        let span =
+            z.iter().copied().fold(f64::MIN, f64::max) - z.iter().copied().fold(f64::MAX, f64::min);
+        self.multi_storey += (span > STOREY_SPAN) as usize;
+        for &i in &included {
+            self.degrees.push(adj[i].len() as f64);
+            for &j in adj[i].iter().filter(|&&j| j > i) {
+                let (a, b) = (pos[i], pos[j]);
+                self.lengths.push((a[0] - b[0]).hypot(a[1] - b[1]));
+                self.climbs.push((a[2] - b[2]).abs());
+            }
+            let nearest = included
+                .iter()
+                .filter(|&&j| j != i)
+                .map(|&j| {
+                    let (a, b) = (pos[i], pos[j]);
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min);
+            if nearest.is_finite() {
+                self.spacing.push(nearest);
+            }
+        }
+    }
+
+    pub fn summary(&self) -> ShapeSummary {
+        let climbing = self.climbs.iter().filter(|&&c| c > CLIMB).count();
+        ShapeSummary {
+            scans: self.scans,
+            viewpoints: self.viewpoints,
+            edges: self.lengths.len(),
+            multi_storey_scans: self.multi_storey,
+            edge_length: Spread::of(&self.lengths),
+            edge_climb: Spread::of(&self.climbs),
+            climbing_share: if self.lengths.is_empty() {
+                0.0
+            } else {
+                climbing as f64 / self.lengths.len() as f64
+            },
+            nearest_spacing: Spread::of(&self.spacing),
+            degree: Spread::of(&self.degrees),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vp(position: [f64; 3], unobstructed: Vec<bool>) -> Viewpoint {
+        Viewpoint {
+            image_id: format!("{position:?}"),
+            pose: Viewpoint::upright_pose(position, 0.0),
+            included: true,
+            visible: unobstructed.clone(),
+            unobstructed,
+            height: 1.5,
+        }
+    }
+
+    #[test]
+    fn spread_interpolates_between_order_statistics() {
+        let s = Spread::of(&[5.0, 1.0, 4.0, 2.0, 3.0]);
+        assert_eq!((s.count, s.mean, s.median, s.max), (5, 3.0, 3.0, 5.0));
+        // Order statistics 1..5 at positions 0..4: q maps to 1 + 4q.
+        assert!((s.p5 - 1.2).abs() < 1e-12);
+        assert!((s.p25 - 2.0).abs() < 1e-12);
+        assert!((s.p90 - 4.6).abs() < 1e-12);
+        assert_eq!(Spread::of(&[]), Spread::default());
+    }
+
+    #[test]
+    fn graph_shape_measures_lengths_climbs_spacing_and_storeys() {
+        // A and B 5 m apart on one floor, C 3 m above B (a storey up), edges A-B and B-C, and D
+        // excluded (its edge to A does not count, nor its position).
+        let vps = vec![
+            vp([0.0, 0.0, 1.5], vec![false, true, false, true]),
+            vp([3.0, 4.0, 1.5], vec![true, false, true, false]),
+            vp([3.0, 4.0, 4.5], vec![false, true, false, false]),
+            Viewpoint {
+                included: false,
+                ..vp([0.1, 0.0, 1.5], vec![true, false, false, false])
+            },
+        ];
+        let mut shape = GraphShape::default();
+        shape.add(&vps);
+        let s = shape.summary();
+        assert_eq!(
+            (s.scans, s.viewpoints, s.edges, s.multi_storey_scans),
+            (1, 3, 2, 1)
+        );
+        assert_eq!((s.edge_length.median, s.edge_length.max), (2.5, 5.0));
+        assert_eq!(s.edge_climb.max, 3.0);
+        assert_eq!(s.climbing_share, 0.5);
+        // Nearest others: A 5 m (B), B 3 m (C), C 3 m (B).
+        assert_eq!(
+            (s.nearest_spacing.median, s.nearest_spacing.max),
+            (3.0, 5.0)
+        );
+        assert!((s.degree.mean - 4.0 / 3.0).abs() < 1e-12);
+    }
+}

@@ -17,6 +17,13 @@
 //! differs where, after it, a channel's log colour is off by more than the tolerance. A walk through
 //! a wall or a piece of furniture shows two different surfaces over stretches of it, which no single
 //! bounded transfer carries into each other.
+//!
+//! Two refinements for real floors. A glossy floor mirrors the light above each camera into its own
+//! panorama around the nadir, where the other camera sees no highlight: near the camera whose map
+//! shows a point brighter, the point is judged more loosely (`highlight_reach`,
+//! `highlight_tolerance`). And a wall's edge or a piece of furniture grazing the body shows as a few
+//! differing points in a row on one lane, where noise scatters them: such a run fails the walk
+//! however small the share of differing points (`max_run`).
 
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -36,8 +43,16 @@ pub struct FloorSettings {
     pub step: f64,
     /// Floor left untested at each end (m): under the camera (a real scan's tripod).
     pub margin: f64,
-    /// Half the width of the walking body: points on the centre line and this far either side (m).
+    /// Half the width of the walking body (m): the lanes of test points span this far either side
+    /// of the centre line.
     pub half_width: f64,
+    /// Lanes of test points across the body, evenly from `-half_width` to `half_width` (1: the
+    /// centre line only).
+    pub lanes: usize,
+    /// When positive, a walk also fails where one lane has this many differing points in a row
+    /// (an edge of a wall or of furniture grazing the body, however short the walk's other
+    /// differences).
+    pub max_run: usize,
     /// A point differs when a colour channel differs by more than this: a fraction of 255
     /// (`absolute`), or in natural-log units after the fitted transfer (`photometric`).
     pub tolerance: f64,
@@ -46,6 +61,13 @@ pub struct FloorSettings {
     /// Photometric only, when positive: a change common to all three channels (a glossy
     /// highlight) is judged apart from the colour, against this relative tolerance.
     pub gloss_tolerance: f64,
+    /// Photometric only, when positive: a glossy floor mirrors the light above a camera into its
+    /// own panorama around the nadir, where the other camera sees no highlight. A point within
+    /// this distance (m) of the camera whose map shows it brighter, and nearer to it than to the
+    /// other, is judged against `highlight_tolerance` instead of `tolerance` (the tone curve's
+    /// shoulder turns the added light into a change of colour too).
+    pub highlight_reach: f64,
+    pub highlight_tolerance: f64,
 }
 
 /// How far two captures of one floor may differ: the bounds of a fitted [`Transfer`].
@@ -111,6 +133,17 @@ impl Transfer {
             .fold(0.0, f64::max);
         let mean = t.iter().sum::<f64>() / 3.0;
         (common.abs() / (mean + lf), colour)
+    }
+
+    /// True when `y` is brighter than the transfer carries `x` to (in linear light, summed over
+    /// the channels).
+    pub fn brightens(&self, x: &[f64; 3], y: &[f64; 3]) -> bool {
+        let lf = LOG_FLOOR;
+        let lin = |v: f64| (v + (0.5 + lf).ln()).exp() - lf;
+        (0..3)
+            .map(|c| lin(y[c]) - lin(self.slope * x[c] + self.gain[c]).max(0.0))
+            .sum::<f64>()
+            > 0.0
     }
 
     /// The largest channel residual of a point pair under the transfer.
@@ -269,7 +302,8 @@ impl FloorMap {
 }
 
 /// The test points of the walk from `a` to `b` (2D positions): every `step` from `margin` to
-/// `margin` short of the end, on the centre line and `half_width` either side; none when the walk is
+/// `margin` short of the end, on `lanes` lines from `half_width` to the left of the centre line to
+/// `half_width` to its right (point `k * lanes + l` is step `k`, lane `l`); none when the walk is
 /// shorter than the two margins.
 pub fn walk_points(a: [f64; 2], b: [f64; 2], s: &FloorSettings) -> Vec<[f64; 2]> {
     let d = (b[0] - a[0]).hypot(b[1] - a[1]);
@@ -280,10 +314,19 @@ pub fn walk_points(a: [f64; 2], b: [f64; 2], s: &FloorSettings) -> Vec<[f64; 2]>
     let u = [(b[0] - a[0]) / d, (b[1] - a[1]) / d];
     let normal = [-u[1], u[0]];
     let steps = (span / s.step + 1e-9).floor() as usize;
+    let lanes = s.lanes.max(1);
+    let lateral = |l: usize| {
+        if lanes == 1 {
+            0.0
+        } else {
+            s.half_width * (2.0 * l as f64 / (lanes - 1) as f64 - 1.0)
+        }
+    };
     (0..=steps)
         .flat_map(|k| {
             let t = s.margin + k as f64 * s.step;
-            [-s.half_width, 0.0, s.half_width].map(|lateral| {
+            (0..lanes).map(move |l| {
+                let lateral = lateral(l);
                 [
                     a[0] + u[0] * t + normal[0] * lateral,
                     a[1] + u[1] * t + normal[1] * lateral,
@@ -309,6 +352,33 @@ impl WalkTest {
             return 0.0;
         }
         self.differs.iter().filter(|&&d| d).count() as f64 / self.points.len() as f64
+    }
+
+    /// The most differing points in a row along any one lane ([`walk_points`]'s order).
+    pub fn longest_run(&self, lanes: usize) -> usize {
+        let lanes = lanes.max(1);
+        (0..lanes)
+            .map(|l| {
+                let mut run = 0;
+                self.differs
+                    .iter()
+                    .skip(l)
+                    .step_by(lanes)
+                    .map(|&d| {
+                        run = if d { run + 1 } else { 0 };
+                        run
+                    })
+                    .max()
+                    .unwrap_or(0)
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// True when the walk is clear: at most `max_mismatch` of its points differ and, with
+    /// `max_run`, no lane has that many differing points in a row.
+    pub fn clear(&self, max_mismatch: f64, s: &FloorSettings) -> bool {
+        self.mismatch() <= max_mismatch && (s.max_run == 0 || self.longest_run(s.lanes) < s.max_run)
     }
 }
 
@@ -345,15 +415,33 @@ pub fn test_walk(
                 .collect();
             let pairs: Vec<ColourPair> = logs.iter().flatten().copied().collect();
             let t = Transfer::fit(&pairs, s.tolerance, limits);
+            let distance = |p: &[f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+            // The camera's own highlight: the map of the camera nearer the point (and within
+            // reach of it) shows it brighter.
+            let own_highlight = |p: &[f64; 2], x: &[f64; 3], y: &[f64; 3]| {
+                let (da, db) = (distance(p, a), distance(p, b));
+                let (near, nearer_is_brighter) = if db < da {
+                    (db, t.brightens(x, y))
+                } else {
+                    (da, !t.brightens(x, y))
+                };
+                near < s.highlight_reach && nearer_is_brighter
+            };
             let differs = logs
                 .iter()
-                .map(|l| {
+                .zip(&points)
+                .map(|(l, p)| {
                     l.is_none_or(|(x, y)| {
+                        let tolerance = if s.highlight_reach > 0.0 && own_highlight(p, &x, &y) {
+                            s.highlight_tolerance
+                        } else {
+                            s.tolerance
+                        };
                         if s.gloss_tolerance > 0.0 {
                             let (common, colour) = t.split_residual(&x, &y);
-                            colour > s.tolerance || common > s.gloss_tolerance
+                            colour > tolerance || common > s.gloss_tolerance
                         } else {
-                            t.residual(&x, &y) > s.tolerance
+                            t.residual(&x, &y) > tolerance
                         }
                     })
                 })
@@ -524,9 +612,13 @@ mod tests {
             step: 0.05,
             margin: 0.25,
             half_width: 0.12,
+            lanes: 3,
+            max_run: 0,
             tolerance: 0.1,
             photometric: None,
             gloss_tolerance: 0.0,
+            highlight_reach: 0.0,
+            highlight_tolerance: 0.2,
         }
     }
 
@@ -811,5 +903,113 @@ mod tests {
         let far = FloorMap::project(&sky, &v, 3.0, 0.1);
         // 3 m out the floor is 27 degrees below the horizon: side faces.
         assert!(far.rgb.pixels().any(|p| p.0 != [50, 0, 0]));
+    }
+
+    #[test]
+    fn walk_points_spread_the_lanes_evenly_across_the_body() {
+        let s = FloorSettings {
+            step: 0.5,
+            margin: 0.5,
+            half_width: 0.2,
+            lanes: 5,
+            ..settings()
+        };
+        // Along +x the left of the walk is +y; steps at x = 0.5, 1.0, 1.5.
+        let p = walk_points([0.0, 0.0], [2.0, 0.0], &s);
+        assert_eq!(p.len(), 15);
+        let close = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < 1e-12;
+        assert!(close(p[0], [0.5, -0.2]), "{:?}", p[0]);
+        assert!(close(p[1], [0.5, -0.1]), "{:?}", p[1]);
+        assert!(close(p[5 + 2], [1.0, 0.0]), "{:?}", p[7]);
+        assert!(close(p[2 * 5 + 4], [1.5, 0.2]), "{:?}", p[14]);
+        let centre = walk_points([0.0, 0.0], [2.0, 0.0], &FloorSettings { lanes: 1, ..s });
+        assert_eq!(centre.len(), 3);
+        assert!(centre.iter().all(|p| p[1].abs() < 1e-12));
+    }
+
+    #[test]
+    fn a_run_of_differing_points_along_one_lane_fails_the_walk() {
+        // 10 steps on 3 lanes; lane 2 differs at steps 4, 5 and 6, lane 0 at steps 1, 3 and 8.
+        let mut differs = vec![false; 30];
+        for k in [4, 5, 6] {
+            differs[k * 3 + 2] = true;
+        }
+        for k in [1, 3, 8] {
+            differs[k * 3] = true;
+        }
+        let walk = WalkTest {
+            points: vec![[0.0, 0.0]; 30],
+            differs,
+            transfer: Transfer::IDENTITY,
+        };
+        assert!((walk.mismatch() - 0.2).abs() < 1e-12);
+        assert_eq!(walk.longest_run(3), 3);
+        // Read as one lane, the points of a step are neighbours: no run of three there.
+        assert_eq!(walk.longest_run(1), 1);
+        let s = |max_run| FloorSettings {
+            max_run,
+            ..settings()
+        };
+        assert!(walk.clear(0.2, &s(0)));
+        assert!(walk.clear(0.2, &s(4)));
+        assert!(!walk.clear(0.2, &s(3)));
+        assert!(!walk.clear(0.19, &s(0)));
+    }
+
+    #[test]
+    fn a_cameras_own_highlight_is_forgiven_near_it_and_nowhere_else() {
+        // A 4 m x 1 m grey floor with cells of 0.1 m; a walk along y = 0.55 from A (x = 0.25) to
+        // B (x = 3.25), test points at x = 0.45 .. 3.05 on 3 lanes (27 steps).
+        let s = FloorSettings {
+            step: 0.1,
+            margin: 0.2,
+            half_width: 0.1,
+            photometric: Some(limits()),
+            gloss_tolerance: 1.0,
+            ..settings()
+        };
+        let (a, b) = ([0.25, 0.55], [3.25, 0.55]);
+        let floor = FloorMap {
+            i0: 0,
+            j0: 0,
+            cell: 0.1,
+            rgb: RgbImage::from_pixel(40, 10, image::Rgb([100, 100, 100])),
+        };
+        // A warm highlight over the cells from x = 2.7 on. In linear units against the grey
+        // (100 / 255 = 0.392) it adds (0.365, 0.314, 0.275): 0.275 to every channel and a colour
+        // change of (0.365 - 0.275) / (0.392 + 0.1) = 0.183 in red. A test point's 3x3 mean holds
+        // 3, 6 or 9 of its cells from cell 26, 27 and 28 on: colour changes of 0.061, 0.122 and
+        // 0.183, so the points from x = 2.75 on (4 steps, all 0.8 m or nearer to B) differ under
+        // the tolerance of 0.1 and not under the highlight's 0.2.
+        let mut lit = floor.clone();
+        for y in 0..10 {
+            for x in 27..40 {
+                lit.rgb.put_pixel(x, y, image::Rgb([193, 180, 170]));
+            }
+        }
+        let differing = |ma: &FloorMap, mb: &FloorMap, s: &FloorSettings| {
+            let w = test_walk(ma, mb, a, b, s);
+            assert_eq!(w.points.len(), 81);
+            w.differs.iter().filter(|&&d| d).count()
+        };
+        assert_eq!(differing(&floor, &lit, &s), 12);
+        let forgiving = FloorSettings {
+            highlight_reach: 0.8,
+            highlight_tolerance: 0.2,
+            ..s
+        };
+        // B's own map is the brighter one near B: its highlight.
+        assert_eq!(differing(&floor, &lit, &forgiving), 0);
+        // The brighter map near B is A's: not B's highlight, still a difference (judged against
+        // the brighter colour carried over, the point at x = 2.75 with 6 of 9 cells no longer
+        // differs; those from x = 2.85 on do).
+        assert_eq!(differing(&lit, &floor, &forgiving), 9);
+        // Within 0.35 m of B are only the steps at x = 2.95 and 3.05: those at 2.75 and 2.85
+        // still differ.
+        let short = FloorSettings {
+            highlight_reach: 0.35,
+            ..forgiving
+        };
+        assert_eq!(differing(&floor, &lit, &short), 6);
     }
 }

@@ -89,8 +89,17 @@ pub struct MapperConfig {
     /// Photometric only, when positive: a brightening common to all channels (a glossy highlight)
     /// is judged against this relative tolerance apart from the colour (`floor_tolerance`).
     pub floor_gloss_tolerance: f64,
-    /// Half the width of the walking body (m): test points on the centre line and this far aside.
+    /// Photometric only, when positive: points within this distance (m) of the camera whose own
+    /// map shows them brighter (its glossy highlight) are judged against
+    /// `floor_highlight_tolerance` instead of `floor_tolerance`.
+    pub floor_highlight_reach: f64,
+    pub floor_highlight_tolerance: f64,
+    /// Half the width of the walking body (m): the lanes of test points span this far aside.
     pub floor_half_width: f64,
+    /// Lanes of test points across the body (at least 1).
+    pub floor_lanes: usize,
+    /// When positive, a walk also fails where one lane has this many differing points in a row.
+    pub floor_max_run: usize,
     /// Distance between test points along the walk (m).
     pub floor_step: f64,
     /// Floor left untested at each end (m), under the cameras.
@@ -128,7 +137,11 @@ impl Default for MapperConfig {
             floor_max_balance: 0.15,
             floor_max_slope: 0.3,
             floor_gloss_tolerance: 0.0,
+            floor_highlight_reach: 0.0,
+            floor_highlight_tolerance: 0.2,
             floor_half_width: 0.12,
+            floor_lanes: 3,
+            floor_max_run: 0,
             floor_step: 0.05,
             floor_margin: 0.25,
             floor_cell: 0.04,
@@ -142,8 +155,9 @@ impl Default for MapperConfig {
 
 impl MapperConfig {
     /// Our rule (`configs/mapper_ours.json`): within 3.5 m and the free-floor test passed with the
-    /// photometric comparison (each panorama exposed on its own; glossy highlights judged apart;
-    /// the tripod's 0.45 m left untested at each end), without the object and SIFT conditions,
+    /// photometric comparison (each panorama exposed on its own; glossy highlights judged apart, a
+    /// camera's own highlight within 0.8 m of it more loosely; the tripod's 0.45 m left untested at
+    /// each end; no three differing points in a row on a lane), without the object and SIFT conditions,
     /// which add nothing to it; a graph left in pieces is joined (`connect_components`). Tuned on
     /// the seed-100 `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
@@ -157,6 +171,9 @@ impl MapperConfig {
             floor_tolerance: 0.1,
             floor_compare: FloorCompare::Photometric,
             floor_gloss_tolerance: 1.0,
+            floor_highlight_reach: 0.8,
+            floor_highlight_tolerance: 0.2,
+            floor_max_run: 3,
             floor_margin: 0.45,
             connect_components: true,
             ..Self::default()
@@ -188,6 +205,8 @@ impl MapperConfig {
             ("floor_max_balance", self.floor_max_balance),
             ("floor_max_slope", self.floor_max_slope),
             ("floor_gloss_tolerance", self.floor_gloss_tolerance),
+            ("floor_highlight_reach", self.floor_highlight_reach),
+            ("floor_highlight_tolerance", self.floor_highlight_tolerance),
         ];
         for (key, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
@@ -216,6 +235,9 @@ impl MapperConfig {
                 ),
             ));
         }
+        if self.floor_lanes == 0 {
+            return Err(Error::format(what, "`floor_lanes` must be at least 1"));
+        }
         if self.view_width == 0 || self.view_height == 0 {
             return Err(Error::format(
                 what,
@@ -232,6 +254,8 @@ impl MapperConfig {
             step: self.floor_step,
             margin: self.floor_margin,
             half_width: self.floor_half_width,
+            lanes: self.floor_lanes,
+            max_run: self.floor_max_run,
             tolerance: self.floor_tolerance,
             photometric: (self.floor_compare == FloorCompare::Photometric).then_some(
                 floor::TransferLimits {
@@ -241,6 +265,8 @@ impl MapperConfig {
                 },
             ),
             gloss_tolerance: self.floor_gloss_tolerance,
+            highlight_reach: self.floor_highlight_reach,
+            highlight_tolerance: self.floor_highlight_tolerance,
         }
     }
 
@@ -296,6 +322,8 @@ pub struct PairDecision {
     pub sift: [usize; 2],
     /// The free-floor test's share of differing points, when the config uses it.
     pub floor: Option<f64>,
+    /// The free-floor test's most differing points in a row along one lane.
+    pub floor_run: Option<usize>,
     pub navigable: bool,
     /// Navigable only to join the graph's pieces (`connect_components`).
     pub joined: bool,
@@ -372,15 +400,18 @@ pub fn decide(
                 || config
                     .sift_directions
                     .pass(sift.map(|n| n > config.sift_min_matches));
-            let floor = match (&fa.floor, &fb.floor) {
+            let settings = config.floor();
+            let walk = match (&fa.floor, &fb.floor) {
                 (Some(ma), Some(mb)) if config.use_floor => {
-                    Some(floor::mismatch(ma, mb, xy[a], xy[b], &config.floor()))
+                    Some(floor::test_walk(ma, mb, xy[a], xy[b], &settings))
                 }
                 _ => None,
             };
+            let floor = walk.as_ref().map(floor::WalkTest::mismatch);
+            let floor_run = walk.as_ref().map(|w| w.longest_run(settings.lanes));
             // Without its maps (not computed) the floor test cannot pass.
-            let floor_ok =
-                !config.use_floor || floor.is_some_and(|m| m <= config.floor_max_mismatch);
+            let floor_ok = !config.use_floor
+                || walk.is_some_and(|w| w.clear(config.floor_max_mismatch, &settings));
             PairDecision {
                 a,
                 b,
@@ -388,6 +419,7 @@ pub fn decide(
                 objects,
                 sift,
                 floor,
+                floor_run,
                 navigable: distance <= config.max_distance && objects_ok && sift_ok && floor_ok,
                 joined: false,
             }
@@ -550,6 +582,7 @@ mod tests {
             objects: [0.0; 2],
             sift: [0; 2],
             floor: Some(floor),
+            floor_run: Some(0),
             navigable,
             joined: false,
         };

@@ -192,6 +192,7 @@ pub fn distance_rule_graph(truth: &[Viewpoint], d: f64) -> Vec<Viewpoint> {
             objects: [0.0; 2],
             sift: [0; 2],
             floor: None,
+            floor_run: None,
             navigable: truth[a].included && truth[b].included,
             joined: false,
         })
@@ -296,6 +297,38 @@ pub enum Prediction<'a> {
     DistanceRule(f64),
 }
 
+/// The connectivity files `path` names: itself, or a folder's `*_connectivity.json` (sorted); none
+/// is an error.
+pub fn connectivity_files(path: &Path) -> Result<Vec<PathBuf>> {
+    let files: Vec<PathBuf> = if path.is_dir() {
+        let mut f: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| Error::io(path, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.to_string_lossy().ends_with("_connectivity.json"))
+            .collect();
+        f.sort();
+        f
+    } else {
+        vec![path.to_path_buf()]
+    };
+    if files.is_empty() {
+        return Err(Error::Missing {
+            path: path.to_path_buf(),
+            what: "connectivity files".into(),
+        });
+    }
+    Ok(files)
+}
+
+/// The pooled shape of the graphs `path` names ([`connectivity_files`]).
+pub fn graph_shape(path: &Path) -> Result<super::eval::ShapeSummary> {
+    let mut shape = super::eval::GraphShape::default();
+    for file in connectivity_files(path)? {
+        shape.add(&read_connectivity(&file)?);
+    }
+    Ok(shape.summary())
+}
+
 /// Scores `pred` against `truth` (a connectivity file, or for the distance rule a folder of
 /// `*_connectivity.json`), `paths` random start/goal pairs each from `seed`: the number of graphs
 /// and the pooled scores.
@@ -305,23 +338,7 @@ pub fn score_maps(
     paths: usize,
     seed: u64,
 ) -> Result<(usize, MapScores)> {
-    let files: Vec<PathBuf> = if truth.is_dir() {
-        let mut f: Vec<PathBuf> = std::fs::read_dir(truth)
-            .map_err(|e| Error::io(truth, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.to_string_lossy().ends_with("_connectivity.json"))
-            .collect();
-        f.sort();
-        f
-    } else {
-        vec![truth.to_path_buf()]
-    };
-    if files.is_empty() {
-        return Err(Error::Missing {
-            path: truth.to_path_buf(),
-            what: "connectivity files".into(),
-        });
-    }
+    let files = connectivity_files(truth)?;
     if files.len() > 1 && matches!(pred, Prediction::Graph(_)) {
         return Err(Error::Invalid(
             "--pred scores one graph: give --truth a file".into(),
@@ -349,6 +366,10 @@ pub struct PairTest {
     pub points: usize,
     /// The share of differing points (1 where the floors differ).
     pub mismatch: f64,
+    /// The most differing points in a row along one lane.
+    pub run: usize,
+    /// The walk passes the free-floor test (`floor_max_mismatch`, `floor_max_run`).
+    pub clear: bool,
     pub same_floor: bool,
     /// Both floor maps (north up), the walk's points green where they agree, red where not.
     pub picture: image::RgbImage,
@@ -394,16 +415,23 @@ pub fn floor_pair(
     let (a, b) = ([pa[0], pa[1]], [pb[0], pb[1]]);
     let settings = config.floor();
     let same_floor = same_floor(va, vb, config);
-    let mismatch = if same_floor {
-        floor::mismatch(&ma, &mb, a, b, &settings)
+    let walk = floor::test_walk(&ma, &mb, a, b, &settings);
+    let (mismatch, run, clear) = if same_floor {
+        (
+            walk.mismatch(),
+            walk.longest_run(settings.lanes),
+            walk.clear(config.floor_max_mismatch, &settings),
+        )
     } else {
-        1.0
+        (1.0, walk.points.len(), false)
     };
     Ok(PairTest {
         ids: [va.image_id.clone(), vb.image_id.clone()],
         distance: (a[0] - b[0]).hypot(a[1] - b[1]),
-        points: floor::walk_points(a, b, &settings).len(),
+        points: walk.points.len(),
         mismatch,
+        run,
+        clear,
         same_floor,
         picture: floor::pair_picture(&ma, &mb, a, b, &settings),
     })

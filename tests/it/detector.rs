@@ -129,6 +129,23 @@ use wayfinder::detector::transform::{Chw, prepare};
 use wayfinder::detector::{MaskRcnn, MaskRcnnConfig, roi_align};
 
 /// The tiny Mask R-CNN of the fixture, as a configuration.
+/// The fixture's tiny Mask R-CNN (classes a..d, not thesis classes) as a detector folder
+/// (`config.json`, `model.safetensors`) at `dir`.
+pub fn tiny_detector_folder(dir: &std::path::Path) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(
+        dir.join("config.json"),
+        serde_json::to_string(&tiny_maskrcnn()).unwrap(),
+    )
+    .unwrap();
+    std::fs::copy(
+        crate::common::fixture("detector_tiny.safetensors"),
+        dir.join("model.safetensors"),
+    )
+    .unwrap();
+    dir.to_path_buf()
+}
+
 pub fn tiny_maskrcnn() -> MaskRcnnConfig {
     MaskRcnnConfig {
         class_names: ["a", "b", "c", "d"].map(String::from).to_vec(),

@@ -292,22 +292,24 @@ fn demo_runs_the_whole_chain_on_a_tiny_house() {
         r#"{"max_distance": 2.25, "use_objects": true, "use_sift": false, "view_width": 96, "view_height": 72}"#,
     )
     .unwrap();
+    let demo = |out: &Path, objects: &[&str]| {
+        let common = [
+            "demo",
+            "--out",
+            out.to_str().unwrap(),
+            "--world-config",
+            world.to_str().unwrap(),
+            "--map-config",
+            mapper.to_str().unwrap(),
+            "--nmt",
+            &model,
+            "--seed",
+            "5",
+        ];
+        run_ok(&[&common[..], objects].concat())
+    };
     let out = dir.path().join("demo");
-    let stdout = run_ok(&[
-        "demo",
-        "--out",
-        out.to_str().unwrap(),
-        "--world-config",
-        world.to_str().unwrap(),
-        "--map-config",
-        mapper.to_str().unwrap(),
-        "--nmt",
-        &model,
-        "--objects",
-        "annotations",
-        "--seed",
-        "5",
-    ]);
+    let stdout = demo(&out, &["--objects", "annotations"]);
     assert!(stdout.contains("instruction:"), "{stdout}");
     let scan = std::fs::read_to_string(out.join("scans.txt"))
         .unwrap()
@@ -319,5 +321,65 @@ fn demo_runs_the_whole_chain_on_a_tiny_house() {
         format!("{scan}_route_1.json"),
     ] {
         assert!(out.join(&f).exists(), "{f}");
+    }
+    // A rule without the object condition and detected objects: only the views the route's
+    // keywords read are detected, one per viewpoint of the path, into their own file.
+    let det = crate::detector::tiny_detector_folder(&dir.path().join("detector"));
+    std::fs::write(
+        &mapper,
+        r#"{"max_distance": 2.25, "use_objects": false, "use_sift": false, "view_width": 96, "view_height": 72}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("demo_detected");
+    let stdout = demo(
+        &out,
+        &[
+            "--objects",
+            "detector",
+            "--detector",
+            det.to_str().unwrap(),
+            "--score",
+            "0",
+        ],
+    );
+    assert!(
+        stdout.contains("objects along the routes detected"),
+        "{stdout}"
+    );
+    assert!(!out.join(&scan).join("views_detected.json").exists());
+    let read = |f: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(f).unwrap()).unwrap()
+    };
+    let route = read(&out.join(format!("{scan}_route_1.json")));
+    let path: Vec<&str> = route["path"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    let detected = read(&out.join(&scan).join("views_detected_routes.json"));
+    let images = detected["images"].as_array().unwrap();
+    let mut seen: Vec<&str> = images
+        .iter()
+        .map(|i| i["viewpoint"].as_str().unwrap())
+        .collect();
+    seen.sort_unstable();
+    let mut want = path.clone();
+    want.sort_unstable();
+    assert_eq!(seen, want);
+    // Each keyword came from a detected view.
+    for k in route["keywords"].as_array().unwrap() {
+        if k.is_null() {
+            continue;
+        }
+        let name = format!(
+            "{}_{}.jpg",
+            k["viewpoint"].as_str().unwrap(),
+            k["view"].as_u64().unwrap()
+        );
+        assert!(
+            images.iter().any(|i| i["file_name"] == name.as_str()),
+            "{name}"
+        );
     }
 }

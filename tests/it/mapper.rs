@@ -289,20 +289,8 @@ fn the_detector_object_source_writes_and_reuses_its_detections() {
     let dir = tempfile::tempdir().unwrap();
     let scan = tiny_house(dir.path());
     let cfg = config(dir.path(), "objects.json", true, false);
-    // The fixture's tiny Mask R-CNN (classes a..d, not thesis classes) as a detector folder.
-    let det = dir.path().join("detector");
-    std::fs::create_dir_all(&det).unwrap();
+    let det = crate::detector::tiny_detector_folder(&dir.path().join("detector"));
     let model = crate::detector::tiny_maskrcnn();
-    std::fs::write(
-        det.join("config.json"),
-        serde_json::to_string(&model).unwrap(),
-    )
-    .unwrap();
-    std::fs::copy(
-        crate::common::fixture("detector_tiny.safetensors"),
-        det.join("model.safetensors"),
-    )
-    .unwrap();
     let out = dir.path().join("map.json");
     let map_with = |det: &Path, score: &str| {
         wayfinder(&[

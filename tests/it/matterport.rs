@@ -143,3 +143,53 @@ fn numbers_are_written_as_javascript_does() {
     assert_eq!(js_number(1.5e21), "1.5e+21");
     assert_eq!(js_number(1.4191402375960298), "1.4191402375960298");
 }
+
+#[test]
+fn graph_stats_reads_a_real_graph() {
+    let path = fixture("gZ6f7yhEvPG_connectivity.json");
+    let o = crate::common::wayfinder(&["graph-stats", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let s = &v[0]["shape"];
+    assert_eq!(
+        (s["scans"].as_u64(), s["viewpoints"].as_u64()),
+        (Some(1), Some(8))
+    );
+    assert_eq!(s["edges"], 14);
+    // The longest edge, horizontally, from the file itself.
+    let vps = matterport::read_connectivity(&path).unwrap();
+    let mut longest = 0.0f64;
+    for (i, a) in vps.iter().enumerate() {
+        for (j, b) in vps.iter().enumerate() {
+            if a.unobstructed[j] && i < j {
+                let (p, q) = (a.position(), b.position());
+                longest = longest.max((p[0] - q[0]).hypot(p[1] - q[1]));
+            }
+        }
+    }
+    assert!((s["edge_length"]["max"].as_f64().unwrap() - longest).abs() < 1e-12);
+    let o = crate::common::wayfinder(&["graph-stats", "no/such/folder"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no/such/folder"));
+}
+
+#[test]
+#[ignore = "needs ../shared/data/connectivity"]
+fn graph_stats_of_the_real_graphs_match_their_readme() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/connectivity");
+    let s = wayfinder::mapper::pipeline::graph_shape(&dir).unwrap();
+    // The data's README: 90 scans, 10,567 included viewpoints, 21,468 edges between them; the
+    // issue on storeys: 60 scans span more than 2 m of camera height, 5.2% of edges climb 0.5 m.
+    assert_eq!((s.scans, s.viewpoints, s.edges), (90, 10_567, 21_468));
+    assert_eq!(s.multi_storey_scans, 60);
+    assert!(
+        (s.climbing_share - 0.052).abs() < 0.0005,
+        "{}",
+        s.climbing_share
+    );
+    assert!(
+        (s.edge_length.max - 16.80).abs() < 0.005,
+        "{}",
+        s.edge_length.max
+    );
+}
