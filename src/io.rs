@@ -91,14 +91,35 @@ pub fn write_image(path: &Path, image: &RgbImage) -> Result<()> {
     write_atomic(path, &bytes)
 }
 
-/// Reads an image as RGB, naming the file when it is missing or cannot be decoded.
+/// Reads an image as RGB, naming the file when it is missing or cannot be decoded. A JPEG cut
+/// short (no end-of-image marker: the decoder would fill the missing rows in without a word) is an
+/// error too.
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = fs::read(path).at(path)?;
+    if let Some(why) = jpeg_cut_short(&bytes) {
+        return Err(Error::format(path, why));
+    }
     let image = image::load_from_memory(&bytes).map_err(|err| Error::Image {
         path: path.to_path_buf(),
         err,
     })?;
     Ok(image.to_rgb8())
+}
+
+/// Why JPEG data `bytes` is incomplete, or `None` when it is not a JPEG or ends with its
+/// end-of-image marker (`FF D9`; a few bytes of padding after it are allowed).
+fn jpeg_cut_short(bytes: &[u8]) -> Option<String> {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return None;
+    }
+    let tail = &bytes[bytes.len().saturating_sub(64)..];
+    let ended = tail.windows(2).any(|w| w == [0xFF, 0xD9]);
+    (!ended).then(|| {
+        format!(
+            "the JPEG is cut short: its {} bytes end without the end-of-image marker",
+            bytes.len()
+        )
+    })
 }
 
 /// A folder built under a hidden staging name beside its destination and renamed into place by
@@ -162,5 +183,43 @@ impl StagedDir {
         fs::remove_dir_all(&self.staging).at(&self.staging)?;
         self.committed = true;
         Ok(n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Big enough that a third of its JPEG lies within the entropy-coded rows, past the headers.
+    fn picture() -> RgbImage {
+        RgbImage::from_fn(256, 192, |x, y| {
+            image::Rgb([(x * 7 % 251) as u8, (y * 5 + x) as u8, (x ^ y) as u8])
+        })
+    }
+
+    #[test]
+    fn a_picture_cut_short_is_an_error_naming_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, bytes) in [
+            ("face.jpg", encode_jpeg(&picture(), 90)),
+            ("face.png", encode_png(&picture())),
+        ] {
+            let whole = dir.path().join(name);
+            fs::write(&whole, &bytes).unwrap();
+            assert_eq!(read_rgb(&whole).unwrap().dimensions(), (256, 192), "{name}");
+            // A third of the bytes, as a transfer cut off would leave them.
+            let cut = dir.path().join(format!("cut_{name}"));
+            fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
+            let Err(err) = read_rgb(&cut) else {
+                panic!("{name}: a third of the picture decoded without an error");
+            };
+            let err = err.to_string();
+            assert!(err.contains(&format!("cut_{name}")), "{err}");
+        }
+        // The JPEG's error says what is wrong.
+        let Err(err) = read_rgb(&dir.path().join("cut_face.jpg")) else {
+            panic!("the cut JPEG decoded");
+        };
+        assert!(err.to_string().contains("cut short"), "{err}");
     }
 }

@@ -212,25 +212,85 @@ pub fn load_weights<M: ModuleSnapshot>(model: &mut M, path: &Path, what: &str) -
         });
     }
     let result = if is_burnpack(path) {
+        // Misfits are reported by `misfit`, briefly, not by the store.
         model
-            .load_from(&mut BurnpackStore::from_file(path))
+            .load_from(
+                &mut BurnpackStore::from_file(path)
+                    .validate(false)
+                    .allow_partial(true),
+            )
             .map_err(|e| e.to_string())
     } else {
         model
-            .load_from(&mut SafetensorsStore::from_file(path))
+            .load_from(
+                &mut SafetensorsStore::from_file(path)
+                    .validate(false)
+                    .allow_partial(true),
+            )
             .map_err(|e| e.to_string())
     }
     .map_err(|e| Error::format(path, e))?;
-    if let Some((key, _)) = result.missing.first() {
-        return Err(Error::format(path, format!("missing weight `{key}`")));
+    match misfit(&result) {
+        Some(m) => Err(Error::format(path, m)),
+        None => Ok(()),
     }
-    if let Some(e) = result.errors.first() {
-        return Err(Error::format(
-            path,
-            format!("weights do not fit the configuration: {e:?}"),
+}
+
+/// What went wrong when weights were applied to a model, in a few hundred characters, or `None`
+/// when every weight the model needs came and fitted: how many tensors differ in shape, the first
+/// few with the file's and the model's shapes, or the first missing weight and how many are
+/// missing.
+pub fn misfit(result: &burn::store::ApplyResult) -> Option<String> {
+    use burn::store::ApplyError;
+    const SHOWN: usize = 3;
+    if !result.errors.is_empty() {
+        let shown: Vec<String> = result
+            .errors
+            .iter()
+            .take(SHOWN)
+            .map(|e| match e {
+                ApplyError::ShapeMismatch {
+                    path,
+                    expected,
+                    found,
+                } => format!(
+                    "`{path}` is {:?} in the file, {:?} in the model",
+                    found.as_slice(),
+                    expected.as_slice()
+                ),
+                ApplyError::DTypeMismatch {
+                    path,
+                    expected,
+                    found,
+                } => format!("`{path}` is {found:?} in the file, {expected:?} in the model"),
+                other => {
+                    let text = format!("{other:?}");
+                    text.chars().take(160).collect()
+                }
+            })
+            .collect();
+        let more = result.errors.len().saturating_sub(SHOWN);
+        return Some(format!(
+            "the weights do not fit the configuration: {} of {} tensors differ ({}{})",
+            result.errors.len(),
+            result.errors.len() + result.applied.len(),
+            shown.join("; "),
+            if more > 0 {
+                format!("; {more} more")
+            } else {
+                String::new()
+            }
         ));
     }
-    Ok(())
+    if result.applied.is_empty() {
+        return Some("no weight of the file fits the model".into());
+    }
+    result.missing.first().map(|(key, _)| {
+        format!(
+            "missing weight `{key}` ({} missing in all)",
+            result.missing.len()
+        )
+    })
 }
 
 #[cfg(test)]

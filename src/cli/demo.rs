@@ -164,10 +164,7 @@ fn demo_routes(
         }
     };
     let (objects, spec) = crate::guide::load_objects(&args.out, scan, objects_file.as_deref())?;
-    let translator = crate::nmt::translate::Translator::load(
-        &crate::shipped::resolve_shipped(&args.nmt),
-        &device.device()?,
-    )?;
+    let translator = crate::nmt::translate::Translator::load(&args.nmt, &device.device()?)?;
     for (r, from, to) in routes {
         let q = crate::guide::Query {
             scan,

@@ -12,7 +12,6 @@ use crate::guide::eval::{EvalScan, EvalSummary};
 use crate::guide::{self, EdgeWeight, Query};
 use crate::matterport::{self, ScansDir};
 use crate::nmt::translate::Translator;
-use crate::shipped::resolve_shipped;
 
 #[derive(Debug, Args)]
 pub struct GuideArgs {
@@ -91,7 +90,7 @@ pub fn guide(args: &GuideArgs, device: DeviceChoice) -> Result<()> {
     scans.require_scan(&args.scan)?;
     let viewpoints = matterport::read_connectivity(&map_path)?;
     let (objects, spec) = guide::load_objects(&args.scans, &args.scan, args.objects.as_deref())?;
-    let translator = Translator::load(&resolve_shipped(&args.nmt), &device.device()?)?;
+    let translator = Translator::load(&args.nmt, &device.device()?)?;
     let q = Query {
         scan: &args.scan,
         viewpoints: &viewpoints,
@@ -164,7 +163,7 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
             "eval-guide needs at least one scan and one pair".into(),
         ));
     }
-    let translator = Translator::load(&resolve_shipped(&args.nmt), &device.device()?)?;
+    let translator = Translator::load(&args.nmt, &device.device()?)?;
     // The scans the pairs visit (pair k is in scan k mod n).
     let loaded: Vec<EvalScan> = ids
         .iter()

@@ -280,6 +280,7 @@ impl Tagger {
 
     /// Reads a saved tagger.
     pub fn load(path: &Path) -> Result<Self> {
+        let path = &crate::shipped::resolve_shipped(path);
         let t: Tagger = crate::io::read_json(path)?;
         if t.tags.is_empty() {
             return Err(Error::format(path, "a tagger with no tags"));

@@ -22,8 +22,10 @@ pub struct Translator {
 
 impl Translator {
     /// Loads a run folder (or a shipped model folder): `config.json`, `vocab.json` and
-    /// `model.safetensors`.
+    /// `model.safetensors`. A relative folder missing from the working folder is looked for in
+    /// the checkout, as every shipped default is ([`crate::shipped`]).
     pub fn load(dir: &Path, device: &Device) -> Result<Self> {
+        let dir = &crate::shipped::resolve_shipped(dir);
         let config = NmtConfig::load(&dir.join("config.json"))?;
         let vocab = read_vocab(dir)?;
         let model = load_model(

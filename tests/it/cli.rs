@@ -184,3 +184,20 @@ fn bad_world_settings_are_rejected() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("bad.json"), "{}", stderr(&o));
 }
+
+#[test]
+fn shipped_defaults_are_found_from_any_folder() {
+    // Outside the checkout: the shipped instruction model is found as `demo` finds it.
+    let dir = tempfile::tempdir().unwrap();
+    let o = crate::common::wayfinder_in(dir.path(), &["translate", "door ahead"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.split_whitespace().count() >= 3, "{text}");
+    // A folder named by the user that exists nowhere is still an error naming it.
+    let o = crate::common::wayfinder_in(
+        dir.path(),
+        &["translate", "--model", "no/such/model", "door ahead"],
+    );
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("no/such/model"), "{}", stderr(&o));
+}

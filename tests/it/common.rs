@@ -31,3 +31,12 @@ pub fn wayfinder(args: &[&str]) -> std::process::Output {
         .output()
         .expect("runs")
 }
+
+/// Runs the `wayfinder` binary with `args` from the folder `dir` (outside the checkout).
+pub fn wayfinder_in(dir: &Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_wayfinder"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("runs")
+}

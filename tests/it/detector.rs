@@ -297,18 +297,24 @@ fn maskrcnn_matches_torchvision_stage_by_stage_on_wgpu() {
     maskrcnn_matches_torchvision_on(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice));
 }
 
-#[test]
-fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
-    use crate::common::wayfinder;
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("tiny.json");
+/// The tiny detector's configuration file and a 90x60 picture to detect on, in `dir`.
+fn tiny_detect_inputs(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let cfg = dir.join("tiny.json");
     std::fs::write(&cfg, serde_json::to_vec(&tiny_maskrcnn()).unwrap()).unwrap();
-    let img = dir.path().join("view.png");
+    let img = dir.join("view.png");
     image::RgbImage::from_fn(90, 60, |x, y| {
         image::Rgb([(x * 2) as u8, (y * 4) as u8, 128])
     })
     .save(&img)
     .unwrap();
+    (cfg, img)
+}
+
+#[test]
+fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
+    use crate::common::wayfinder;
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, img) = tiny_detect_inputs(dir.path());
     let weights = fixture("detector_tiny.safetensors");
     let out = dir.path().join("det.json");
     let overlay = dir.path().join("overlay.png");
@@ -860,5 +866,128 @@ mod cli_training {
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert!(String::from_utf8_lossy(&o.stderr).contains("degenerate box"));
+    }
+}
+
+/// Every parameter of a model as (name, F32 values), in module order.
+fn parameters(model: &MaskRcnn) -> Vec<(String, Vec<f32>)> {
+    use burn::store::ModuleSnapshot;
+    model
+        .collect(None, None, false)
+        .iter()
+        .map(|t| {
+            let data = burn::store::bridge::to_data(t).unwrap();
+            assert_eq!(data.dtype(), burn::tensor::DType::F32, "{}", t.name);
+            (t.name.clone(), data.try_to_vec::<f32>().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn half_precision_weights_load_upcast_exactly_and_other_types_are_named() {
+    use burn::tensor::{bf16, f16};
+    // The tiny detector's weights in F16 (safetensors) and BF16 (a torch.save .pth), made by
+    // scripts/fixtures/make_half_fixtures.py from detector_tiny.safetensors.
+    let device = Default::default();
+    let config = tiny_maskrcnn();
+    let load = |file: &str| {
+        let mut model = config.init(&device);
+        load_torchvision(&mut model, &fixture(file), "").map(|_| model)
+    };
+    let full = parameters(&load("detector_tiny.safetensors").unwrap());
+    // Each file with its weights rounded to its precision and back.
+    type Round = fn(f32) -> f32;
+    let files: [(&str, Round); 2] = [
+        ("detector_tiny_f16.safetensors", |v| {
+            f16::from_f32(v).to_f32()
+        }),
+        ("detector_tiny_bf16.pth", |v| bf16::from_f32(v).to_f32()),
+    ];
+    for (file, round) in files {
+        let half = parameters(&load(file).unwrap());
+        assert_eq!(half.len(), full.len(), "{file}");
+        let mut changed = 0;
+        for ((name, h), (_, f)) in half.iter().zip(&full) {
+            for (a, b) in h.iter().zip(f) {
+                // Exactly the F32 weight rounded to half precision and back.
+                assert_eq!(a.to_bits(), round(*b).to_bits(), "{file}: {name}");
+                changed += (a != b) as usize;
+            }
+        }
+        assert!(
+            changed > 0,
+            "{file}: the weights should differ from F32 by the rounding"
+        );
+    }
+    // F64 does not convert exactly: an error naming the tensor (and the file), not a panic.
+    let err = load("detector_tiny_f64.safetensors")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("backbone.body.conv1.weight"), "{err}");
+    assert!(
+        err.contains("F64") && err.contains("detector_tiny_f64"),
+        "{err}"
+    );
+}
+
+#[test]
+fn detect_runs_on_half_precision_weights() {
+    use crate::common::wayfinder;
+    let dir = tempfile::tempdir().unwrap();
+    let (cfg, img) = tiny_detect_inputs(dir.path());
+    for weights in ["detector_tiny_f16.safetensors", "detector_tiny_bf16.pth"] {
+        let out = dir.path().join("det.json");
+        let o = wayfinder(&[
+            "detect",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--weights",
+            fixture(weights).to_str().unwrap(),
+            "--image",
+            img.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            o.status.success(),
+            "{weights}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(out.is_file());
+    }
+}
+
+#[test]
+fn weights_of_another_configuration_are_a_short_error_saying_what_they_hold() {
+    use crate::common::wayfinder;
+    // The shipped demo detector's weights under the R101 configuration.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let o = wayfinder(&[
+        "detect",
+        "--config",
+        root.join("configs/maskrcnn_r101_fpn.json")
+            .to_str()
+            .unwrap(),
+        "--weights",
+        root.join("models/detector/model.bpk").to_str().unwrap(),
+        "--image",
+        fixture("sift_view.png").to_str().unwrap(),
+        "--out",
+        dir.path().join("det.json").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    let first = err.lines().next().unwrap_or_default();
+    assert!(first.len() < 1000, "{} characters: {first}", first.len());
+    for part in [
+        "model.bpk",
+        "tensors differ",
+        "`backbone.body.layer1.0.conv1.weight` is [16, 64, 1, 1] in the file, [64, 64, 1, 1] in the model",
+        "the file holds layers [2, 2, 2, 2], width_per_group 16, fpn_out_channels 64",
+        "asks for layers [3, 4, 23, 3], width_per_group 64, fpn_out_channels 256",
+    ] {
+        assert!(first.contains(part), "{part}: {first}");
     }
 }

@@ -370,3 +370,43 @@ fn the_detector_object_source_writes_and_reuses_its_detections() {
     assert!(kept.len() < anns.len());
     assert!(kept.iter().all(|a| a["score"].as_f64().unwrap() >= 0.5));
 }
+
+#[test]
+fn a_skybox_face_cut_short_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    // Faces large enough that a third of one ends inside its picture rows, not its headers.
+    let config = WorldConfig {
+        min_rooms: 2,
+        max_rooms: 2,
+        face_size: 256,
+        views: false,
+        ..WorldConfig::default()
+    };
+    let scan = generate_world(dir.path(), 3, 1, &config, &Silent).unwrap()[0]
+        .scan
+        .clone();
+    let faces = dir.path().join(&scan).join("matterport_skybox_images");
+    let mut names: Vec<_> = std::fs::read_dir(&faces)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    let face = &names[3];
+    let bytes = std::fs::read(face).unwrap();
+    std::fs::write(face, &bytes[..bytes.len() / 3]).unwrap();
+    let out = dir.path().join("map.json");
+    let o = wayfinder(&[
+        "map",
+        "--scans",
+        dir.path().to_str().unwrap(),
+        "--scan",
+        &scan,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success(), "a cut face mapped");
+    let err = String::from_utf8_lossy(&o.stderr);
+    let name = face.file_name().unwrap().to_str().unwrap();
+    assert!(err.contains(name) && err.contains("cut short"), "{err}");
+    assert!(!out.exists());
+}
