@@ -236,6 +236,10 @@ pub fn load_weights<M: ModuleSnapshot>(model: &mut M, path: &Path, what: &str) -
     }
 }
 
+/// How [`misfit`] begins its account of weights whose shapes do not fit the model (a loader that
+/// knows the model can say more after it).
+pub const MISFIT: &str = "the weights do not fit the configuration";
+
 /// What went wrong when weights were applied to a model, in a few hundred characters, or `None`
 /// when every weight the model needs came and fitted: how many tensors differ in shape, the first
 /// few with the file's and the model's shapes, or the first missing weight and how many are
@@ -271,7 +275,7 @@ pub fn misfit(result: &burn::store::ApplyResult) -> Option<String> {
             .collect();
         let more = result.errors.len().saturating_sub(SHOWN);
         return Some(format!(
-            "the weights do not fit the configuration: {} of {} tensors differ ({}{})",
+            "{MISFIT}: {} of {} tensors differ ({}{})",
             result.errors.len(),
             result.errors.len() + result.applied.len(),
             shown.join("; "),

@@ -38,7 +38,7 @@ pub fn load_model(
     };
     // A misfit says what model the file holds, beside the configuration's.
     let model = loaded.map_err(|e| match e {
-        Error::Format { path, message } if message.starts_with("the weights do not fit") => {
+        Error::Format { path, message } if message.starts_with(crate::run_dir::MISFIT) => {
             let what = describe_weights(&path)
                 .map(|d| {
                     format!(

@@ -113,9 +113,7 @@ impl Transfer {
     /// channel's remainder relative to that channel's brightness (a change of colour).
     pub fn split_residual(&self, x: &[f64; 3], y: &[f64; 3]) -> (f64, f64) {
         let lf = LOG_FLOOR;
-        let lin = |v: f64| (v + (0.5 + lf).ln()).exp() - lf;
-        let t: [f64; 3] = std::array::from_fn(|c| lin(self.slope * x[c] + self.gain[c]).max(0.0));
-        let r: [f64; 3] = std::array::from_fn(|c| lin(y[c]) - t[c]);
+        let (t, r) = self.linear_residual(x, y);
         let (lo, hi) = (
             r.iter().copied().fold(f64::MAX, f64::min),
             r.iter().copied().fold(f64::MIN, f64::max),
@@ -138,12 +136,16 @@ impl Transfer {
     /// True when `y` is brighter than the transfer carries `x` to (in linear light, summed over
     /// the channels).
     pub fn brightens(&self, x: &[f64; 3], y: &[f64; 3]) -> bool {
+        self.linear_residual(x, y).1.iter().sum::<f64>() > 0.0
+    }
+
+    /// In linear light (`value / 255`), the colour `x` carried over, `T(x)`, and the residual
+    /// `y - T(x)`, per channel.
+    fn linear_residual(&self, x: &[f64; 3], y: &[f64; 3]) -> ([f64; 3], [f64; 3]) {
         let lf = LOG_FLOOR;
         let lin = |v: f64| (v + (0.5 + lf).ln()).exp() - lf;
-        (0..3)
-            .map(|c| lin(y[c]) - lin(self.slope * x[c] + self.gain[c]).max(0.0))
-            .sum::<f64>()
-            > 0.0
+        let t: [f64; 3] = std::array::from_fn(|c| lin(self.slope * x[c] + self.gain[c]).max(0.0));
+        (t, std::array::from_fn(|c| lin(y[c]) - t[c]))
     }
 
     /// The largest channel residual of a point pair under the transfer.
@@ -342,6 +344,8 @@ pub fn walk_points(a: [f64; 2], b: [f64; 2], s: &FloorSettings) -> Vec<[f64; 2]>
 pub struct WalkTest {
     pub points: Vec<[f64; 2]>,
     pub differs: Vec<bool>,
+    /// Lanes across the body: point `k * lanes + l` is step `k`, lane `l` ([`walk_points`]).
+    pub lanes: usize,
     pub transfer: Transfer,
 }
 
@@ -354,9 +358,9 @@ impl WalkTest {
         self.differs.iter().filter(|&&d| d).count() as f64 / self.points.len() as f64
     }
 
-    /// The most differing points in a row along any one lane ([`walk_points`]'s order).
-    pub fn longest_run(&self, lanes: usize) -> usize {
-        let lanes = lanes.max(1);
+    /// The most differing points in a row along any one lane.
+    pub fn longest_run(&self) -> usize {
+        let lanes = self.lanes.max(1);
         (0..lanes)
             .map(|l| {
                 let mut run = 0;
@@ -375,10 +379,10 @@ impl WalkTest {
             .unwrap_or(0)
     }
 
-    /// True when the walk is clear: at most `max_mismatch` of its points differ and, with
-    /// `max_run`, no lane has that many differing points in a row.
-    pub fn clear(&self, max_mismatch: f64, s: &FloorSettings) -> bool {
-        self.mismatch() <= max_mismatch && (s.max_run == 0 || self.longest_run(s.lanes) < s.max_run)
+    /// True when the walk is clear: at most `max_mismatch` of its points differ and, when
+    /// `max_run` is positive, no lane has that many differing points in a row.
+    pub fn clear(&self, max_mismatch: f64, max_run: usize) -> bool {
+        self.mismatch() <= max_mismatch && (max_run == 0 || self.longest_run() < max_run)
     }
 }
 
@@ -452,25 +456,15 @@ pub fn test_walk(
     WalkTest {
         points,
         differs,
+        lanes: s.lanes.max(1),
         transfer,
     }
 }
 
-/// The share of [`walk_points`] from `a` to `b` where the two floor maps differ ([`test_walk`]); 0
-/// when the walk is shorter than the two margins.
-pub fn mismatch(ma: &FloorMap, mb: &FloorMap, a: [f64; 2], b: [f64; 2], s: &FloorSettings) -> f64 {
-    test_walk(ma, mb, a, b, s).mismatch()
-}
-
 /// The two floor maps side by side (north up, 2 pixels per cell) over the area both cover, with
-/// the walk's test points: green where the maps agree, red where they differ.
-pub fn pair_picture(
-    ma: &FloorMap,
-    mb: &FloorMap,
-    a: [f64; 2],
-    b: [f64; 2],
-    s: &FloorSettings,
-) -> RgbImage {
+/// the test points of `walk` ([`test_walk`] of the two): green where the maps agree, red where
+/// they differ.
+pub fn pair_picture(ma: &FloorMap, mb: &FloorMap, walk: &WalkTest) -> RgbImage {
     const SCALE: u32 = 2;
     const GAP: u32 = 8;
     let extent = |m: &FloorMap| {
@@ -486,7 +480,6 @@ pub fn pair_picture(
     let (i1, j1) = (ea.2.max(eb.2), ea.3.max(eb.3));
     let (w, h) = ((i1 - i0) as u32, (j1 - j0) as u32);
     let mut out = RgbImage::new(2 * w * SCALE + GAP, h * SCALE);
-    let walk = test_walk(ma, mb, a, b, s);
     for (k, m) in [ma, mb].into_iter().enumerate() {
         let x_off = k as u32 * (w * SCALE + GAP);
         // Cell (i, j) of the world grid lands at column i - i0 and row j1 - 1 - j (north up).
@@ -605,6 +598,11 @@ pub(super) fn write_cache(path: &Path, key: u64, map: &FloorMap) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The share of the walk's points where the two maps differ ([`test_walk`]).
+    fn mismatch(ma: &FloorMap, mb: &FloorMap, a: [f64; 2], b: [f64; 2], s: &FloorSettings) -> f64 {
+        test_walk(ma, mb, a, b, s).mismatch()
+    }
 
     fn settings() -> FloorSettings {
         FloorSettings {
@@ -824,7 +822,7 @@ mod tests {
     #[test]
     fn the_pair_picture_marks_the_differing_points() {
         let (s, a, b, same, blocked) = column_blocked();
-        let pic = pair_picture(&same, &blocked, a, b, &s);
+        let pic = pair_picture(&same, &blocked, &test_walk(&same, &blocked, a, b, &s));
         assert_eq!(pic.dimensions(), (2 * 10 * 2 + 8, 20));
         let count = |c: [u8; 3]| pic.pixels().filter(|p| p.0 == c).count();
         // 9 points on each of the two maps, 4 pixels each: 3 agreeing and 6 differing per map.
@@ -940,20 +938,21 @@ mod tests {
         let walk = WalkTest {
             points: vec![[0.0, 0.0]; 30],
             differs,
+            lanes: 3,
             transfer: Transfer::IDENTITY,
         };
         assert!((walk.mismatch() - 0.2).abs() < 1e-12);
-        assert_eq!(walk.longest_run(3), 3);
+        assert_eq!(walk.longest_run(), 3);
         // Read as one lane, the points of a step are neighbours: no run of three there.
-        assert_eq!(walk.longest_run(1), 1);
-        let s = |max_run| FloorSettings {
-            max_run,
-            ..settings()
+        let one_lane = WalkTest {
+            lanes: 1,
+            ..walk.clone()
         };
-        assert!(walk.clear(0.2, &s(0)));
-        assert!(walk.clear(0.2, &s(4)));
-        assert!(!walk.clear(0.2, &s(3)));
-        assert!(!walk.clear(0.19, &s(0)));
+        assert_eq!(one_lane.longest_run(), 1);
+        assert!(walk.clear(0.2, 0));
+        assert!(walk.clear(0.2, 4));
+        assert!(!walk.clear(0.2, 3));
+        assert!(!walk.clear(0.19, 0));
     }
 
     #[test]

@@ -71,7 +71,8 @@ pub struct MapperConfig {
     pub sift_min_matches: usize,
     pub sift_directions: Directions,
     /// Our condition 4 (not the thesis's): the floor along the walk looks the same from both ends
-    /// (`floor::mismatch` at most `floor_max_mismatch`). See `mapper::floor`.
+    /// (`floor::WalkTest::clear` under `floor_max_mismatch` and `floor_max_run`). See
+    /// `mapper::floor`.
     pub use_floor: bool,
     /// The largest share of test points where the two floor maps may differ.
     pub floor_max_mismatch: f64,
@@ -365,6 +366,7 @@ pub fn decide(
     use rayon::prelude::*;
     let pos: Vec<[f64; 3]> = viewpoints.iter().map(Viewpoint::position).collect();
     let xy: Vec<[f64; 2]> = pos.iter().map(|p| [p[0], p[1]]).collect();
+    let settings = config.floor();
     let mut decisions = candidate_pairs(&xy, config.max_distance)
         .into_par_iter()
         .filter(|&(a, b)| viewpoints[a].included && viewpoints[b].included)
@@ -400,7 +402,6 @@ pub fn decide(
                 || config
                     .sift_directions
                     .pass(sift.map(|n| n > config.sift_min_matches));
-            let settings = config.floor();
             let walk = match (&fa.floor, &fb.floor) {
                 (Some(ma), Some(mb)) if config.use_floor => {
                     Some(floor::test_walk(ma, mb, xy[a], xy[b], &settings))
@@ -408,10 +409,10 @@ pub fn decide(
                 _ => None,
             };
             let floor = walk.as_ref().map(floor::WalkTest::mismatch);
-            let floor_run = walk.as_ref().map(|w| w.longest_run(settings.lanes));
+            let floor_run = walk.as_ref().map(floor::WalkTest::longest_run);
             // Without its maps (not computed) the floor test cannot pass.
             let floor_ok = !config.use_floor
-                || walk.is_some_and(|w| w.clear(config.floor_max_mismatch, &settings));
+                || walk.is_some_and(|w| w.clear(config.floor_max_mismatch, config.floor_max_run));
             PairDecision {
                 a,
                 b,

@@ -419,8 +419,8 @@ pub fn floor_pair(
     let (mismatch, run, clear) = if same_floor {
         (
             walk.mismatch(),
-            walk.longest_run(settings.lanes),
-            walk.clear(config.floor_max_mismatch, &settings),
+            walk.longest_run(),
+            walk.clear(config.floor_max_mismatch, config.floor_max_run),
         )
     } else {
         (1.0, walk.points.len(), false)
@@ -433,6 +433,6 @@ pub fn floor_pair(
         run,
         clear,
         same_floor,
-        picture: floor::pair_picture(&ma, &mb, a, b, &settings),
+        picture: floor::pair_picture(&ma, &mb, &walk),
     })
 }
