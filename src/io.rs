@@ -9,8 +9,8 @@ use image::{ImageEncoder, RgbImage};
 
 use crate::error::{Error, IoContext, Result};
 
-/// A temporary sibling path of `path` (same folder, so a rename is atomic).
-fn temp_sibling(path: &Path) -> PathBuf {
+/// A temporary sibling path of `path` (same folder, so a rename is atomic): `.NAME.PID.tmp`.
+pub(crate) fn temp_sibling(path: &Path) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -21,20 +21,68 @@ fn temp_sibling(path: &Path) -> PathBuf {
 
 /// Writes `bytes` to `path` atomically, creating the parent folders.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        fs::create_dir_all(parent).at(parent)?;
+    let mut files = StagedFiles::default();
+    files.write(path, bytes)?;
+    files.commit()
+}
+
+/// Files written beside their destinations under hidden names ([`temp_sibling`]) and renamed into
+/// place together by [`StagedFiles::commit`], so that a write that fails (a full disk) changes
+/// none of them; dropped without a commit, the staged files are removed.
+#[derive(Default)]
+pub struct StagedFiles {
+    /// (staged, destination) pairs, in the order they were staged.
+    pending: Vec<(PathBuf, PathBuf)>,
+}
+
+impl StagedFiles {
+    /// Stages `bytes` for `path` (its parent folders are created).
+    pub fn write(&mut self, path: &Path, bytes: &[u8]) -> Result<()> {
+        self.write_with(path, |tmp| {
+            let written = (|| {
+                let mut file = fs::File::create(tmp)?;
+                file.write_all(bytes)?;
+                file.sync_all()
+            })();
+            written.at(path)
+        })
     }
-    let tmp = temp_sibling(path);
-    let result = (|| {
-        let mut file = fs::File::create(&tmp)?;
-        file.write_all(bytes)?;
-        file.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
+
+    /// Stages the file `write` writes at the path it is given, for `path`. The error `write`
+    /// returns should name `path`.
+    pub fn write_with(
+        &mut self,
+        path: &Path,
+        write: impl FnOnce(&Path) -> Result<()>,
+    ) -> Result<()> {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            fs::create_dir_all(parent).at(parent)?;
+        }
+        let tmp = temp_sibling(path);
+        // Pushed first, so that a failed write's remains are removed with the rest.
+        self.pending.push((tmp.clone(), path.to_path_buf()));
+        write(&tmp)
     }
-    result.at(path)
+
+    /// Renames every staged file into place, in the order they were staged.
+    pub fn commit(mut self) -> Result<()> {
+        while !self.pending.is_empty() {
+            let (tmp, dest) = self.pending.remove(0);
+            if let Err(e) = fs::rename(&tmp, &dest) {
+                let _ = fs::remove_file(&tmp);
+                return Err(e).at(&dest);
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for StagedFiles {
+    fn drop(&mut self) {
+        for (tmp, _) in &self.pending {
+            let _ = fs::remove_file(tmp);
+        }
+    }
 }
 
 /// Serialises `value` as pretty JSON and writes it atomically.
@@ -150,13 +198,27 @@ impl StagedDir {
         &self.staging
     }
 
-    /// Replaces `dest` with the staged folder.
+    /// Replaces `dest` with the staged folder. An earlier `dest` is first moved aside under a
+    /// hidden name and removed only once the new one is in place.
     pub fn commit(mut self) -> Result<()> {
-        if self.dest.exists() {
-            fs::remove_dir_all(&self.dest).at(&self.dest)?;
+        let aside = self.dest.exists().then(|| {
+            let mut name = temp_sibling(&self.dest).into_os_string();
+            name.push(".old");
+            PathBuf::from(name)
+        });
+        if let Some(old) = &aside {
+            fs::rename(&self.dest, old).at(&self.dest)?;
         }
-        fs::rename(&self.staging, &self.dest).at(&self.dest)?;
+        if let Err(e) = fs::rename(&self.staging, &self.dest) {
+            if let Some(old) = &aside {
+                let _ = fs::rename(old, &self.dest);
+            }
+            return Err(e).at(&self.dest);
+        }
         self.committed = true;
+        if let Some(old) = &aside {
+            fs::remove_dir_all(old).at(old)?;
+        }
         Ok(())
     }
 }
@@ -167,6 +229,35 @@ impl Drop for StagedDir {
             let _ = fs::remove_dir_all(&self.staging);
         }
     }
+}
+
+/// Removes what writers killed midway left in `dir`: the hidden `.NAME.PID.tmp` files and folders
+/// (and `.old` folders moved aside) of processes other than this one. Returns how many it removed.
+pub fn remove_stale(dir: &Path) -> Result<usize> {
+    let own = std::process::id().to_string();
+    let mut removed = 0;
+    for entry in fs::read_dir(dir).at(dir)? {
+        let entry = entry.at(dir)?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let pid = name
+            .strip_prefix('.')
+            .map(|rest| rest.strip_suffix(".old").unwrap_or(rest))
+            .and_then(|rest| rest.strip_suffix(".tmp"))
+            .and_then(|rest| rest.rsplit_once('.'))
+            .map(|(_, pid)| pid)
+            .filter(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()));
+        if pid.is_none_or(|pid| pid == own) {
+            continue;
+        }
+        let path = entry.path();
+        if path.is_dir() {
+            fs::remove_dir_all(&path).at(&path)?;
+        } else {
+            fs::remove_file(&path).at(&path)?;
+        }
+        removed += 1;
+    }
+    Ok(removed)
 }
 
 impl StagedDir {
@@ -221,5 +312,59 @@ mod tests {
             panic!("the cut JPEG decoded");
         };
         assert!(err.to_string().contains("cut short"), "{err}");
+    }
+
+    #[test]
+    fn what_a_killed_writer_left_is_removed_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let own = std::process::id();
+        for f in [
+            ".metrics.csv.123.tmp",
+            ".model.bpk.45.tmp",
+            ".notes.tmp",
+            "keep.txt",
+            ".hidden",
+            &format!(".mine.{own}.tmp"),
+        ] {
+            fs::write(d.join(f), "x").unwrap();
+        }
+        for folder in [
+            ".checkpoint-002.77.tmp",
+            ".checkpoint-001.77.tmp.old",
+            "checkpoint-001",
+        ] {
+            fs::create_dir_all(d.join(folder).join("inner")).unwrap();
+        }
+        assert_eq!(remove_stale(d).unwrap(), 4);
+        let mut left: Vec<String> = fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        let mut expected = vec![
+            ".hidden".to_string(),
+            format!(".mine.{own}.tmp"),
+            ".notes.tmp".into(),
+            "checkpoint-001".into(),
+            "keep.txt".into(),
+        ];
+        expected.sort();
+        assert_eq!(left, expected);
+    }
+
+    #[test]
+    fn a_committed_folder_replaces_the_earlier_one_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("scan");
+        fs::create_dir_all(&dest).unwrap();
+        fs::write(dest.join("old.txt"), "old").unwrap();
+        let staged = StagedDir::new(&dest).unwrap();
+        fs::write(staged.path().join("new.txt"), "new").unwrap();
+        staged.commit().unwrap();
+        assert!(!dest.join("old.txt").exists());
+        assert_eq!(fs::read_to_string(dest.join("new.txt")).unwrap(), "new");
+        let names: Vec<_> = fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 1, "nothing moved aside is left");
     }
 }

@@ -14,7 +14,51 @@ use serde::de::DeserializeOwned;
 use crate::error::{Error, IoContext, Result};
 use crate::plot::Chart;
 
+/// The environment variable that makes a run kill itself (SIGKILL) at a named point, for the tests
+/// of kill-and-resume: `POINT:N` kills the process the N-th time (from 1) it reaches `POINT`, one
+/// of [`KILL_POINTS`].
+pub const KILL_AT: &str = "WAYFINDER_KILL_AT";
+
+/// The points [`KILL_AT`] can name: after an optimiser step; with a weights file staged; with a
+/// checkpoint's model staged, then everything staged; with the outputs (model, `metrics.csv`,
+/// `curves.png`) renamed into place but not the checkpoint; with the checkpoint committed; midway
+/// through pruning old checkpoints.
+pub const KILL_POINTS: [&str; 7] = [
+    "step",
+    "weights-staged",
+    "checkpoint-model",
+    "checkpoint-staged",
+    "outputs-committed",
+    "checkpoint-committed",
+    "prune",
+];
+
+/// Kills the process here when [`KILL_AT`] names `point` and this is the asked hit of it.
+pub(crate) fn kill_point(point: &str) {
+    static HITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let Ok(spec) = std::env::var(KILL_AT) else {
+        return;
+    };
+    let Some((name, n)) = spec.split_once(':') else {
+        return;
+    };
+    if name != point {
+        return;
+    }
+    let hit = HITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+    if n.trim().parse() == Ok(hit) {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: sends this process a signal; nothing is borrowed.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGKILL);
+        }
+        std::process::abort();
+    }
+}
+
 const PREFIX: &str = "checkpoint-";
+/// How many checkpoints a run keeps: the newest and the one before, in case the newest is lost.
+pub const KEEP: usize = 2;
 const MODEL: &str = "model.bpk";
 const OPTIMIZER: &str = "optimizer.bpk";
 const STATE: &str = "state.json";
@@ -45,9 +89,11 @@ pub struct Checkpoint {
 
 impl RunDir {
     /// Opens the run folder `root`, creating it when needed; its checkpoints are
-    /// `checkpoint-` and the number with `digits` digits.
+    /// `checkpoint-` and the number with `digits` digits. What a run killed midway was writing
+    /// (a checkpoint being staged, a file not yet renamed into place) is removed.
     pub fn create(root: &Path, digits: usize) -> Result<Self> {
         std::fs::create_dir_all(root).at(root)?;
+        crate::io::remove_stale(root)?;
         Ok(Self {
             root: root.to_path_buf(),
             digits,
@@ -91,9 +137,13 @@ impl RunDir {
             .find(|c| c.path.join(STATE).exists()))
     }
 
-    /// Where a run starts: with `resume`, its newest checkpoint (none in a fresh folder); without,
-    /// none, and a folder that already holds a checkpoint is an error.
+    /// Where a run starts: with `resume`, its newest checkpoint (none in a fresh folder), after
+    /// finishing the prune a run killed midway left undone; without, none, and a folder that
+    /// already holds a checkpoint is an error.
     pub fn resume_point(&self, resume: bool) -> Result<Option<Checkpoint>> {
+        if resume {
+            self.prune()?;
+        }
         let latest = self.latest()?;
         if latest.is_some() && !resume {
             return Err(Error::Invalid(format!(
@@ -105,43 +155,73 @@ impl RunDir {
     }
 
     /// Writes checkpoint `number`: the model as burnpack (which keeps the parameter ids that the
-    /// optimiser's state is keyed by), the optimiser's state and `state`. The folder appears only
-    /// once complete, replacing any earlier one of that number.
+    /// optimiser's state is keyed by), the optimiser's state and `state`, with the run's `outputs`
+    /// of that point (the model to use, the metrics). Everything is staged first, so that a write
+    /// that fails changes nothing; then the outputs are renamed into place, then the checkpoint.
+    /// A run killed before the checkpoint is in place redoes the steps after the previous one and
+    /// writes the same outputs again.
     pub fn save_checkpoint<M: ModuleSnapshot>(
         &self,
         number: usize,
         model: &M,
         optimizer: &ModuleOptimizer,
         state: &impl Serialize,
+        outputs: crate::io::StagedFiles,
     ) -> Result<()> {
         let staged = crate::io::StagedDir::new(&self.checkpoint_path(number))?;
-        save_weights(model, &staged.path().join(MODEL))?;
+        let mut files = crate::io::StagedFiles::default();
+        stage_weights(&mut files, model, &staged.path().join(MODEL))?;
+        files.commit()?;
+        kill_point("checkpoint-model");
         let path = staged.path().join(OPTIMIZER);
         optimizer
             .save(&path)
             .map_err(|e| Error::format(&path, format!("{e:?}")))?;
         crate::io::write_json(&staged.path().join(STATE), state)?;
-        staged.commit()
+        kill_point("checkpoint-staged");
+        outputs.commit()?;
+        kill_point("outputs-committed");
+        staged.commit()?;
+        kill_point("checkpoint-committed");
+        Ok(())
     }
 
-    /// Removes every checkpoint but the `keep` newest.
-    pub fn prune(&self, keep: usize) -> Result<()> {
-        let all = self.checkpoints()?;
-        for old in &all[..all.len().saturating_sub(keep)] {
-            std::fs::remove_dir_all(&old.path).at(&old.path)?;
+    /// Removes every checkpoint but the [`KEEP`] newest complete ones (a folder a prune killed
+    /// midway left without its `state.json` goes too).
+    pub fn prune(&self) -> Result<()> {
+        let keep = KEEP;
+        let mut complete = 0;
+        for c in self.checkpoints()?.into_iter().rev() {
+            if c.path.join(STATE).exists() && complete < keep {
+                complete += 1;
+                continue;
+            }
+            // The state first: a prune cut short leaves an incomplete folder, never a checkpoint
+            // that looks complete without its model.
+            let state = c.path.join(STATE);
+            if state.exists() {
+                std::fs::remove_file(&state).at(&state)?;
+                kill_point("prune");
+            }
+            std::fs::remove_dir_all(&c.path).at(&c.path)?;
         }
         Ok(())
     }
 
-    /// Writes `metrics.csv` (a header, then a line per row) and `curves.png`.
-    pub fn write_metrics<R: MetricsRow>(&self, rows: &[R]) -> Result<()> {
+    /// Stages `metrics.csv` (a header, then a line per row) and `curves.png` into `files`.
+    pub fn stage_metrics<R: MetricsRow>(
+        &self,
+        files: &mut crate::io::StagedFiles,
+        rows: &[R],
+    ) -> Result<()> {
         let mut csv = format!("{}\n", R::HEADER);
         for r in rows {
             csv.push_str(&r.csv());
             csv.push('\n');
         }
-        crate::io::write_atomic(&self.root.join("metrics.csv"), csv.as_bytes())?;
-        crate::io::write_image(&self.root.join("curves.png"), &R::chart(rows).render())
+        files.write(&self.root.join("metrics.csv"), csv.as_bytes())?;
+        let png = crate::io::encode_png(&R::chart(rows).render());
+        files.write(&self.root.join("curves.png"), &png)
     }
 }
 
@@ -183,22 +263,32 @@ fn is_burnpack(path: &Path) -> bool {
 /// Saves a module's parameters to `path` atomically: burnpack for a `.bpk` path, safetensors
 /// otherwise.
 pub fn save_weights<M: ModuleSnapshot>(model: &M, path: &Path) -> Result<()> {
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_extension(format!("{ext}.tmp"));
-    let saved = if is_burnpack(path) {
-        model
-            .save_into(&mut BurnpackStore::from_file(&tmp))
-            .map_err(|e| e.to_string())
-    } else {
-        model
-            .save_into(&mut SafetensorsStore::from_file(&tmp))
-            .map_err(|e| e.to_string())
-    };
-    saved.map_err(|e| Error::format(&tmp, e))?;
-    std::fs::rename(&tmp, path).at(path)
+    let mut files = crate::io::StagedFiles::default();
+    stage_weights(&mut files, model, path)?;
+    files.commit()
+}
+
+/// Stages a module's parameters for `path` into `files` (burnpack for a `.bpk` path, safetensors
+/// otherwise).
+pub fn stage_weights<M: ModuleSnapshot>(
+    files: &mut crate::io::StagedFiles,
+    model: &M,
+    path: &Path,
+) -> Result<()> {
+    files.write_with(path, |tmp| {
+        let saved = if is_burnpack(path) {
+            model
+                .save_into(&mut BurnpackStore::from_file(tmp).auto_extension(false))
+                .map_err(|e| e.to_string())
+        } else {
+            model
+                .save_into(&mut SafetensorsStore::from_file(tmp))
+                .map_err(|e| e.to_string())
+        };
+        saved.map_err(|e| Error::format(path, e))
+    })?;
+    kill_point("weights-staged");
+    Ok(())
 }
 
 /// Loads parameters saved by [`save_weights`] into `model` (burnpack for a `.bpk` path,
@@ -317,17 +407,17 @@ mod tests {
         assert!(run.checkpoint_path(10).ends_with("checkpoint-010"));
         let latest = run.latest().unwrap().unwrap();
         assert_eq!(latest.number, 10);
-        assert_eq!(run.resume_point(true).unwrap(), Some(latest));
         let err = run.resume_point(false).unwrap_err().to_string();
         assert!(err.contains("--resume"), "{err}");
-        run.prune(2).unwrap();
+        // Resuming finishes a prune a killed run left undone.
+        assert_eq!(run.resume_point(true).unwrap(), Some(latest));
         let left: Vec<usize> = run
             .checkpoints()
             .unwrap()
             .iter()
             .map(|c| c.number)
             .collect();
-        assert_eq!(left, [10, 11]);
+        assert_eq!(left, [2, 10], "the two newest complete ones");
     }
 
     #[test]

@@ -154,10 +154,19 @@ impl MetricsRow for StepMetrics {
     }
 }
 
+/// What a checkpoint's `state.json` holds: besides the rows, the sums of the log window still open
+/// at the checkpoint and the training seconds so far, so that a resumed run logs what the run left
+/// alone would have.
 #[derive(Serialize, Deserialize)]
 struct RunState {
     step: usize,
     metrics: Vec<StepMetrics>,
+    #[serde(default)]
+    window: [f64; 6],
+    #[serde(default)]
+    window_steps: usize,
+    #[serde(default)]
+    seconds: f64,
 }
 
 /// Loads our own checkpoint (`.bpk`) into a model of `cfg`.
@@ -228,6 +237,9 @@ pub fn train(
     let mut state = RunState {
         step: 0,
         metrics: Vec::new(),
+        window: [0.0; 6],
+        window_steps: 0,
+        seconds: 0.0,
     };
     if let Some(checkpoint) = &previous {
         model = freeze_layers(
@@ -245,8 +257,8 @@ pub fn train(
     let per_epoch = entries.len().div_ceil(t.batch_size);
     progress.start("training", (last - state.step) as u64);
     let start = std::time::Instant::now();
-    let mut sums = [0f64; 6];
-    let mut n_sum = 0usize;
+    let seconds_before = state.seconds;
+    let (mut sums, mut n_sum) = (state.window, state.window_steps);
     for step in state.step..last {
         // The order of an epoch is seeded by (seed, epoch); the flips and samples by (seed, step).
         let epoch = step / per_epoch;
@@ -308,6 +320,7 @@ pub fn train(
         let grads = GradientsParams::from_grads(total.backward(), &model);
         let lr = t.lr_at(step);
         model = optim.step(lr, model, grads);
+        run_dir::kill_point("step");
         sums[0] += value;
         for i in 0..5 {
             sums[i + 1] += parts[i];
@@ -316,7 +329,7 @@ pub fn train(
         progress.advance(1);
         progress.status(&format!("loss {value:.3}"));
         let done = step + 1;
-        if done % t.log_every == 0 || done == last {
+        if done % t.log_every == 0 || done == t.steps {
             let n = n_sum.max(1) as f64;
             state.metrics.push(StepMetrics {
                 step: done,
@@ -327,7 +340,7 @@ pub fn train(
                 classifier: sums[3] / n,
                 box_reg: sums[4] / n,
                 mask: sums[5] / n,
-                seconds: start.elapsed().as_secs_f64(),
+                seconds: seconds_before + start.elapsed().as_secs_f64(),
             });
             progress.detail(&format!(
                 "step {done}/{}: loss {:.4} (lr {lr:.5})",
@@ -339,13 +352,16 @@ pub fn train(
         }
         if done % t.checkpoint_every == 0 || done == last {
             state.step = done;
+            (state.window, state.window_steps) = (sums, n_sum);
+            state.seconds = seconds_before + start.elapsed().as_secs_f64();
             // `valid` also folds batch norm's pending running-statistics update into the shared
             // state, which saving alone would miss.
             let inference = model.valid();
-            run.save_checkpoint(done, &model, &optim, &state)?;
-            run_dir::save_weights(&inference, &paths.out.join("model.bpk"))?;
-            run.write_metrics(&state.metrics)?;
-            run.prune(2)?;
+            let mut outputs = crate::io::StagedFiles::default();
+            run_dir::stage_weights(&mut outputs, &inference, &paths.out.join("model.bpk"))?;
+            run.stage_metrics(&mut outputs, &state.metrics)?;
+            run.save_checkpoint(done, &model, &optim, &state, outputs)?;
+            run.prune()?;
         }
     }
     progress.finish();

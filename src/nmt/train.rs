@@ -369,6 +369,7 @@ pub fn train(
             tokens_sum += tokens;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(t.lr, model, grads);
+            run_dir::kill_point("step");
             progress.advance(1);
             let mean = loss_sum / tokens_sum.max(1) as f64;
             progress.status(&format!("loss {mean:.3}"));
@@ -405,12 +406,13 @@ pub fn train(
         if improved {
             state.best_bleu4 = b4;
         }
-        run.save_checkpoint(epoch, &model, &optim, &state)?;
+        let mut outputs = crate::io::StagedFiles::default();
         if improved {
-            run_dir::save_weights(&model, &paths.out.join("model.safetensors"))?;
+            run_dir::stage_weights(&mut outputs, &model, &paths.out.join("model.safetensors"))?;
         }
-        run.write_metrics(&state.metrics)?;
-        run.prune(2)?;
+        run.stage_metrics(&mut outputs, &state.metrics)?;
+        run.save_checkpoint(epoch, &model, &optim, &state, outputs)?;
+        run.prune()?;
     }
     Ok(state.metrics)
 }

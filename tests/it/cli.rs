@@ -201,3 +201,49 @@ fn shipped_defaults_are_found_from_any_folder() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("no/such/model"), "{}", stderr(&o));
 }
+
+#[test]
+fn an_error_is_its_message_without_a_backtrace_even_when_one_is_asked_for() {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_wayfinder"))
+        .args([
+            "map",
+            "--scans",
+            "/nonexistent",
+            "--scan",
+            "x",
+            "--out",
+            "g.json",
+        ])
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let lines: Vec<&str> = err
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR"))
+        .collect();
+    assert_eq!(
+        lines,
+        ["Error: /nonexistent: missing scans.txt or a connectivity/ folder"]
+    );
+}
+
+#[test]
+fn output_into_a_pipe_closed_early_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let graph = crate::common::fixture("gZ6f7yhEvPG_connectivity.json");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_wayfinder"))
+        .args(["graph-stats", graph.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the first line is written (`wayfinder ... | head -0`).
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "{err}");
+    // Ended by SIGPIPE, as `cat` or `grep` are.
+    assert_eq!(o.status.signal(), Some(13), "{:?} {err}", o.status);
+}

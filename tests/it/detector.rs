@@ -674,13 +674,13 @@ mod training {
     }
 }
 
-mod cli_training {
+pub(crate) mod cli_training {
     use super::*;
     use crate::common::wayfinder;
     use crate::seq2seq::run_ok;
 
     /// A tiny house's views and a tiny 43-class detector configuration.
-    fn setup(
+    pub(crate) fn setup(
         dir: &std::path::Path,
         steps: usize,
     ) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {

@@ -4,6 +4,7 @@ mod cli;
 mod coco;
 mod common;
 mod detector;
+mod faults;
 mod fuzz;
 mod guide;
 mod mapper;
