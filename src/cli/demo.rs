@@ -34,6 +34,9 @@ pub struct DemoArgs {
     /// The capture preset (`real`, the default, or `clean`); replaces the world config's `capture`.
     #[arg(long)]
     pub capture: Option<crate::world::Preset>,
+    /// Storeys of the house (1 to 3; default: the world config's, 1).
+    #[arg(long)]
+    pub storeys: Option<usize>,
     /// The mapper's settings (default: our rule, configs/mapper_ours.json's values;
     /// configs/mapper.json is the thesis's, which leaves the default house in pieces).
     #[arg(long)]
@@ -58,6 +61,10 @@ pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
     if let Some(p) = args.capture {
         config.capture = crate::world::CaptureConfig::preset(p);
     }
+    if let Some(n) = args.storeys {
+        config.storeys = n;
+    }
+    config.validate()?;
     let summaries = generate_world(&args.out, args.seed, 1, &config, &Bars::new())?;
     let s = &summaries[0];
     println!("generated house {} in {}", s.scan, args.out.display());

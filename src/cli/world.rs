@@ -25,6 +25,9 @@ pub struct WorldArgs {
     /// Generator settings (JSON, see configs/world.json); the flags below override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Storeys per house (1 to 3), joined by flights of stairs (default: the configuration's, 1).
+    #[arg(long)]
+    pub storeys: Option<usize>,
     /// Fewest rooms per house.
     #[arg(long)]
     pub min_rooms: Option<usize>,
@@ -89,6 +92,9 @@ fn world_config(args: &WorldArgs) -> Result<WorldConfig> {
         Some(path) => crate::io::read_json(path)?,
         None => WorldConfig::default(),
     };
+    if let Some(v) = args.storeys {
+        config.storeys = v;
+    }
     if let Some(v) = args.min_rooms {
         config.min_rooms = v;
         config.max_rooms = config.max_rooms.max(v);

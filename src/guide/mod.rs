@@ -259,9 +259,32 @@ pub fn keywords(
 /// The translation source: each keyword's object name and direction, in path order, with repeats
 /// of the same object and direction at consecutive viewpoints dropped.
 pub fn phrase(keywords: &[Option<Keyword>]) -> Vec<String> {
+    phrase_with_stairs(keywords, &vec![0.0; keywords.len()])
+}
+
+/// A step between viewpoints whose floors differ by more than this (m) climbs or descends stairs.
+pub const STAIRS_STEP: f64 = 0.25;
+
+/// [`phrase`] of a path whose step from viewpoint `k` to the next changes the floor's height by
+/// `climbs[k]` (m): where the path starts up or down a flight, `stairs up` or `stairs down`
+/// stands for the keywords of the viewpoints on it (R2R's instructions say "walk up the stairs").
+pub fn phrase_with_stairs(keywords: &[Option<Keyword>], climbs: &[f64]) -> Vec<String> {
     let mut words: Vec<String> = Vec::new();
     let mut last: Option<(u32, Direction)> = None;
-    for k in keywords.iter().flatten() {
+    let mut on_stairs: Option<bool> = None;
+    for (k, keyword) in keywords.iter().enumerate() {
+        let climb = climbs.get(k).copied().unwrap_or(0.0);
+        if climb.abs() > STAIRS_STEP {
+            let up = climb > 0.0;
+            if on_stairs != Some(up) {
+                words.extend(["stairs", if up { "up" } else { "down" }].map(String::from));
+                on_stairs = Some(up);
+                last = None;
+            }
+            continue;
+        }
+        on_stairs = None;
+        let Some(k) = keyword else { continue };
         let key = (k.object.class_id, k.direction);
         if last == Some(key) {
             continue;
@@ -271,6 +294,18 @@ pub fn phrase(keywords: &[Option<Keyword>]) -> Vec<String> {
         words.push(k.direction.word().to_string());
     }
     words
+}
+
+/// The change of floor height (m) of each step of `path`, from each viewpoint to the next (0 at
+/// the goal).
+pub fn path_climbs(viewpoints: &[Viewpoint], path: &[usize]) -> Vec<f64> {
+    let floor = |i: usize| viewpoints[i].position()[2] - viewpoints[i].height;
+    (0..path.len())
+        .map(|k| {
+            path.get(k + 1)
+                .map_or(0.0, |&next| floor(next) - floor(path[k]))
+        })
+        .collect()
 }
 
 /// The guide's answer for one query.
@@ -332,7 +367,7 @@ pub fn plan(q: &Query) -> Result<Guidance> {
     })?;
     let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
     let keywords = keywords(q.viewpoints, &path, q.objects, &q.spec, &mut rng);
-    let phrase = phrase(&keywords).join(" ");
+    let phrase = phrase_with_stairs(&keywords, &path_climbs(q.viewpoints, &path)).join(" ");
     let distance = path
         .windows(2)
         .map(|w| {
@@ -400,6 +435,42 @@ mod tests {
         let two = [cand(10.0, 1.0), cand(50.0, 20.0)];
         assert!(choose(&two, &[0, 1], &mut rng).is_some());
         assert_eq!(choose(&two, &[], &mut rng), None);
+    }
+
+    fn keyword(name: &str, class_id: u32, bearing: f64) -> Option<Keyword> {
+        Some(Keyword {
+            viewpoint: String::new(),
+            view: 0,
+            direction: Direction::from_bearing(bearing),
+            object: Candidate {
+                class_id,
+                name: name.into(),
+                bbox: [0.0; 4],
+                area: 1.0,
+                bearing,
+            },
+        })
+    }
+
+    #[test]
+    fn a_path_up_a_flight_says_stairs_up_once_and_down_says_down() {
+        let ks = [
+            keyword("door", 1, 0.0),
+            keyword("railing", 2, 0.0),
+            keyword("picture", 3, 0.0),
+            keyword("bed", 4, -40.0),
+            None,
+        ];
+        // Three steps climbing 0.93, 0.93 and 0.74 m, then level.
+        let up = phrase_with_stairs(&ks, &[0.0, 0.93, 0.93, 0.0, 0.0]);
+        assert_eq!(up.join(" "), "door ahead stairs up bed left");
+        let down = phrase_with_stairs(&ks, &[-0.93, -0.93, 0.0, 0.0, 0.0]);
+        assert_eq!(down.join(" "), "stairs down picture ahead bed left");
+        // Level paths are as before.
+        assert_eq!(
+            phrase_with_stairs(&ks, &[0.1; 5]).join(" "),
+            phrase(&ks).join(" ")
+        );
     }
 
     #[test]

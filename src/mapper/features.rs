@@ -26,11 +26,13 @@ pub struct ViewFeatures {
     pub descriptors: Vec<Descriptor>,
 }
 
-/// The 8 views of one viewpoint, and its floor map when the free-floor test is used.
+/// The 8 views of one viewpoint, its floor map when the free-floor test is used, and its skybox
+/// when the stairs test judges a pair of it (a sloped walk is sampled in the panoramas themselves).
 #[derive(Clone, Debug, Default)]
 pub struct ViewpointFeatures {
     pub views: Vec<ViewFeatures>,
     pub floor: Option<FloorMap>,
+    pub skybox: Option<Skybox>,
 }
 
 impl ViewpointFeatures {
@@ -51,7 +53,11 @@ impl ViewpointFeatures {
                 }
             })
             .collect();
-        Self { views, floor: None }
+        Self {
+            views,
+            floor: None,
+            skybox: None,
+        }
     }
 }
 
@@ -259,9 +265,11 @@ pub fn compute(
     if let Some(dir) = cache {
         std::fs::create_dir_all(dir).at(dir)?;
     }
+    let on_stairs = stairs_viewpoints(viewpoints, config);
     viewpoints
         .par_iter()
-        .map(|v| {
+        .zip(&on_stairs)
+        .map(|(v, &on_stairs)| {
             // Excluded viewpoints take no part in the graph (the simulator's rule): no features.
             let (descriptors, floor) = if v.included {
                 viewpoint_features(scans, scan, v, config, cache)?
@@ -271,7 +279,29 @@ pub fn compute(
             progress.advance(1);
             let mut f = ViewpointFeatures::assemble(v, objects, descriptors);
             f.floor = floor;
+            if on_stairs {
+                f.skybox = Some(Skybox::load(scans, scan, &v.image_id)?);
+            }
             Ok(f)
         })
         .collect()
+}
+
+/// Which viewpoints have a pair the stairs test judges ([`MapperConfig::stairs_candidate`]).
+fn stairs_viewpoints(viewpoints: &[Viewpoint], config: &MapperConfig) -> Vec<bool> {
+    let mut on = vec![false; viewpoints.len()];
+    if config.stairs_max_climb <= config.floor_max_step || !config.use_floor {
+        return on;
+    }
+    let xy: Vec<[f64; 2]> = viewpoints.iter().map(|v| [v.pose[3], v.pose[7]]).collect();
+    for (a, b) in super::candidate_pairs(&xy, config.max_distance) {
+        let (va, vb) = (&viewpoints[a], &viewpoints[b]);
+        let distance = (xy[a][0] - xy[b][0]).hypot(xy[a][1] - xy[b][1]);
+        let climb = (super::floor_height(va) - super::floor_height(vb)).abs();
+        if va.included && vb.included && config.stairs_candidate(climb, distance) {
+            on[a] = true;
+            on[b] = true;
+        }
+    }
+    on
 }

@@ -400,6 +400,98 @@ pub fn test_walk(
         .iter()
         .map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
         .collect();
+    compare(points, &means, a, b, s)
+}
+
+/// How far below a camera a sloped walk's point must lie for the camera to judge it (m).
+const SLOPE_MIN_DROP: f64 = 0.3;
+
+/// The free-floor test of a walk that climbs or descends from A's floor to B's (a flight of
+/// stairs): the test points of [`walk_points`], each at the height the walk has reached there (the
+/// floors' heights interpolated along it), are looked up in the two panoramas themselves, each as
+/// the mean of the 3x3 points a floor-map cell apart around it, and compared as a level walk's
+/// are ([`test_walk`]). On a flight the points lie within half a riser of the treads, which both
+/// cameras see alike; a walk through a floor, a ceiling or a wall shows each camera something else.
+/// A point within `SLOPE_MIN_DROP` of either camera's height cannot be judged and differs.
+pub fn test_sloped_walk(
+    sa: &Skybox,
+    va: &Viewpoint,
+    sb: &Skybox,
+    vb: &Viewpoint,
+    s: &FloorSettings,
+) -> WalkTest {
+    let (pa, pb) = (va.position(), vb.position());
+    let (a, b) = ([pa[0], pa[1]], [pb[0], pb[1]]);
+    let (fa, fb) = (pa[2] - va.height, pb[2] - vb.height);
+    let points = walk_points(a, b, s);
+    let len2 = (b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2);
+    let height = |p: &[f64; 2]| {
+        let t = ((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / len2.max(1e-12);
+        fa + t.clamp(0.0, 1.0) * (fb - fa)
+    };
+    let look = |sky: &Skybox, v: &Viewpoint| -> Vec<Option<[f32; 3]>> {
+        let cam = v.position();
+        let r = v.rotation();
+        let n = sky.face_size() as f64;
+        let mut samples = Vec::with_capacity(points.len() * 9);
+        let mut judged = Vec::with_capacity(points.len());
+        for p in &points {
+            let h = height(p);
+            judged.push(cam[2] - h >= SLOPE_MIN_DROP);
+            for dy in [-1.0, 0.0, 1.0] {
+                for dx in [-1.0, 0.0, 1.0] {
+                    let d = [
+                        p[0] + dx * s.cell - cam[0],
+                        p[1] + dy * s.cell - cam[1],
+                        h - cam[2],
+                    ];
+                    let c: [f64; 3] =
+                        std::array::from_fn(|k| r[0][k] * d[0] + r[1][k] * d[1] + r[2][k] * d[2]);
+                    let (face, col, row) = matterport::face_coordinates(c, n);
+                    samples.push(Sample {
+                        face: face as u8,
+                        col: col as f32,
+                        row: row as f32,
+                    });
+                }
+            }
+        }
+        if samples.is_empty() {
+            return Vec::new();
+        }
+        let rgb = sample_bilinear(&sky.faces, &samples, samples.len() as u32, 1);
+        judged
+            .iter()
+            .enumerate()
+            .map(|(i, &ok)| {
+                ok.then(|| {
+                    let mut sum = [0.0f32; 3];
+                    for k in 0..9 {
+                        let px = rgb.get_pixel((i * 9 + k) as u32, 0).0;
+                        for (s, v) in sum.iter_mut().zip(px) {
+                            *s += v as f32;
+                        }
+                    }
+                    sum.map(|s| s / 9.0)
+                })
+            })
+            .collect()
+    };
+    let (ca, cb) = (look(sa, va), look(sb, vb));
+    let means: Vec<Option<([f32; 3], [f32; 3])>> =
+        ca.into_iter().zip(cb).map(|(x, y)| x.zip(y)).collect();
+    compare(points, &means, a, b, s)
+}
+
+/// Judges each test point of a walk from `a` to `b` by the mean colours the two sides see there
+/// (`None`: off a map or not judged, so differing), as the settings say (see the module's notes).
+fn compare(
+    points: Vec<[f64; 2]>,
+    means: &[Option<([f32; 3], [f32; 3])>],
+    a: [f64; 2],
+    b: [f64; 2],
+    s: &FloorSettings,
+) -> WalkTest {
     let (differs, transfer) = match &s.photometric {
         None => {
             let limit = (s.tolerance * 255.0) as f32;

@@ -108,8 +108,22 @@ pub struct MapperConfig {
     /// Side of a floor-map cell (m); points are compared as the mean of 3x3 cells.
     pub floor_cell: f64,
     /// Two viewpoints whose floors (camera height minus `height`) differ by more than this (m)
-    /// stand on different floors: the free-floor test fails them (and they are never joined).
+    /// stand on different floors: the free-floor test fails them (and they are never joined),
+    /// unless the stairs test below judges them.
     pub floor_max_step: f64,
+    /// Ours, with the free-floor test: two viewpoints whose floors differ by more than
+    /// `floor_max_step` and at most this (m), climbing at most `stairs_max_slope` (height over
+    /// horizontal distance), are judged by the free-floor test along the sloped walk between
+    /// their floors (a flight of stairs): the test points rise from one floor to the other, each
+    /// panorama is sampled where it sees that point, and the walk is clear as a level one is (see
+    /// `mapper::floor::test_sloped_walk`). 0 turns it off.
+    pub stairs_max_climb: f64,
+    pub stairs_max_slope: f64,
+    /// The sloped walk is clear when at most this share of its points differ and, when
+    /// `stairs_max_run` is positive, no lane has that many differing points in a row (a riser
+    /// seen by one camera and the tread by the other scatters differences along a flight).
+    pub stairs_max_mismatch: f64,
+    pub stairs_max_run: usize,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -147,6 +161,10 @@ impl Default for MapperConfig {
             floor_margin: 0.25,
             floor_cell: 0.04,
             floor_max_step: 0.25,
+            stairs_max_climb: 0.0,
+            stairs_max_slope: 0.9,
+            stairs_max_mismatch: 0.25,
+            stairs_max_run: 0,
             connect_components: false,
             view_width: 640,
             view_height: 480,
@@ -176,6 +194,7 @@ impl MapperConfig {
             floor_highlight_tolerance: 0.2,
             floor_max_run: 3,
             floor_margin: 0.45,
+            stairs_max_climb: 1.2,
             connect_components: true,
             ..Self::default()
         }
@@ -202,6 +221,9 @@ impl MapperConfig {
             ("floor_half_width", self.floor_half_width),
             ("floor_margin", self.floor_margin),
             ("floor_max_step", self.floor_max_step),
+            ("stairs_max_climb", self.stairs_max_climb),
+            ("stairs_max_slope", self.stairs_max_slope),
+            ("stairs_max_mismatch", self.stairs_max_mismatch),
             ("floor_max_gain", self.floor_max_gain),
             ("floor_max_balance", self.floor_max_balance),
             ("floor_max_slope", self.floor_max_slope),
@@ -271,6 +293,15 @@ impl MapperConfig {
         }
     }
 
+    /// True when a pair `distance` apart (horizontally) whose floors differ by `climb` is judged
+    /// by the stairs test.
+    pub fn stairs_candidate(&self, climb: f64, distance: f64) -> bool {
+        self.use_floor
+            && climb > self.floor_max_step
+            && climb <= self.stairs_max_climb
+            && climb <= self.stairs_max_slope * distance
+    }
+
     /// How far around its viewpoint a floor map reaches: every test point of a walk up to
     /// `max_distance` and the cells around it.
     pub fn floor_radius(&self) -> f64 {
@@ -281,8 +312,7 @@ impl MapperConfig {
 /// True when `a` and `b` stand on one floor: their floors (camera height minus the camera's height
 /// above the floor) differ by at most `floor_max_step`.
 pub fn same_floor(a: &Viewpoint, b: &Viewpoint, config: &MapperConfig) -> bool {
-    let floor = |v: &Viewpoint| v.position()[2] - v.height;
-    (floor(a) - floor(b)).abs() <= config.floor_max_step
+    (floor_height(a) - floor_height(b)).abs() <= config.floor_max_step
 }
 
 /// The view index (0..8) facing `heading` (radians, 0 = +y, turning right).
@@ -325,6 +355,8 @@ pub struct PairDecision {
     pub floor: Option<f64>,
     /// The free-floor test's most differing points in a row along one lane.
     pub floor_run: Option<usize>,
+    /// How much the floors under the two differ in height (m).
+    pub climb: f64,
     pub navigable: bool,
     /// Navigable only to join the graph's pieces (`connect_components`).
     pub joined: bool,
@@ -402,17 +434,35 @@ pub fn decide(
                 || config
                     .sift_directions
                     .pass(sift.map(|n| n > config.sift_min_matches));
-            let walk = match (&fa.floor, &fb.floor) {
-                (Some(ma), Some(mb)) if config.use_floor => {
-                    Some(floor::test_walk(ma, mb, xy[a], xy[b], &settings))
+            let (va, vb) = (&viewpoints[a], &viewpoints[b]);
+            let climb = (floor_height(va) - floor_height(vb)).abs();
+            let walk = if !config.use_floor {
+                None
+            } else if climb <= config.floor_max_step {
+                match (&fa.floor, &fb.floor) {
+                    (Some(ma), Some(mb)) => Some(floor::test_walk(ma, mb, xy[a], xy[b], &settings)),
+                    _ => None,
                 }
-                _ => None,
+            } else if config.stairs_candidate(climb, distance) {
+                match (&fa.skybox, &fb.skybox) {
+                    (Some(sa), Some(sb)) => {
+                        Some(floor::test_sloped_walk(sa, va, sb, vb, &settings))
+                    }
+                    _ => None,
+                }
+            } else {
+                None
             };
             let floor = walk.as_ref().map(floor::WalkTest::mismatch);
             let floor_run = walk.as_ref().map(floor::WalkTest::longest_run);
+            let (max_mismatch, max_run) = if climb <= config.floor_max_step {
+                (config.floor_max_mismatch, config.floor_max_run)
+            } else {
+                (config.stairs_max_mismatch, config.stairs_max_run)
+            };
             // Without its maps (not computed) the floor test cannot pass.
-            let floor_ok = !config.use_floor
-                || walk.is_some_and(|w| w.clear(config.floor_max_mismatch, config.floor_max_run));
+            let floor_ok =
+                !config.use_floor || walk.is_some_and(|w| w.clear(max_mismatch, max_run));
             PairDecision {
                 a,
                 b,
@@ -421,25 +471,36 @@ pub fn decide(
                 sift,
                 floor,
                 floor_run,
+                climb,
                 navigable: distance <= config.max_distance && objects_ok && sift_ok && floor_ok,
                 joined: false,
             }
         })
         .collect::<Vec<_>>();
     if config.connect_components {
-        connect_components(viewpoints.len(), &mut decisions);
+        connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
     }
     decisions
+}
+
+/// The height of the floor under a viewpoint: the camera's height less its height above the floor.
+pub fn floor_height(v: &Viewpoint) -> f64 {
+    v.position()[2] - v.height
 }
 
 /// Joins the pieces of the graph of navigable decisions: the other candidate pairs, least floor
 /// mismatch first (then least distance; without the free-floor test, by distance alone), become
 /// navigable (and `joined`) where they join two pieces, as Kruskal's algorithm grows a spanning
 /// forest. Pairs where every point differs (walled off, or on different floors) are never joined.
-pub fn connect_components(n: usize, decisions: &mut [PairDecision]) {
+pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f64) {
     let mismatch = |d: &PairDecision| d.floor.unwrap_or(0.0);
+    // A pair on different floors joins pieces only when a walk between them was tested.
+    let may_join = |d: &PairDecision| d.climb <= max_step || d.floor.is_some();
     let mut order: Vec<usize> = (0..decisions.len())
-        .filter(|&k| !decisions[k].navigable && mismatch(&decisions[k]) < 1.0)
+        .filter(|&k| {
+            let d = &decisions[k];
+            !d.navigable && mismatch(d) < 1.0 && may_join(d)
+        })
         .collect();
     order.sort_by(|&x, &y| {
         let (p, q) = (&decisions[x], &decisions[y]);
@@ -548,6 +609,7 @@ mod tests {
                 })
                 .collect(),
             floor: None,
+            skybox: None,
         };
         let vps = [vp("a", 0.0), vp("b", 1.0)];
         let feats = [features(1), features(2)];
@@ -584,6 +646,7 @@ mod tests {
             sift: [0; 2],
             floor: Some(floor),
             floor_run: Some(0),
+            climb: 0.0,
             navigable,
             joined: false,
         };
@@ -596,7 +659,7 @@ mod tests {
             d(0, 2, 0.5, false),
             d(3, 4, 0.9, false),
         ];
-        connect_components(5, &mut ds);
+        connect_components(5, &mut ds, 0.25);
         let joined: Vec<(usize, usize)> =
             ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
         assert_eq!(joined, vec![(0, 3), (3, 4)]);
@@ -604,7 +667,7 @@ mod tests {
         assert_eq!(ds.iter().filter(|d| d.navigable).count(), 4);
         // A connected graph gets nothing.
         let mut ds = vec![d(0, 1, 0.0, true), d(0, 1, 0.5, false)];
-        connect_components(2, &mut ds);
+        connect_components(2, &mut ds, 0.25);
         assert!(!ds[1].navigable);
     }
 

@@ -193,6 +193,7 @@ pub fn distance_rule_graph(truth: &[Viewpoint], d: f64) -> Vec<Viewpoint> {
             sift: [0; 2],
             floor: None,
             floor_run: None,
+            climb: (super::floor_height(&truth[a]) - super::floor_height(&truth[b])).abs(),
             navigable: truth[a].included && truth[b].included,
             joined: false,
         })

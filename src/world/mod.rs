@@ -13,6 +13,7 @@ pub mod nav;
 pub mod plan;
 pub mod render;
 pub mod scene;
+pub mod stairs;
 pub mod texture;
 
 pub mod generate;
@@ -33,16 +34,19 @@ pub use capture::{CaptureConfig, Preset};
 use furnish::Object;
 use plan::{Plan, Rect};
 use render::Lighting;
-use scene::Scene;
+use scene::{Prim, Scene, Shape};
+use stairs::Stair;
 use texture::Material;
 
 /// Settings of the generator (`configs/world.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WorldConfig {
-    /// Fewest and most rooms per house.
+    /// Fewest and most rooms per house (per storey).
     pub min_rooms: usize,
     pub max_rooms: usize,
+    /// Storeys per house (1 to 3), stacked and joined by flights of stairs.
+    pub storeys: usize,
     /// Side of each skybox face in pixels (Matterport's are 1024; the simulator uses 512).
     pub face_size: u32,
     /// Size of the mapper's views written with the object ground truth.
@@ -66,6 +70,7 @@ impl Default for WorldConfig {
         Self {
             min_rooms: 5,
             max_rooms: 8,
+            storeys: 1,
             face_size: 512,
             view_width: 640,
             view_height: 480,
@@ -85,6 +90,9 @@ impl WorldConfig {
         if self.min_rooms < 2 || self.max_rooms < self.min_rooms || self.max_rooms > 12 {
             return bad("rooms: need 2 <= min_rooms <= max_rooms <= 12");
         }
+        if !(1..=3).contains(&self.storeys) {
+            return bad("storeys must be 1, 2 or 3");
+        }
         if !(16..=4096).contains(&self.face_size) {
             return bad("face_size must be in 16..=4096");
         }
@@ -101,21 +109,42 @@ impl WorldConfig {
     }
 }
 
+/// One storey of a house: its floor plan (the same rooms on every storey, of their own kinds),
+/// furnished, at floor height `z`.
+pub struct Storey {
+    /// The height of its floor (m).
+    pub z: f32,
+    pub plan: Plan,
+    /// Its primitives, bounded by its floor (`z`) and ceiling planes.
+    pub scene: Scene,
+    pub wall_materials: Vec<Material>,
+    pub floor_materials: Vec<Material>,
+    /// Walls, door leaves, furniture and railings.
+    pub obstacles: Vec<Rect>,
+    /// Floor not walked on at this storey's height: a flight starting here, the stairwell of the
+    /// flight from below.
+    pub voids: Vec<Rect>,
+    /// Openings in this storey's floor that rays pass through (the stairwell).
+    pub holes: Vec<Rect>,
+    pub lighting: Lighting,
+}
+
 /// A generated house with everything needed to render and annotate it.
 pub struct House {
     pub scan: String,
-    pub plan: Plan,
-    pub scene: Scene,
+    /// From the ground floor up.
+    pub storeys: Vec<Storey>,
+    /// The flights joining storey `from` to `from + 1`.
+    pub stairs: Vec<Stair>,
+    /// Every storey's objects; instance ids are unique in the house.
     pub objects: Vec<Object>,
-    pub wall_materials: Vec<Material>,
-    pub floor_materials: Vec<Material>,
-    pub obstacles: Vec<Rect>,
     pub viewpoints: Vec<Viewpoint>,
-    /// The room of each viewpoint (index into `plan.rooms`; doorways count for the first room).
+    /// The storey and room of each viewpoint (index into that storey's `plan.rooms`; doorways
+    /// count for the first room).
+    pub viewpoint_storeys: Vec<usize>,
     pub viewpoint_rooms: Vec<usize>,
-    /// How its panoramas are captured, and the room lighting drawn for it.
+    /// How its panoramas are captured.
     pub capture: CaptureConfig,
-    pub lighting: Lighting,
 }
 
 /// The random stream of house `index` of a world seeded with `seed`.
@@ -133,6 +162,50 @@ fn scan_id(rng: &mut impl Rng) -> String {
         .collect()
 }
 
+/// The stream of house `index`'s upper storeys and stairs, apart from its own, so that its ground
+/// floor is the same whatever the number of storeys above it.
+fn upper_rng(seed: u64, index: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7570_7374_6169_7273);
+    rng.set_stream(index as u64 + 1);
+    rng
+}
+
+/// The room kinds of an upper storey: a room with a flight or stairwell keeps its kind, a hallway
+/// stays one, the others become bedrooms, bathrooms and offices (at least one bedroom and one
+/// bathroom when there are two such rooms).
+fn upper_plan(rng: &mut impl Rng, plan: &Plan, keep: &[usize]) -> Plan {
+    use plan::RoomKind::*;
+    let mut upper = plan.clone();
+    let free: Vec<usize> = (0..upper.rooms.len())
+        .filter(|r| !keep.contains(r) && upper.rooms[*r].kind != Hallway)
+        .collect();
+    for (i, &r) in free.iter().enumerate() {
+        upper.rooms[r].kind = match i {
+            0 => Bedroom,
+            1 => Bathroom,
+            _ => [Bedroom, Bedroom, Office, Bathroom][rng.random_range(0..4)],
+        };
+    }
+    upper
+}
+
+/// Moves primitives up by `dz` and their instance ids (those of objects) on by `offset`.
+fn lift(prims: &mut [Prim], dz: f32, offset: u32) {
+    for p in prims {
+        if p.instance != 0 {
+            p.instance += offset;
+        }
+        match &mut p.shape {
+            Shape::Box { min, max } => {
+                min[2] += dz;
+                max[2] += dz;
+            }
+            Shape::Cylinder { base, .. } => base[2] += dz,
+            Shape::Ellipsoid { center, .. } => center[2] += dz,
+        }
+    }
+}
+
 impl House {
     /// Generates house `index` of the world seeded with `seed`.
     pub fn generate(seed: u64, index: usize, config: &WorldConfig) -> Self {
@@ -140,26 +213,220 @@ impl House {
         let scan = scan_id(&mut rng);
         let n_rooms = rng.random_range(config.min_rooms..=config.max_rooms);
         let plan = plan::generate(&mut rng, n_rooms);
-        let furnished = furnish::furnish(&mut rng, &plan);
-        let scene = Scene::new(furnished.prims, 0.5, 0.0, plan::WALL_HEIGHT);
-        let obstacles = furnished.obstacles;
+        let mut upper = upper_rng(seed, index);
+        if config.storeys == 1 {
+            return Self::build(scan, &mut rng, &mut upper, plan, Vec::new(), config);
+        }
+        // A house of storeys is drawn again (plan, flights, furniture; from the upper storeys'
+        // stream) until every storey is walked to through its flights.
+        let mut plan = plan;
+        let mut best: Option<Self> = None;
+        for _ in 0..30 {
+            let stairs = place_stairs(&mut upper, &plan, config.storeys);
+            if stairs.len() + 1 == config.storeys {
+                let house = Self::build(
+                    scan.clone(),
+                    &mut rng,
+                    &mut upper,
+                    plan.clone(),
+                    stairs,
+                    config,
+                );
+                let reached = (0..house.storeys.len())
+                    .all(|k| house.viewpoint_storeys.iter().filter(|&&s| s == k).count() >= 3);
+                if reached {
+                    return house;
+                }
+                best.get_or_insert(house);
+            }
+            plan = plan::generate(&mut upper, n_rooms);
+        }
+        best.unwrap_or_else(|| Self::build(scan, &mut rng, &mut upper, plan, Vec::new(), config))
+    }
 
-        let mut points = nav::place_viewpoints(&mut rng, &plan, &obstacles);
-        let (points, unobstructed, visible) = connect(
-            &mut rng,
-            &mut points,
-            &plan,
-            &obstacles,
-            &scene,
-            config.max_edge,
-        );
-        let viewpoints = points
+    /// Builds the house of `plan` (the ground floor's; every storey has its rooms) and `stairs`:
+    /// furnished storeys, viewpoints and the ground truth. The ground floor draws from `rng`,
+    /// the storeys above and the flights from `upper`.
+    fn build(
+        scan: String,
+        rng: &mut ChaCha8Rng,
+        upper: &mut ChaCha8Rng,
+        plan: Plan,
+        stairs: Vec<Stair>,
+        config: &WorldConfig,
+    ) -> Self {
+        let n_storeys = stairs.len() + 1;
+        let mut storeys = Vec::with_capacity(n_storeys);
+        let mut objects: Vec<Object> = Vec::new();
+        let mut flight_instances = Vec::new();
+        for k in 0..n_storeys {
+            let z = k as f32 * plan::WALL_HEIGHT;
+            let up = stairs.iter().find(|s| s.from == k);
+            let down = k
+                .checked_sub(1)
+                .and_then(|b| stairs.iter().find(|s| s.from == b));
+            let rooms_with_stairs: Vec<usize> = stairs.iter().map(|s| s.room).collect();
+            let plan_k = if k == 0 {
+                plan.clone()
+            } else {
+                upper_plan(upper, &plan, &rooms_with_stairs)
+            };
+            let mut keepout = Vec::new();
+            if let Some(s) = up {
+                keepout.extend([s.rect, s.foot_landing()]);
+            }
+            if let Some(s) = down {
+                keepout.extend([s.rect, s.head_landing()]);
+            }
+            let furnished = if k == 0 {
+                furnish::furnish(rng, &plan_k, &keepout)
+            } else {
+                furnish::furnish(upper, &plan_k, &keepout)
+            };
+            let offset = objects.len() as u32;
+            let mut prims = furnished.prims;
+            lift(&mut prims, z, offset);
+            objects.extend(furnished.objects.into_iter().map(|mut o| {
+                o.instance += offset;
+                o.storey = k;
+                o
+            }));
+            let mut obstacles = furnished.obstacles;
+            let (mut voids, mut holes) = (Vec::new(), Vec::new());
+            if let Some(s) = up {
+                let instance = objects.len() as u32 + 1;
+                objects.push(Object {
+                    instance,
+                    class: "stairs",
+                    storey: k,
+                    room: s.room,
+                    footprint: Some(s.rect),
+                    top: s.rise,
+                });
+                flight_instances.push(instance);
+                prims.extend(s.flight_prims(instance, stairs::tread_material(upper)));
+                obstacles.push(s.balustrade());
+                voids.push(s.rect);
+            }
+            if let Some(s) = down {
+                let (rails, rects) = s.well_railings();
+                prims.extend(rails);
+                obstacles.extend(rects);
+                voids.push(s.rect);
+                holes.push(s.rect);
+            }
+            let scene = Scene::new(prims, 0.5, z, z + plan::WALL_HEIGHT);
+            let lighting_key = if k == 0 {
+                scan.clone()
+            } else {
+                format!("{scan}/{k}")
+            };
+            let lighting = Lighting::new(
+                &config.capture,
+                &lighting_key,
+                &plan_k,
+                &furnished.floor_materials,
+                &obstacles,
+            );
+            storeys.push(Storey {
+                z,
+                plan: plan_k,
+                scene,
+                wall_materials: furnished.wall_materials,
+                floor_materials: furnished.floor_materials,
+                obstacles,
+                voids,
+                holes,
+                lighting,
+            });
+        }
+
+        // Viewpoints on each storey's free floor, each storey made connected on its own, then the
+        // stops on the stairs and the ground truth over the house.
+        let mut points: Vec<nav::NavPoint> = Vec::new();
+        for (k, st) in storeys.iter().enumerate() {
+            let blocked: Vec<Rect> = st.obstacles.iter().chain(&st.voids).copied().collect();
+            let stream: &mut ChaCha8Rng = if k == 0 { &mut *rng } else { &mut *upper };
+            let mut p2 = nav::place_viewpoints(stream, &st.plan, &blocked);
+            // The stops at the foot and head of the flights on this storey, bridged to the rest
+            // like any viewpoint.
+            for s in &stairs {
+                let stops = s.viewpoints();
+                for (p, _, storey) in [stops[0], stops[stops.len() - 1]] {
+                    if storey == k {
+                        p2.push(p);
+                    }
+                }
+            }
+            let (kept, _, _) = connect(
+                stream,
+                &mut p2,
+                &st.plan,
+                &blocked,
+                &st.scene,
+                config.max_edge,
+            );
+            points.extend(kept.into_iter().map(|p| nav::NavPoint {
+                p,
+                floor: st.z,
+                storey: k,
+                stair: None,
+            }));
+        }
+        for (i, s) in stairs.iter().enumerate() {
+            let stops = s.viewpoints();
+            for (p, floor, storey) in &stops[1..stops.len() - 1] {
+                points.push(nav::NavPoint {
+                    p: *p,
+                    floor: *floor,
+                    storey: *storey,
+                    stair: Some(i),
+                });
+            }
+        }
+        let levels = nav::Levels {
+            levels: storeys
+                .iter()
+                .map(|st| nav::Level {
+                    z: st.z,
+                    obstacles: st.obstacles.clone(),
+                    voids: st.voids.clone(),
+                })
+                .collect(),
+            stairs: stairs.clone(),
+        };
+        let mut house = Self {
+            scan,
+            storeys,
+            stairs,
+            objects,
+            viewpoints: Vec::new(),
+            viewpoint_storeys: Vec::new(),
+            viewpoint_rooms: Vec::new(),
+            capture: config.capture.clone(),
+        };
+        let (points, unobstructed, visible) = if n_storeys == 1 {
+            let (un, vis) = nav::ground_truth_levels(
+                &points,
+                &levels,
+                |a, b| house.segment_blocked(a, b),
+                config.max_edge,
+            );
+            (points, un, vis)
+        } else {
+            keep_largest(points, &levels, &house, config.max_edge)
+        };
+        house.viewpoints = points
             .iter()
             .enumerate()
             .map(|(i, p)| {
                 let id = format!("{:032x}", rng.random::<u128>());
                 let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-                let position = [p[0] as f64, p[1] as f64, nav::CAMERA_HEIGHT as f64];
+                let position = [
+                    p.p[0] as f64,
+                    p.p[1] as f64,
+                    (p.floor + nav::CAMERA_HEIGHT) as f64,
+                ];
                 Viewpoint {
                     image_id: id,
                     pose: Viewpoint::upright_pose(position, yaw),
@@ -170,30 +437,12 @@ impl House {
                 }
             })
             .collect();
-        let viewpoint_rooms = points
+        house.viewpoint_storeys = points.iter().map(|p| p.storey).collect();
+        house.viewpoint_rooms = points
             .iter()
-            .map(|p| plan.room_at(*p).unwrap_or(0))
+            .map(|p| house.storeys[p.storey].plan.room_at(p.p).unwrap_or(0))
             .collect();
-        let lighting = Lighting::new(
-            &config.capture,
-            &scan,
-            &plan,
-            &furnished.floor_materials,
-            &obstacles,
-        );
-        Self {
-            scan,
-            plan,
-            scene,
-            objects: furnished.objects,
-            wall_materials: furnished.wall_materials,
-            floor_materials: furnished.floor_materials,
-            obstacles,
-            viewpoints,
-            viewpoint_rooms,
-            capture: config.capture.clone(),
-            lighting,
-        }
+        house
     }
 
     /// The class name of an instance id.
@@ -202,6 +451,95 @@ impl House {
             .get((instance as usize).checked_sub(1)?)
             .map(|o| o.class)
     }
+
+    /// The storey whose height range holds `z` (below the ground floor: the ground floor).
+    pub fn storey_at(&self, z: f32) -> usize {
+        self.storeys
+            .iter()
+            .rposition(|s| s.z <= z + 1e-4)
+            .unwrap_or(0)
+    }
+
+    /// True when the straight segment from `a` to `b` hits a primitive of any storey it passes, or
+    /// passes through a floor outside its stairwell.
+    pub fn segment_blocked(&self, a: [f32; 3], b: [f32; 3]) -> bool {
+        if self.storeys.len() == 1 {
+            return self.storeys[0].scene.segment_blocked(a, b, |_| true);
+        }
+        let at = |z: f32| {
+            let t = (z - a[2]) / (b[2] - a[2]);
+            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), z]
+        };
+        for st in &self.storeys[1..] {
+            if (a[2] - st.z) * (b[2] - st.z) < 0.0 {
+                let c = at(st.z);
+                if !st.holes.iter().any(|h| h.contains([c[0], c[1]])) {
+                    return true;
+                }
+            }
+        }
+        let (lo_z, hi_z) = (a[2].min(b[2]), a[2].max(b[2]));
+        self.storeys.iter().enumerate().any(|(k, st)| {
+            let top = self.storeys.get(k + 1).map_or(f32::INFINITY, |next| next.z);
+            let (z0, z1) = (lo_z.max(st.z), hi_z.min(top));
+            if z0 > z1 {
+                return false;
+            }
+            let (p, q) = if (b[2] - a[2]).abs() < 1e-6 {
+                (a, b)
+            } else {
+                (at(z0), at(z1))
+            };
+            st.scene.segment_blocked(p, q, |_| true)
+        })
+    }
+}
+
+/// Up to `storeys - 1` flights, each from one storey to the next, placed in rooms apart from the
+/// flights already placed; the house has as many storeys as flights could be placed, plus one.
+fn place_stairs(rng: &mut impl Rng, plan: &Plan, storeys: usize) -> Vec<Stair> {
+    let mut stairs: Vec<Stair> = Vec::new();
+    for from in 0..storeys.saturating_sub(1) {
+        let z0 = from as f32 * plan::WALL_HEIGHT;
+        let placed = (0..8).find_map(|_| {
+            stairs::place(rng, plan, from, z0).filter(|s| {
+                let zones = [s.rect.inflate(0.3), s.foot_landing(), s.head_landing()];
+                !stairs.iter().any(|o| {
+                    let theirs = [o.rect.inflate(0.3), o.foot_landing(), o.head_landing()];
+                    zones.iter().any(|z| theirs.iter().any(|t| t.overlaps(z)))
+                })
+            })
+        });
+        match placed {
+            Some(s) => stairs.push(s),
+            None => break,
+        }
+    }
+    stairs
+}
+
+/// The house's viewpoints with the ground truth, keeping the largest walkable component.
+fn keep_largest(
+    points: Vec<nav::NavPoint>,
+    levels: &nav::Levels,
+    house: &House,
+    max_edge: f32,
+) -> (Vec<nav::NavPoint>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
+    let blocked = |a, b| house.segment_blocked(a, b);
+    let (un, _) = nav::ground_truth_levels(&points, levels, blocked, max_edge);
+    let comp = nav::components(&un);
+    let n = comp.iter().max().map_or(0, |m| m + 1);
+    let mut sizes = vec![0; n];
+    comp.iter().for_each(|&c| sizes[c] += 1);
+    let main = (0..n).max_by_key(|&c| sizes[c]).unwrap_or(0);
+    let kept: Vec<nav::NavPoint> = points
+        .into_iter()
+        .zip(&comp)
+        .filter(|(_, c)| **c == main)
+        .map(|(p, _)| p)
+        .collect();
+    let (un, vis) = nav::ground_truth_levels(&kept, levels, blocked, max_edge);
+    (kept, un, vis)
 }
 
 /// The kept viewpoints with their unobstructed (walkable) and visible adjacency matrices.
@@ -426,17 +764,38 @@ pub fn write_house(
     if config.views {
         crate::io::write_json(&staged.path().join("views_coco.json"), &dataset)?;
     }
+    let ground = &house.storeys[0];
     let layout = Layout {
         scan: &house.scan,
-        bounds: house.plan.bounds,
-        rooms: &house.plan.rooms,
-        doors: &house.plan.doors,
+        bounds: ground.plan.bounds,
+        rooms: &ground.plan.rooms,
+        doors: &ground.plan.doors,
         objects: &house.objects,
         viewpoint_rooms: house
             .viewpoints
             .iter()
-            .zip(&house.viewpoint_rooms)
-            .map(|(v, r)| (v.image_id.clone(), house.plan.rooms[*r].kind.name()))
+            .zip(house.viewpoint_storeys.iter().zip(&house.viewpoint_rooms))
+            .map(|(v, (&k, &r))| {
+                (
+                    v.image_id.clone(),
+                    house.storeys[k].plan.rooms[r].kind.name(),
+                )
+            })
+            .collect(),
+        upper_storeys: house.storeys[1..]
+            .iter()
+            .map(|st| UpperStorey {
+                z: st.z,
+                rooms: &st.plan.rooms,
+            })
+            .collect(),
+        stairs: &house.stairs,
+        viewpoint_storeys: house
+            .viewpoints
+            .iter()
+            .zip(&house.viewpoint_storeys)
+            .filter(|(_, k)| **k > 0)
+            .map(|(v, k)| (v.image_id.clone(), *k))
             .collect(),
     };
     crate::io::write_json(&staged.path().join("layout.json"), &layout)?;
@@ -454,7 +813,7 @@ pub fn write_house(
         / 2;
     Ok(HouseSummary {
         scan: house.scan.clone(),
-        rooms: house.plan.rooms.len(),
+        rooms: house.storeys.iter().map(|st| st.plan.rooms.len()).sum(),
         viewpoints: house.viewpoints.len(),
         edges,
         objects: house.objects.len(),
@@ -463,7 +822,9 @@ pub fn write_house(
     })
 }
 
-/// The house's layout as written to `layout.json` (rooms, doors, objects; for experiments).
+/// The house's layout as written to `layout.json` (rooms, doors, objects; for experiments): the
+/// ground floor's rooms and doors, and in a house of several storeys the rooms of each upper one
+/// (the doors are the same), the flights, and the storey of each viewpoint above the ground floor.
 #[derive(Serialize)]
 struct Layout<'a> {
     scan: &'a str,
@@ -472,6 +833,18 @@ struct Layout<'a> {
     doors: &'a [plan::Door],
     objects: &'a [Object],
     viewpoint_rooms: std::collections::BTreeMap<String, &'static str>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    upper_storeys: Vec<UpperStorey<'a>>,
+    #[serde(skip_serializing_if = "<[Stair]>::is_empty")]
+    stairs: &'a [Stair],
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    viewpoint_storeys: std::collections::BTreeMap<String, usize>,
+}
+
+#[derive(Serialize)]
+struct UpperStorey<'a> {
+    z: f32,
+    rooms: &'a [plan::Room],
 }
 
 fn add_to_scans_list(scans: &ScansDir, scan: &str) -> Result<()> {
@@ -508,37 +881,81 @@ pub fn room_color(kind: plan::RoomKind) -> [u8; 3] {
     }
 }
 
-/// Draws the floor plan: rooms, walls, furniture footprints, and the ground-truth graph.
+/// How far apart the storeys are drawn, side by side (m).
+const STOREY_GAP: f32 = 1.0;
+
+/// Where storey `k` of `house` is drawn: its plan shifted east by this much.
+fn storey_shift(house: &House, k: usize) -> f32 {
+    k as f32 * (house.storeys[0].plan.bounds.width() + STOREY_GAP)
+}
+
+/// Draws the floor plan: rooms, walls, furniture footprints and flights, the storeys side by side
+/// from the ground floor (west) up.
 pub fn floor_plan_canvas(house: &House) -> crate::draw::Canvas {
-    let b = house.plan.bounds;
-    let mut canvas = crate::draw::Canvas::new([b.x0, b.y0, b.x1, b.y1], 60.0, 0.5);
-    for room in &house.plan.rooms {
-        let r = room.rect;
-        canvas.fill_rect([r.x0, r.y0, r.x1, r.y1], room_color(room.kind));
-    }
-    for o in &house.objects {
-        if let Some(f) = o.footprint {
-            canvas.fill_rect([f.x0, f.y0, f.x1, f.y1], [170, 160, 150]);
+    let b = house.storeys[0].plan.bounds;
+    let east = b.x1 + storey_shift(house, house.storeys.len() - 1);
+    let mut canvas = crate::draw::Canvas::new([b.x0, b.y0, east, b.y1], 60.0, 0.5);
+    let fill = |canvas: &mut crate::draw::Canvas, r: &Rect, dx: f32, color: [u8; 3]| {
+        canvas.fill_rect([r.x0 + dx, r.y0, r.x1 + dx, r.y1], color);
+    };
+    for (k, st) in house.storeys.iter().enumerate() {
+        let dx = storey_shift(house, k);
+        for room in &st.plan.rooms {
+            fill(&mut canvas, &room.rect, dx, room_color(room.kind));
+        }
+        for hole in &st.holes {
+            fill(&mut canvas, hole, dx, [90, 90, 100]);
+        }
+        for o in house.objects.iter().filter(|o| o.storey == k) {
+            if let Some(f) = o.footprint {
+                fill(&mut canvas, &f, dx, [170, 160, 150]);
+            }
+        }
+        for w in st.plan.walls.iter().filter(|w| w.z0 == 0.0) {
+            fill(&mut canvas, &w.rect, dx, [40, 40, 40]);
         }
     }
-    for w in house.plan.walls.iter().filter(|w| w.z0 == 0.0) {
-        let r = w.rect;
-        canvas.fill_rect([r.x0, r.y0, r.x1, r.y1], [40, 40, 40]);
+    for s in &house.stairs {
+        // The treads as lines across the flight, on the storey it starts from.
+        let dx = storey_shift(house, s.from);
+        let r = s.rect;
+        for i in 0..=s.steps {
+            let f = i as f32 / s.steps as f32;
+            let (a, b) = if s.axis == 0 {
+                let x = r.x0 + f * r.width() + dx;
+                ([x, r.y0], [x, r.y1])
+            } else {
+                let y = r.y0 + f * r.depth();
+                ([r.x0 + dx, y], [r.x1 + dx, y])
+            };
+            canvas.line(a, b, 1.0, [80, 60, 40], None);
+        }
     }
     canvas
 }
 
+/// The point where viewpoint `i` is drawn in [`floor_plan_canvas`].
+pub fn plan_position(house: &House, i: usize) -> [f32; 2] {
+    let v = &house.viewpoints[i];
+    let dx = storey_shift(house, house.viewpoint_storeys[i]);
+    [v.pose[3] as f32 + dx, v.pose[7] as f32]
+}
+
 fn floor_plan(house: &House) -> image::RgbImage {
     let mut canvas = floor_plan_canvas(house);
-    let pos: Vec<[f32; 2]> = house
-        .viewpoints
-        .iter()
-        .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
+    let pos: Vec<[f32; 2]> = (0..house.viewpoints.len())
+        .map(|i| plan_position(house, i))
         .collect();
     for (i, v) in house.viewpoints.iter().enumerate() {
         for j in i + 1..pos.len() {
             if v.unobstructed[j] {
-                canvas.line(pos[i], pos[j], 2.0, [30, 110, 220], None);
+                let climbs = house.viewpoint_storeys[i] != house.viewpoint_storeys[j];
+                let color = if climbs {
+                    [200, 40, 160]
+                } else {
+                    [30, 110, 220]
+                };
+                canvas.line(pos[i], pos[j], 2.0, color, None);
             }
         }
     }

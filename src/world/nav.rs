@@ -1,12 +1,16 @@
 //! Viewpoints and the ground-truth navigation graph: viewpoints on free floor about 2.25 m apart
 //! (jittered) plus one in every doorway; `unobstructed` when the straight walk between two is clear
 //! of walls and furniture and not longer than the maximum edge length; `visible` by line of sight at
-//! camera height.
+//! camera height. In a house of several storeys a walk that changes height (up or down a flight of
+//! stairs) is followed over the surfaces under it ([`Levels::walkable`]): its feet step at most a
+//! riser and a half from one point to the next, it keeps its head room, and it must arrive at the
+//! other viewpoint's floor, so it never passes through a floor or a ceiling.
 
 use rand::Rng;
 
-use super::plan::{Plan, Rect};
+use super::plan::{Plan, Rect, WALL_HEIGHT};
 use super::scene::Scene;
+use super::stairs::Stair;
 
 /// Camera height above the floor (m), as Matterport's tripod.
 pub const CAMERA_HEIGHT: f32 = 1.5;
@@ -81,6 +85,139 @@ pub fn ground_truth(
                     [a[0], a[1], CAMERA_HEIGHT],
                     [b[0], b[1], CAMERA_HEIGHT],
                     |_| true,
+                );
+            unobstructed[i][j] = walk;
+            unobstructed[j][i] = walk;
+            visible[i][j] = sight;
+            visible[j][i] = sight;
+        }
+    }
+    (unobstructed, visible)
+}
+
+/// The tallest step a walk takes from one sampled point to the next (m).
+const STEP_UP: f32 = 0.28;
+/// The head room a walk needs above its feet (m).
+const HEAD_ROOM: f32 = 1.9;
+/// How far apart a followed walk's points are sampled (m).
+const SAMPLE: f32 = 0.05;
+
+/// A viewpoint's place in a house of storeys: floor position, the height of the floor under it,
+/// its storey, and the flight of stairs it stands on, if any.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NavPoint {
+    pub p: [f32; 2],
+    pub floor: f32,
+    pub storey: usize,
+    pub stair: Option<usize>,
+}
+
+/// One storey as a walk sees it.
+pub struct Level {
+    /// The height of its floor.
+    pub z: f32,
+    /// Walls, furniture, door leaves and railings.
+    pub obstacles: Vec<Rect>,
+    /// Floor that is not there to walk on at this height: the flight on the storey it starts
+    /// from (it is walked on its treads), the stairwell on the storey above.
+    pub voids: Vec<Rect>,
+}
+
+/// The storeys and flights of a house, for the ground truth.
+pub struct Levels {
+    pub levels: Vec<Level>,
+    pub stairs: Vec<Stair>,
+}
+
+impl Levels {
+    /// The heights of the surfaces under `p`: a tread when it lies on a flight, else every
+    /// storey's floor that is there.
+    fn surfaces(&self, p: [f32; 2]) -> Vec<(f32, usize)> {
+        if let Some(s) = self.stairs.iter().find(|s| s.rect.contains(p)) {
+            return vec![(s.tread_height(p), s.from)];
+        }
+        self.levels
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| !l.voids.iter().any(|v| v.contains(p)))
+            .map(|(k, l)| (l.z, k))
+            .collect()
+    }
+
+    /// True when a body can walk straight (in plan) from `a` to `b`: on one storey's floor, the
+    /// plain test against its obstacles and voids; otherwise the walk is followed over the
+    /// surfaces under it (see the module's documentation).
+    pub fn walkable(&self, a: &NavPoint, b: &NavPoint) -> bool {
+        if a.storey == b.storey && a.stair.is_none() && b.stair.is_none() {
+            let level = &self.levels[a.storey];
+            return !level
+                .obstacles
+                .iter()
+                .chain(&level.voids)
+                .any(|o| o.inflate(BODY_RADIUS).hits_segment(a.p, b.p));
+        }
+        let len = (b.p[0] - a.p[0]).hypot(b.p[1] - a.p[1]);
+        let n = (len / SAMPLE).ceil().max(1.0) as usize;
+        let mut feet = a.floor;
+        for i in 1..=n {
+            let t = i as f32 / n as f32;
+            let q = [
+                a.p[0] + t * (b.p[0] - a.p[0]),
+                a.p[1] + t * (b.p[1] - a.p[1]),
+            ];
+            let Some(&(z, level)) = self
+                .surfaces(q)
+                .iter()
+                .min_by(|x, y| (x.0 - feet).abs().total_cmp(&(y.0 - feet).abs()))
+            else {
+                return false;
+            };
+            if (z - feet).abs() > STEP_UP {
+                return false;
+            }
+            let obstacles = &self.levels[level].obstacles;
+            if obstacles.iter().any(|o| o.inflate(BODY_RADIUS).contains(q)) {
+                return false;
+            }
+            // Head room: the lowest floor above the feet that is there over `q`.
+            let above = self
+                .levels
+                .iter()
+                .filter(|l| l.z > z + 0.1 && !l.voids.iter().any(|v| v.contains(q)))
+                .map(|l| l.z)
+                .fold(z + WALL_HEIGHT.max(HEAD_ROOM) + 1.0, f32::min);
+            if above - z < HEAD_ROOM {
+                return false;
+            }
+            feet = z;
+        }
+        (feet - b.floor).abs() < 0.05
+    }
+}
+
+/// The ground-truth graph over `points` of a house of storeys: `(unobstructed, visible)` as n x n
+/// symmetric flag matrices. `blocked` is the line-of-sight test between two camera positions.
+pub fn ground_truth_levels(
+    points: &[NavPoint],
+    levels: &Levels,
+    blocked: impl Fn([f32; 3], [f32; 3]) -> bool,
+    max_edge: f32,
+) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
+    let n = points.len();
+    let mut unobstructed = vec![vec![false; n]; n];
+    let mut visible = vec![vec![false; n]; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (&points[i], &points[j]);
+            let d = ((a.p[0] - b.p[0]).powi(2)
+                + (a.p[1] - b.p[1]).powi(2)
+                + (a.floor - b.floor).powi(2))
+            .sqrt();
+            let walk = d <= max_edge && levels.walkable(a, b);
+            let sight = walk
+                || !blocked(
+                    [a.p[0], a.p[1], a.floor + CAMERA_HEIGHT],
+                    [b.p[0], b.p[1], b.floor + CAMERA_HEIGHT],
                 );
             unobstructed[i][j] = walk;
             unobstructed[j][i] = walk;

@@ -9,11 +9,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::House;
 use super::capture::{CaptureConfig, Exposure, develop, seed_of};
 use super::plan::{Plan, Rect};
 use super::scene::{Surface, V3, add, dot, normalize, scale, sub};
 use super::texture::{Material, Pattern, Rgb, albedo, hsv};
+use super::{House, Storey};
 use crate::matterport::{FACE_AXES, SKYBOX_FACES};
 
 /// The six faces of one viewpoint: colour, and per pixel the instance id seen (0 = none).
@@ -146,26 +146,60 @@ const LIGHT: Rgb = [1.0, 0.97, 0.9];
 
 const CEILING: Material = Material::new(Pattern::Plain, [0.94, 0.94, 0.92], [0.94, 0.94, 0.92], 21);
 
-impl House {
+impl Storey {
     fn light(&self, room: Option<usize>) -> V3 {
         let c = room.map_or(self.plan.bounds.center(), |r| {
             self.plan.rooms[r].rect.center()
         });
         [c[0], c[1], self.scene.ceiling_z - 0.3]
     }
+}
+
+impl House {
+    /// The nearest surface along a ray and the storey whose scene it belongs to: the ray is traced
+    /// through the storey it starts in and, where it meets a floor or ceiling in a stairwell, on
+    /// into the storey below or above.
+    pub fn trace(&self, o: V3, d: V3) -> (usize, Surface) {
+        let mut k = self.storey_at(o[2]);
+        let (mut start, mut travelled) = (o, 0.0f32);
+        loop {
+            let st = &self.storeys[k];
+            let surface = st.scene.trace(start, d);
+            let (t, next) = match surface {
+                Surface::Floor { t } if k > 0 => (t, k - 1),
+                Surface::Ceiling { t } if k + 1 < self.storeys.len() => (t, k + 1),
+                _ => return (k, surface.later_by(travelled)),
+            };
+            let p = add(start, scale(d, t));
+            // The opening is in the floor of the upper of the two storeys.
+            let floor_of = k.max(next);
+            if !self.storeys[floor_of]
+                .holes
+                .iter()
+                .any(|h| h.contains([p[0], p[1]]))
+            {
+                return (k, surface.later_by(travelled));
+            }
+            travelled += t;
+            start = p;
+            k = next;
+        }
+    }
 
     /// The colour and instance id seen along a ray.
     pub fn shade_ray(&self, o: V3, d: V3) -> (Rgb, u16) {
+        let (k, surface) = self.trace(o, d);
+        let st = &self.storeys[k];
         // The room whose floor was hit, and whether on its rug.
         let mut floor_room: Option<(usize, bool)> = None;
-        let (p, normal, material, uv, size, instance) = match self.scene.trace(o, d) {
+        let (p, normal, material, uv, size, instance) = match surface {
             Surface::Nothing => return ([0.0; 3], 0),
             Surface::Floor { t } | Surface::Ceiling { t } => {
                 let p = add(o, scale(d, t));
                 let floor = d[2] < 0.0;
-                let room = self.plan.room_at([p[0], p[1]]);
+                let room = st.plan.room_at([p[0], p[1]]);
                 let rug = room.filter(|_| floor).and_then(|r| {
-                    self.lighting
+                    st.lighting
                         .rugs
                         .iter()
                         .find(|g| g.room == r && g.rect.contains([p[0], p[1]]))
@@ -175,7 +209,7 @@ impl House {
                 }
                 let (m, uv) = match (floor, room, rug) {
                     (true, _, Some(g)) => (g.material, [p[0] - g.rect.x0, p[1] - g.rect.y0]),
-                    (true, Some(r), None) => (self.floor_materials[r], [p[0], p[1]]),
+                    (true, Some(r), None) => (st.floor_materials[r], [p[0], p[1]]),
                     _ => (CEILING, [p[0], p[1]]),
                 };
                 let n = if floor {
@@ -186,16 +220,16 @@ impl House {
                 (p, n, m, uv, [1.0, 1.0], 0u32)
             }
             Surface::Prim(hit) => {
-                let prim = &self.scene.prims[hit.prim];
+                let prim = &st.scene.prims[hit.prim];
                 let p = add(o, scale(d, hit.t));
                 let mut m = prim.material;
                 if m.pattern == Pattern::RoomWall {
                     // The side of the wall that was hit belongs to the room just in front of it.
                     let q = add(p, scale(hit.normal, 0.06));
-                    m = self
+                    m = st
                         .plan
                         .room_at([q[0], q[1]])
-                        .map_or(CEILING, |r| self.wall_materials[r]);
+                        .map_or(CEILING, |r| st.wall_materials[r]);
                     let uv = [hit.uv[0] * hit.size[0], hit.uv[1] * hit.size[1]];
                     (p, hit.normal, m, uv, [1.0, 1.0], 0)
                 } else {
@@ -208,10 +242,10 @@ impl House {
             // Windows and screens give their own light.
             Pattern::Window | Pattern::Screen => 1.0,
             _ => {
-                let room = self
+                let room = st
                     .plan
                     .room_at([p[0] + normal[0] * 0.06, p[1] + normal[1] * 0.06]);
-                let to_light = sub(self.light(room), p);
+                let to_light = sub(st.light(room), p);
                 let dist2 = dot(to_light, to_light);
                 // The ceiling is lit indirectly, from the room below.
                 let diffuse = if normal[2] < -0.99 {
@@ -224,12 +258,12 @@ impl House {
         };
         let mut color = [base[0] * lit, base[1] * lit, base[2] * lit];
         if let Some((r, on_rug)) = floor_room {
-            let shade = self.lighting.floor_shade([p[0], p[1]], r);
+            let shade = st.lighting.floor_shade([p[0], p[1]], r);
             color = color.map(|c| c * shade);
-            let gloss = if on_rug { 0.0 } else { self.lighting.gloss[r] };
+            let gloss = if on_rug { 0.0 } else { st.lighting.gloss[r] };
             if gloss > 0.0 {
                 // The light's reflection in the floor: where it appears depends on the camera.
-                let to_light = sub(self.light(Some(r)), p);
+                let to_light = sub(st.light(Some(r)), p);
                 let falloff = 1.0 / (1.0 + 0.04 * dot(to_light, to_light));
                 let c = dot([d[0], d[1], -d[2]], normalize(to_light)).max(0.0);
                 let spec = gloss * shade * falloff * (0.6 * c.powi(48) + 0.1 * c.powi(6));
@@ -237,10 +271,10 @@ impl House {
                     color[k] += spec * LIGHT[k];
                 }
             }
-        } else if self.lighting.shadows > 0.0 && normal[2].abs() < 0.2 && p[2] < 0.35 {
+        } else if st.lighting.shadows > 0.0 && normal[2].abs() < 0.2 && p[2] < 0.35 {
             // Walls and furniture sides darken towards the floor (ambient occlusion).
             let t = 1.0 - p[2].max(0.0) / 0.35;
-            color = color.map(|c| c * (1.0 - 0.3 * self.lighting.shadows * t * t));
+            color = color.map(|c| c * (1.0 - 0.3 * st.lighting.shadows * t * t));
         }
         (color, instance.min(u16::MAX as u32) as u16)
     }

@@ -285,6 +285,21 @@ pub enum Surface {
     Nothing,
 }
 
+impl Surface {
+    /// The same surface seen along a ray that had already travelled `t` before this one began.
+    pub fn later_by(self, t: f32) -> Self {
+        match self {
+            Surface::Prim(mut hit) => {
+                hit.t += t;
+                Surface::Prim(hit)
+            }
+            Surface::Floor { t: s } => Surface::Floor { t: s + t },
+            Surface::Ceiling { t: s } => Surface::Ceiling { t: s + t },
+            Surface::Nothing => Surface::Nothing,
+        }
+    }
+}
+
 impl Scene {
     /// Indexes `prims` with cells of `cell` metres.
     pub fn new(prims: Vec<Prim>, cell: f32, floor_z: f32, ceiling_z: f32) -> Self {

@@ -410,3 +410,68 @@ fn a_skybox_face_cut_short_is_an_error_naming_it() {
     assert!(err.contains(name) && err.contains("cut short"), "{err}");
     assert!(!out.exists());
 }
+
+/// A camera of `house` at floor position `p` on a floor at height `floor` (its panorama rendered
+/// at 128 pixels a face, developed as the viewpoint `id`'s would be).
+fn camera(
+    house: &wayfinder::world::House,
+    id: &str,
+    p: [f32; 2],
+    floor: f32,
+) -> (wayfinder::views::Skybox, matterport::Viewpoint) {
+    let position = [p[0] as f64, p[1] as f64, floor as f64 + 1.5];
+    let v = matterport::Viewpoint {
+        image_id: id.into(),
+        pose: matterport::Viewpoint::upright_pose(position, 0.7),
+        included: true,
+        visible: Vec::new(),
+        unobstructed: Vec::new(),
+        height: 1.5,
+    };
+    let rendered = house.render_viewpoint(&v, 128);
+    let sky = wayfinder::views::Skybox::new(rendered.color, Path::new(id)).unwrap();
+    (sky, v)
+}
+
+#[test]
+fn the_stairs_test_passes_a_walk_up_the_flight_and_fails_one_over_its_balustrade() {
+    let config = WorldConfig {
+        storeys: 2,
+        ..crate::common::tiny_world()
+    };
+    let ours = MapperConfig::ours();
+    let settings = ours.floor();
+    let mut up = 0;
+    let mut over = 0;
+    for seed in 0..3 {
+        let house = wayfinder::world::House::generate(seed, 0, &config);
+        let stair = &house.stairs[0];
+        let stops = stair.viewpoints();
+        // Up the flight: from its foot to the first stop on it, and on to the second.
+        let (foot, first) = (
+            camera(&house, "foot", stops[0].0, stops[0].1),
+            camera(&house, "first", stops[1].0, stops[1].1),
+        );
+        let second = camera(&house, "second", stops[2].0, stops[2].1);
+        for (a, b) in [(&foot, &first), (&first, &second)] {
+            let w = wayfinder::mapper::floor::test_sloped_walk(&a.0, &a.1, &b.0, &b.1, &settings);
+            if w.clear(ours.stairs_max_mismatch, ours.stairs_max_run) {
+                up += 1;
+            }
+        }
+        // From the floor beside the flight's open side, over the balustrade, up to the first stop.
+        let across = if stair.axis == 0 { 1 } else { 0 };
+        let side = -stair.wall_side;
+        let mut beside = stops[1].0;
+        beside[across] += side * 1.3;
+        let floor = camera(&house, "beside", beside, stair.z0);
+        let w = wayfinder::mapper::floor::test_sloped_walk(
+            &floor.0, &floor.1, &first.0, &first.1, &settings,
+        );
+        if !w.clear(ours.stairs_max_mismatch, ours.stairs_max_run) {
+            over += 1;
+        }
+    }
+    assert!(up >= 5, "{up} of 6 walks up the flight clear");
+    assert_eq!(over, 3, "every walk over the balustrade fails");
+}

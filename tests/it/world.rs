@@ -20,15 +20,16 @@ fn houses_have_rooms_of_distinct_kinds_furnished_where_they_belong() {
     let mut with: HashMap<(RoomKind, &str), usize> = HashMap::new();
     for seed in 0..8 {
         let house = House::generate(seed, 0, &config);
-        let n = house.plan.rooms.len();
+        let n = house.storeys[0].plan.rooms.len();
         assert!((4..=7).contains(&n), "seed {seed}: {n} rooms");
-        let kinds: std::collections::HashSet<_> = house.plan.rooms.iter().map(|r| r.kind).collect();
+        let kinds: std::collections::HashSet<_> =
+            house.storeys[0].plan.rooms.iter().map(|r| r.kind).collect();
         assert!(
             kinds.contains(&RoomKind::LivingRoom)
                 && kinds.contains(&RoomKind::Kitchen)
                 && kinds.contains(&RoomKind::Bathroom)
         );
-        for (i, room) in house.plan.rooms.iter().enumerate() {
+        for (i, room) in house.storeys[0].plan.rooms.iter().enumerate() {
             *seen.entry(room.kind).or_default() += 1;
             for class in [
                 "bed",
@@ -57,7 +58,7 @@ fn houses_have_rooms_of_distinct_kinds_furnished_where_they_belong() {
                 o.class
             );
             if let Some(f) = o.footprint {
-                let room = house.plan.rooms[o.room].rect.inflate(0.2);
+                let room = house.storeys[0].plan.rooms[o.room].rect.inflate(0.2);
                 assert!(
                     f.inside(&room) || o.class == "door-stuff",
                     "{} outside its room",
@@ -67,7 +68,7 @@ fn houses_have_rooms_of_distinct_kinds_furnished_where_they_belong() {
         }
         // No bed outside a bedroom, no toilet outside a bathroom, no fridge outside a kitchen.
         for o in &house.objects {
-            let kind = house.plan.rooms[o.room].kind;
+            let kind = house.storeys[0].plan.rooms[o.room].kind;
             match o.class {
                 "bed" => assert_eq!(kind, RoomKind::Bedroom),
                 "toilet" => assert_eq!(kind, RoomKind::Bathroom),
@@ -115,7 +116,11 @@ fn ground_truth_graph_is_symmetric_connected_and_walkable() {
                     let d =
                         ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
                     assert!(d <= config.max_edge + 1e-4);
-                    assert!(world::nav::walkable(&house.obstacles, pos[i], pos[j]));
+                    assert!(world::nav::walkable(
+                        &house.storeys[0].obstacles,
+                        pos[i],
+                        pos[j]
+                    ));
                     assert!(vps[i].visible[j], "an unobstructed pair is visible");
                 }
             }
@@ -128,12 +133,12 @@ fn ground_truth_graph_is_symmetric_connected_and_walkable() {
         // Viewpoints stand on free floor, never inside furniture or walls.
         for p in &pos {
             assert!(
-                !house.obstacles.iter().any(|o| o.contains(*p)),
+                !house.storeys[0].obstacles.iter().any(|o| o.contains(*p)),
                 "viewpoint {p:?} inside an obstacle"
             );
         }
         // A straight line through a wall is never unobstructed: check every pair across each wall.
-        for w in house.plan.walls.iter().filter(|w| w.z0 == 0.0) {
+        for w in house.storeys[0].plan.walls.iter().filter(|w| w.z0 == 0.0) {
             for i in 0..vps.len() {
                 for j in 0..vps.len() {
                     if adjacency[i][j] {
@@ -257,4 +262,128 @@ fn shipped_config_is_the_default() {
     let config: WorldConfig = wayfinder::io::read_json(&path).unwrap();
     assert_eq!(config, WorldConfig::default());
     assert!(config.validate().is_ok());
+}
+
+#[test]
+fn a_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor() {
+    let config = WorldConfig {
+        storeys: 2,
+        ..tiny_world()
+    };
+    for seed in 0..6 {
+        let house = House::generate(seed, 0, &config);
+        assert_eq!(
+            (house.storeys.len(), house.stairs.len()),
+            (2, 1),
+            "seed {seed}"
+        );
+        let vps = &house.viewpoints;
+        let storey = &house.viewpoint_storeys;
+        for k in 0..2 {
+            let n = storey.iter().filter(|&&s| s == k).count();
+            assert!(n >= 3, "seed {seed}: {n} viewpoints on storey {k}");
+        }
+        let adjacency: Vec<Vec<bool>> = vps.iter().map(|v| v.unobstructed.clone()).collect();
+        assert!(
+            world::nav::components(&adjacency).iter().all(|&c| c == 0),
+            "seed {seed}: one component"
+        );
+        let stair = &house.stairs[0];
+        let floor = |i: usize| vps[i].pose[11] - vps[i].height;
+        let on_flight = |i: usize| {
+            let p = [vps[i].pose[3] as f32, vps[i].pose[7] as f32];
+            stair.rect.contains(p)
+        };
+        let mut climbing = 0;
+        for i in 0..vps.len() {
+            // The camera stands 1.5 m above the floor or tread under it.
+            assert!((vps[i].height - 1.5).abs() < 1e-9);
+            let f = floor(i) as f32;
+            let level = house.storeys[storey[i]].z;
+            if on_flight(i) {
+                let p = [vps[i].pose[3] as f32, vps[i].pose[7] as f32];
+                assert!((f - stair.tread_height(p)).abs() < 1e-4, "on its tread");
+                assert!(f > 0.0 && f < 2.6);
+            } else {
+                assert!((f - level).abs() < 1e-4, "on its storey's floor");
+            }
+            for (j, _) in adjacency[i]
+                .iter()
+                .enumerate()
+                .skip(i + 1)
+                .filter(|(_, e)| **e)
+            {
+                let (fi, fj) = (floor(i), floor(j));
+                if (fi - fj).abs() > 0.01 {
+                    climbing += 1;
+                    // Every edge that changes height runs along the flight: each end is on it
+                    // or at its foot or head, never from a floor through the ceiling.
+                    for e in [i, j] {
+                        let p = [vps[e].pose[3] as f32, vps[e].pose[7] as f32];
+                        let s = stair.progress(p);
+                        assert!(
+                            on_flight(e)
+                                || s.abs() < 1.0
+                                || (s - stair.rect.width().max(stair.rect.depth())).abs() < 1.0,
+                            "seed {seed}: an edge climbing from {p:?} away from the flight"
+                        );
+                    }
+                    assert!((fi - fj).abs() < 2.61);
+                }
+            }
+        }
+        assert!(climbing >= 3, "seed {seed}: {climbing} edges climb");
+        // Line of sight stops at floors: a camera upstairs never sees one downstairs through the
+        // ceiling away from the stairwell.
+        for i in 0..vps.len() {
+            for j in 0..vps.len() {
+                if storey[i] != storey[j] && vps[i].visible[j] {
+                    let (a, b) = (&vps[i].pose, &vps[j].pose);
+                    let (za, zb) = (a[11] as f32, b[11] as f32);
+                    let t = (2.6 - za) / (zb - za);
+                    let c = [
+                        a[3] as f32 + t * (b[3] - a[3]) as f32,
+                        a[7] as f32 + t * (b[7] - a[7]) as f32,
+                    ];
+                    assert!(
+                        !(0.0..=1.0).contains(&t) || stair.rect.contains(c),
+                        "seed {seed}: a sight line through the floor at {c:?}"
+                    );
+                }
+            }
+        }
+        // The flight is annotated as the thesis's `stairs`.
+        assert_eq!(
+            house.objects.iter().filter(|o| o.class == "stairs").count(),
+            1
+        );
+    }
+}
+
+#[test]
+fn one_storey_houses_are_unchanged_by_the_storeys_setting_and_upper_storeys_are_seeded() {
+    let config = tiny_world();
+    let a = House::generate(9, 1, &config);
+    let b = House::generate(
+        9,
+        1,
+        &WorldConfig {
+            storeys: 1,
+            ..tiny_world()
+        },
+    );
+    assert_eq!(a.viewpoints.len(), b.viewpoints.len());
+    let two = WorldConfig {
+        storeys: 2,
+        ..tiny_world()
+    };
+    let (c, d) = (House::generate(9, 1, &two), House::generate(9, 1, &two));
+    let poses = |h: &House| h.viewpoints.iter().map(|v| v.pose).collect::<Vec<_>>();
+    assert_eq!(
+        poses(&c),
+        poses(&d),
+        "the same seed, the same house of storeys"
+    );
+    let v = &c.viewpoints[c.viewpoints.len() - 1];
+    assert_eq!(c.render_viewpoint(v, 16).ids, d.render_viewpoint(v, 16).ids);
 }

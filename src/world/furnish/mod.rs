@@ -26,16 +26,23 @@ use shapes::wood;
 use space::{Ctx, Facing, RoomSpace};
 use walls::{add_clock, add_doors, add_picture, add_window, door_gaps};
 
-/// One object instance: its class, room and (for floor-standing objects) footprint.
+/// One object instance: its class, storey, room and (for floor-standing objects) footprint.
 #[derive(Clone, Debug, Serialize)]
 pub struct Object {
     pub instance: u32,
     pub class: &'static str,
+    /// The storey (0: the ground floor; left out of `layout.json` there).
+    #[serde(skip_serializing_if = "is_ground")]
+    pub storey: usize,
     pub room: usize,
     /// The floor area it blocks, when it stands on the floor.
     pub footprint: Option<Rect>,
     /// Height of its top above the floor.
     pub top: f32,
+}
+
+fn is_ground(storey: &usize) -> bool {
+    *storey == 0
 }
 
 /// The whole furnishing of a house.
@@ -94,8 +101,9 @@ fn room_materials(rng: &mut impl Rng, kind: RoomKind) -> (Material, Material) {
     (wall, floor)
 }
 
-/// Furnishes every room of `plan`.
-pub fn furnish(rng: &mut impl Rng, plan: &Plan) -> Furnished {
+/// Furnishes every room of `plan`, keeping furniture off `keepout` (a flight of stairs, a
+/// stairwell and their landings).
+pub fn furnish(rng: &mut impl Rng, plan: &Plan, keepout: &[Rect]) -> Furnished {
     let mut ctx = Ctx {
         rng,
         out: Furnished {
@@ -134,7 +142,12 @@ pub fn furnish(rng: &mut impl Rng, plan: &Plan) -> Furnished {
             room: i,
             interior,
             taken: Vec::new(),
-            keepout: plan.doors.iter().map(|d| d.clearance(1.0)).collect(),
+            keepout: plan
+                .doors
+                .iter()
+                .map(|d| d.clearance(1.0))
+                .chain(keepout.iter().copied())
+                .collect(),
             decals: Vec::new(),
             gaps: door_gaps(plan, &interior),
             surfaces: Vec::new(),

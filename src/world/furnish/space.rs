@@ -185,6 +185,7 @@ impl<R: Rng> Ctx<'_, R> {
         self.out.objects.push(Object {
             instance,
             class,
+            storey: 0,
             room,
             footprint,
             top,
