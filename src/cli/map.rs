@@ -223,6 +223,12 @@ pub fn eval_map_cmd(args: &EvalMapArgs) -> Result<()> {
             "paths traversable {} of {} ({} found)",
             s.paths_traversable, s.paths, s.paths_found
         );
+        if s.storey_paths > 0 {
+            println!(
+                "paths between storeys traversable {} of {} ({} found)",
+                s.storey_paths_traversable, s.storey_paths, s.storey_paths_found
+            );
+        }
     }
     Ok(())
 }

@@ -34,6 +34,12 @@ pub struct MapScores {
     /// Pairs connected in the truth, and of those connected in the prediction (for pooling).
     pub connected_pairs: usize,
     pub connected_pairs_both: usize,
+    /// Random start/goal pairs on different storeys (floors more than `STOREY_SPAN` apart; a
+    /// third as many as `paths`, drawn after them), those with a predicted path, and those whose
+    /// predicted path uses only true edges. None in a scan of one storey.
+    pub storey_paths: usize,
+    pub storey_paths_found: usize,
+    pub storey_paths_traversable: usize,
 }
 
 impl MapScores {
@@ -47,6 +53,9 @@ impl MapScores {
         self.paths_traversable += o.paths_traversable;
         self.connected_pairs += o.connected_pairs;
         self.connected_pairs_both += o.connected_pairs_both;
+        self.storey_paths += o.storey_paths;
+        self.storey_paths_found += o.storey_paths_found;
+        self.storey_paths_traversable += o.storey_paths_traversable;
     }
 
     /// The rates from the pooled counts.
@@ -111,6 +120,30 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
             }
         }
     }
+    // Then pairs on different storeys, when the scan has several.
+    let floor = |i: usize| truth[i].position()[2] - truth[i].height;
+    let (mut storey_paths, mut storey_found, mut storey_traversable) = (0, 0, 0);
+    let apart = |s: usize, g: usize| (floor(s) - floor(g)).abs() > STOREY_SPAN;
+    let spans = candidates
+        .iter()
+        .any(|&s| candidates.iter().any(|&g| apart(s, g) && tc[s] == tc[g]));
+    if spans {
+        let wanted = n_paths / 3;
+        let mut tries = 0;
+        while storey_paths < wanted && tries < 100 * wanted.max(1) {
+            tries += 1;
+            let s = candidates[rng.random_range(0..candidates.len())];
+            let g = candidates[rng.random_range(0..candidates.len())];
+            if !apart(s, g) || tc[s] != tc[g] {
+                continue;
+            }
+            storey_paths += 1;
+            if let Some(path) = bfs_path(&pa, s, g) {
+                storey_found += 1;
+                storey_traversable += path.windows(2).all(|w| ta[w[0]].contains(&w[1])) as usize;
+            }
+        }
+    }
     MapScores {
         true_edges,
         predicted_edges,
@@ -120,6 +153,9 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
         paths_traversable: traversable,
         connected_pairs: connected,
         connected_pairs_both: kept,
+        storey_paths,
+        storey_paths_found: storey_found,
+        storey_paths_traversable: storey_traversable,
         ..MapScores::default()
     }
     .finish()
@@ -293,6 +329,50 @@ mod tests {
             unobstructed,
             height: 1.5,
         }
+    }
+
+    #[test]
+    fn routes_between_storeys_are_counted_apart_and_need_the_stairs() {
+        // Storey 0: A, B; the flight: S (tread 1.3 m); storey 1: C, D (floor 2.6 m). The truth is
+        // the chain A-B-S-C-D; a map that joins B to C directly (through the ceiling) instead of
+        // over S gives routes between storeys that are not walkable.
+        let at = [
+            [0.0, 0.0, 1.5],
+            [2.0, 0.0, 1.5],
+            [3.0, 0.0, 2.8],
+            [4.0, 0.0, 4.1],
+            [6.0, 0.0, 4.1],
+        ];
+        let chain = |edges: &[(usize, usize)]| -> Vec<Viewpoint> {
+            (0..5)
+                .map(|i| {
+                    let u = (0..5)
+                        .map(|j| {
+                            edges
+                                .iter()
+                                .any(|&(a, b)| (a, b) == (i, j) || (b, a) == (i, j))
+                        })
+                        .collect();
+                    vp(at[i], u)
+                })
+                .collect()
+        };
+        let truth = chain(&[(0, 1), (1, 2), (2, 3), (3, 4)]);
+        let s = evaluate(&truth, &truth, 30, 3);
+        assert_eq!(s.storey_paths, 10);
+        assert_eq!((s.storey_paths_found, s.storey_paths_traversable), (10, 10));
+        let through = chain(&[(0, 1), (1, 3), (3, 4), (2, 3)]);
+        let t = evaluate(&through, &truth, 30, 3);
+        assert_eq!(t.storey_paths, 10);
+        // Routes between storeys join A or B to C or D (S is within 2 m of every floor), and each
+        // takes B-C, which is not walkable.
+        assert_eq!(t.storey_paths_traversable, 0);
+        // One storey: none.
+        let flat = vec![
+            vp([0.0, 0.0, 1.5], vec![false, true]),
+            vp([1.0, 0.0, 1.5], vec![true, false]),
+        ];
+        assert_eq!(evaluate(&flat, &flat, 30, 3).storey_paths, 0);
     }
 
     #[test]

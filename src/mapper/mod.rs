@@ -195,6 +195,8 @@ impl MapperConfig {
             floor_max_run: 3,
             floor_margin: 0.45,
             stairs_max_climb: 1.2,
+            stairs_max_mismatch: 0.3,
+            stairs_max_run: 5,
             connect_components: true,
             ..Self::default()
         }

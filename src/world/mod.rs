@@ -949,7 +949,7 @@ fn floor_plan(house: &House) -> image::RgbImage {
     for (i, v) in house.viewpoints.iter().enumerate() {
         for j in i + 1..pos.len() {
             if v.unobstructed[j] {
-                let climbs = house.viewpoint_storeys[i] != house.viewpoint_storeys[j];
+                let climbs = (v.pose[11] - house.viewpoints[j].pose[11]).abs() > 0.25;
                 let color = if climbs {
                     [200, 40, 160]
                 } else {

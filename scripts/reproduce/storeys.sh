@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# Two-storey houses: HOUSES houses of the tuning seed (100) and of the held-out seed (300), each
+# `world --storeys 2` (real capture), mapped by our rule (configs/mapper_ours.json) and the thesis's
+# (configs/mapper.json), objects from the views' annotations, and scored by eval-map (30 random
+# routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
+# are listed against the truth for tuning its limits.
+#   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis"] scripts/reproduce/storeys.sh
+# Writes results/mapping/storeys/{table.md, stairs_candidates.csv}; the worlds stay in world-<seed>/.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin="${BIN:-target/release/wayfinder}"
+out="${OUT:-results/mapping/storeys}"
+houses="${HOUSES:-3}"
+rules="${RULES:-ours thesis}"
+mkdir -p "$out"
+cp configs/mapper_ours.json "$out/ours.config.json"
+cp configs/mapper.json "$out/thesis.config.json"
+for seed in 100 300; do
+  world="$out/world-$seed"
+  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys 2
+  for scan in $(head -n "$houses" "$world/scans.txt"); do
+    for rule in $rules; do
+      [ "$rule" = thesis ] && [ "$seed" = 100 ] && continue
+      "$bin" map --scans "$world" --scan "$scan" --config "$out/$rule.config.json" --objects annotations \
+        --out "$world/$scan.$rule.json" --decisions "$world/$scan.$rule.pairs.json" >/dev/null
+      "$bin" eval-map --pred "$world/$scan.$rule.json" --truth "$world/connectivity/${scan}_connectivity.json" \
+        --paths 30 --seed 0 --json > "$world/$scan.$rule.scores.json"
+    done
+  done
+done
+python3 - "$out" "$houses" $rules <<'PY'
+import json, os, sys
+out, houses, rules = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
+        "storey_paths", "storey_paths_traversable"]
+lines = ["| seed | rule | houses | P | R | F1 (worst house) | routes | routes between storeys |",
+         "|---|---|---|---|---|---|---|---|"]
+cands = ["seed,scan,climb,distance,mismatch,run,true"]
+for seed in (100, 300):
+    world = os.path.join(out, f"world-{seed}")
+    scans = open(os.path.join(world, "scans.txt")).read().split()[:houses]
+    for rule in rules:
+        files = [os.path.join(world, f"{s}.{rule}.scores.json") for s in scans]
+        if not all(os.path.exists(f) for f in files):
+            continue
+        tot = {k: 0 for k in keys}
+        worst = 1.0
+        for f in files:
+            sc = json.load(open(f))
+            for k in keys:
+                tot[k] += sc[k]
+            worst = min(worst, sc["f1"])
+        p = tot["correct_edges"] / max(tot["predicted_edges"], 1)
+        r = tot["correct_edges"] / max(tot["true_edges"], 1)
+        f1 = 2 * p * r / (p + r) if p + r else 0.0
+        lines.append(f"| {seed} | {rule} | {len(scans)} | {p:.3f} | {r:.3f} | {f1:.3f} ({worst:.3f}) | "
+                     f"{tot['paths_traversable']} of {tot['paths']} | "
+                     f"{tot['storey_paths_traversable']} of {tot['storey_paths']} |")
+    for s in scans:
+        f = os.path.join(world, f"{s}.ours.pairs.json")
+        if not os.path.exists(f):
+            continue
+        truth = json.load(open(os.path.join(world, "connectivity", f"{s}_connectivity.json")))
+        idx = {v["image_id"]: i for i, v in enumerate(truth)}
+        for d in json.load(open(f)):
+            if d["climb"] > 0.25 and d["floor"] is not None:
+                t = truth[idx[d["a_id"]]]["unobstructed"][idx[d["b_id"]]]
+                cands.append(f"{seed},{s},{d['climb']:.2f},{d['distance']:.2f},{d['floor']:.4f},{d['floor_run']},{int(t)}")
+open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
+open(os.path.join(out, "stairs_candidates.csv"), "w").write("\n".join(cands) + "\n")
+print("\n".join(lines))
+PY
