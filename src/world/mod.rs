@@ -258,7 +258,6 @@ impl House {
         let n_storeys = stairs.len() + 1;
         let mut storeys = Vec::with_capacity(n_storeys);
         let mut objects: Vec<Object> = Vec::new();
-        let mut flight_instances = Vec::new();
         for k in 0..n_storeys {
             let z = k as f32 * plan::WALL_HEIGHT;
             let up = stairs.iter().find(|s| s.from == k);
@@ -303,7 +302,6 @@ impl House {
                     footprint: Some(s.rect),
                     top: s.rise,
                 });
-                flight_instances.push(instance);
                 prims.extend(s.flight_prims(instance, stairs::tread_material(upper)));
                 obstacles.push(s.balustrade());
                 voids.push(s.rect);

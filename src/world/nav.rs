@@ -8,7 +8,7 @@
 
 use rand::Rng;
 
-use super::plan::{Plan, Rect, WALL_HEIGHT};
+use super::plan::{Plan, Rect};
 use super::scene::Scene;
 use super::stairs::Stair;
 
@@ -185,7 +185,7 @@ impl Levels {
                 .iter()
                 .filter(|l| l.z > z + 0.1 && !l.voids.iter().any(|v| v.contains(q)))
                 .map(|l| l.z)
-                .fold(z + WALL_HEIGHT.max(HEAD_ROOM) + 1.0, f32::min);
+                .fold(f32::INFINITY, f32::min);
             if above - z < HEAD_ROOM {
                 return false;
             }
