@@ -169,9 +169,7 @@ impl RunDir {
         outputs: crate::io::StagedFiles,
     ) -> Result<()> {
         let staged = crate::io::StagedDir::new(&self.checkpoint_path(number))?;
-        let mut files = crate::io::StagedFiles::default();
-        stage_weights(&mut files, model, &staged.path().join(MODEL))?;
-        files.commit()?;
+        save_weights(model, &staged.path().join(MODEL))?;
         kill_point("checkpoint-model");
         let path = staged.path().join(OPTIMIZER);
         optimizer

@@ -73,6 +73,35 @@ impl MapScores {
     }
 }
 
+/// Routes between up to `wanted` random pairs of `candidates` that `accept` (at most 100 draws a
+/// route): how many were tried, how many have a path in the prediction `pa` (fewest edges, the
+/// thesis's unit weights), and how many of those take only edges of the truth `ta`.
+fn routes(
+    rng: &mut impl Rng,
+    candidates: &[usize],
+    wanted: usize,
+    pa: &[Vec<usize>],
+    ta: &[Vec<usize>],
+    accept: impl Fn(usize, usize) -> bool,
+) -> (usize, usize, usize) {
+    let (mut tried, mut found, mut traversable) = (0, 0, 0);
+    let mut draws = 0;
+    while tried < wanted && draws < 100 * wanted {
+        draws += 1;
+        let s = candidates[rng.random_range(0..candidates.len())];
+        let g = candidates[rng.random_range(0..candidates.len())];
+        if !accept(s, g) {
+            continue;
+        }
+        tried += 1;
+        if let Some(path) = bfs_path(pa, s, g) {
+            found += 1;
+            traversable += path.windows(2).all(|w| ta[w[0]].contains(&w[1])) as usize;
+        }
+    }
+    (tried, found, traversable)
+}
+
 /// Scores `pred` against `truth` (same viewpoints, same order) with `n_paths` seeded random pairs.
 pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u64) -> MapScores {
     let (pa, ta) = (adjacency(pred), adjacency(truth));
@@ -103,47 +132,24 @@ pub fn evaluate(pred: &[Viewpoint], truth: &[Viewpoint], n_paths: usize, seed: u
     let candidates: Vec<usize> = (0..n)
         .filter(|&i| truth[i].included && !ta[i].is_empty())
         .collect();
-    let (mut paths, mut found, mut traversable) = (0, 0, 0);
-    if candidates.len() >= 2 {
-        let mut tries = 0;
-        while paths < n_paths && tries < 100 * n_paths {
-            tries += 1;
-            let s = candidates[rng.random_range(0..candidates.len())];
-            let g = candidates[rng.random_range(0..candidates.len())];
-            if s == g || tc[s] != tc[g] {
-                continue;
-            }
-            paths += 1;
-            if let Some(path) = bfs_path(&pa, s, g) {
-                found += 1;
-                traversable += path.windows(2).all(|w| ta[w[0]].contains(&w[1])) as usize;
-            }
-        }
-    }
+    let (paths, found, traversable) = if candidates.len() >= 2 {
+        routes(&mut rng, &candidates, n_paths, &pa, &ta, |s, g| {
+            s != g && tc[s] == tc[g]
+        })
+    } else {
+        (0, 0, 0)
+    };
     // Then pairs on different storeys, when the scan has several.
     let floor = |i: usize| truth[i].position()[2] - truth[i].height;
-    let (mut storey_paths, mut storey_found, mut storey_traversable) = (0, 0, 0);
-    let apart = |s: usize, g: usize| (floor(s) - floor(g)).abs() > STOREY_SPAN;
+    let apart = |s: usize, g: usize| (floor(s) - floor(g)).abs() > STOREY_SPAN && tc[s] == tc[g];
     let spans = candidates
         .iter()
-        .any(|&s| candidates.iter().any(|&g| apart(s, g) && tc[s] == tc[g]));
-    if spans {
-        let wanted = n_paths / 3;
-        let mut tries = 0;
-        while storey_paths < wanted && tries < 100 * wanted.max(1) {
-            tries += 1;
-            let s = candidates[rng.random_range(0..candidates.len())];
-            let g = candidates[rng.random_range(0..candidates.len())];
-            if !apart(s, g) || tc[s] != tc[g] {
-                continue;
-            }
-            storey_paths += 1;
-            if let Some(path) = bfs_path(&pa, s, g) {
-                storey_found += 1;
-                storey_traversable += path.windows(2).all(|w| ta[w[0]].contains(&w[1])) as usize;
-            }
-        }
-    }
+        .any(|&s| candidates.iter().any(|&g| apart(s, g)));
+    let (storey_paths, storey_found, storey_traversable) = if spans {
+        routes(&mut rng, &candidates, n_paths / 3, &pa, &ta, apart)
+    } else {
+        (0, 0, 0)
+    };
     MapScores {
         true_edges,
         predicted_edges,

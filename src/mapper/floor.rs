@@ -262,15 +262,7 @@ impl FloorMap {
                     (j0 + j) as f64 * cell + cell / 2.0 - py,
                     floor - pz,
                 ];
-                // World to camera: c = R^T d.
-                let c: [f64; 3] =
-                    std::array::from_fn(|k| r[0][k] * d[0] + r[1][k] * d[1] + r[2][k] * d[2]);
-                let (face, col, row) = matterport::face_coordinates(c, n);
-                Sample {
-                    face: face as u8,
-                    col: col as f32,
-                    row: row as f32,
-                }
+                sample_along(&r, d, n)
             })
             .collect();
         Self {
@@ -290,17 +282,37 @@ impl FloorMap {
         if i < 1 || j < 1 || i + 1 >= w || j + 1 >= h {
             return None;
         }
-        let mut sum = [0.0f32; 3];
-        for y in j - 1..=j + 1 {
-            for x in i - 1..=i + 1 {
-                let px = self.rgb.get_pixel(x as u32, y as u32).0;
-                for (s, v) in sum.iter_mut().zip(px) {
-                    *s += v as f32;
-                }
-            }
-        }
-        Some(sum.map(|s| s / 9.0))
+        let window = (j - 1..=j + 1)
+            .flat_map(|y| (i - 1..=i + 1).map(move |x| (x as u32, y as u32)))
+            .map(|(x, y)| self.rgb.get_pixel(x, y).0);
+        Some(mean_colour(window))
     }
+}
+
+/// The skybox sample a camera with camera-to-world rotation `r` sees along the world direction
+/// `d`, on faces of `n` pixels.
+fn sample_along(r: &[[f64; 3]; 3], d: [f64; 3], n: f64) -> Sample {
+    // World to camera: c = R^T d.
+    let c: [f64; 3] = std::array::from_fn(|k| r[0][k] * d[0] + r[1][k] * d[1] + r[2][k] * d[2]);
+    let (face, col, row) = matterport::face_coordinates(c, n);
+    Sample {
+        face: face as u8,
+        col: col as f32,
+        row: row as f32,
+    }
+}
+
+/// The mean colour of `pixels` (summed in their order).
+fn mean_colour(pixels: impl Iterator<Item = [u8; 3]>) -> [f32; 3] {
+    let mut sum = [0.0f32; 3];
+    let mut count = 0usize;
+    for px in pixels {
+        for (s, v) in sum.iter_mut().zip(px) {
+            *s += v as f32;
+        }
+        count += 1;
+    }
+    sum.map(|s| s / count.max(1) as f32)
 }
 
 /// The test points of the walk from `a` to `b` (2D positions): every `step` from `margin` to
@@ -445,14 +457,7 @@ pub fn test_sloped_walk(
                         p[1] + dy * s.cell - cam[1],
                         h - cam[2],
                     ];
-                    let c: [f64; 3] =
-                        std::array::from_fn(|k| r[0][k] * d[0] + r[1][k] * d[1] + r[2][k] * d[2]);
-                    let (face, col, row) = matterport::face_coordinates(c, n);
-                    samples.push(Sample {
-                        face: face as u8,
-                        col: col as f32,
-                        row: row as f32,
-                    });
+                    samples.push(sample_along(&r, d, n));
                 }
             }
         }
@@ -464,16 +469,7 @@ pub fn test_sloped_walk(
             .iter()
             .enumerate()
             .map(|(i, &ok)| {
-                ok.then(|| {
-                    let mut sum = [0.0f32; 3];
-                    for k in 0..9 {
-                        let px = rgb.get_pixel((i * 9 + k) as u32, 0).0;
-                        for (s, v) in sum.iter_mut().zip(px) {
-                            *s += v as f32;
-                        }
-                    }
-                    sum.map(|s| s / 9.0)
-                })
+                ok.then(|| mean_colour((0..9).map(|k| rgb.get_pixel((i * 9 + k) as u32, 0).0)))
             })
             .collect()
     };

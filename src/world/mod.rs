@@ -526,10 +526,7 @@ fn keep_largest(
     let blocked = |a, b| house.segment_blocked(a, b);
     let (un, _) = nav::ground_truth_levels(&points, levels, blocked, max_edge);
     let comp = nav::components(&un);
-    let n = comp.iter().max().map_or(0, |m| m + 1);
-    let mut sizes = vec![0; n];
-    comp.iter().for_each(|&c| sizes[c] += 1);
-    let main = (0..n).max_by_key(|&c| sizes[c]).unwrap_or(0);
+    let (main, _) = largest_component(&comp);
     let kept: Vec<nav::NavPoint> = points
         .into_iter()
         .zip(&comp)
@@ -538,6 +535,15 @@ fn keep_largest(
         .collect();
     let (un, vis) = nav::ground_truth_levels(&kept, levels, blocked, max_edge);
     (kept, un, vis)
+}
+
+/// The largest of the components [`nav::components`] numbered (on a tie, the last of them)
+/// and how many there are.
+fn largest_component(comp: &[usize]) -> (usize, usize) {
+    let n = comp.iter().max().map_or(0, |m| m + 1);
+    let mut sizes = vec![0; n];
+    comp.iter().for_each(|&c| sizes[c] += 1);
+    ((0..n).max_by_key(|&c| sizes[c]).unwrap_or(0), n)
 }
 
 /// The kept viewpoints with their unobstructed (walkable) and visible adjacency matrices.
@@ -554,17 +560,11 @@ fn connect(
     scene: &Scene,
     max_edge: f32,
 ) -> ConnectedViewpoints {
-    let largest = |comp: &[usize]| {
-        let n = comp.iter().max().map_or(0, |m| m + 1);
-        let mut sizes = vec![0; n];
-        comp.iter().for_each(|&c| sizes[c] += 1);
-        ((0..n).max_by_key(|&c| sizes[c]).unwrap_or(0), n)
-    };
     let dist = |p: [f32; 2], q: [f32; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
     for _ in 0..12 {
         let (un, _) = nav::ground_truth(points, obstacles, scene, max_edge);
         let comp = nav::components(&un);
-        let (main, n_comp) = largest(&comp);
+        let (main, n_comp) = largest_component(&comp);
         if n_comp <= 1 {
             break;
         }
@@ -609,7 +609,7 @@ fn connect(
     }
     let (un, _) = nav::ground_truth(points, obstacles, scene, max_edge);
     let comp = nav::components(&un);
-    let (main, _) = largest(&comp);
+    let (main, _) = largest_component(&comp);
     let kept: Vec<[f32; 2]> = points
         .iter()
         .zip(&comp)

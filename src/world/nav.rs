@@ -23,9 +23,34 @@ const BODY_RADIUS: f32 = 0.1;
 
 /// True when a body can walk straight from `a` to `b`.
 pub fn walkable(obstacles: &[Rect], a: [f32; 2], b: [f32; 2]) -> bool {
-    !obstacles
-        .iter()
+    clear_of(obstacles, a, b)
+}
+
+/// True when the straight walk from `a` to `b` keeps a body clear of every one of `rects`.
+fn clear_of<'a>(rects: impl IntoIterator<Item = &'a Rect>, a: [f32; 2], b: [f32; 2]) -> bool {
+    !rects
+        .into_iter()
         .any(|o| o.inflate(BODY_RADIUS).hits_segment(a, b))
+}
+
+/// The symmetric `(unobstructed, visible)` flag matrices of `n` points from `pair(i, j)`, which
+/// judges each pair `i < j` once.
+fn pair_flags(
+    n: usize,
+    pair: impl Fn(usize, usize) -> (bool, bool),
+) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
+    let mut unobstructed = vec![vec![false; n]; n];
+    let mut visible = vec![vec![false; n]; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let (walk, sight) = pair(i, j);
+            unobstructed[i][j] = walk;
+            unobstructed[j][i] = walk;
+            visible[i][j] = sight;
+            visible[j][i] = sight;
+        }
+    }
+    (unobstructed, visible)
 }
 
 fn free(obstacles: &[Rect], p: [f32; 2], standoff: f32) -> bool {
@@ -72,27 +97,18 @@ pub fn ground_truth(
     scene: &Scene,
     max_edge: f32,
 ) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
-    let n = points.len();
-    let mut unobstructed = vec![vec![false; n]; n];
-    let mut visible = vec![vec![false; n]; n];
-    for i in 0..n {
-        for j in i + 1..n {
-            let (a, b) = (points[i], points[j]);
-            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-            let walk = d <= max_edge && walkable(obstacles, a, b);
-            let sight = walk
-                || !scene.segment_blocked(
-                    [a[0], a[1], CAMERA_HEIGHT],
-                    [b[0], b[1], CAMERA_HEIGHT],
-                    |_| true,
-                );
-            unobstructed[i][j] = walk;
-            unobstructed[j][i] = walk;
-            visible[i][j] = sight;
-            visible[j][i] = sight;
-        }
-    }
-    (unobstructed, visible)
+    pair_flags(points.len(), |i, j| {
+        let (a, b) = (points[i], points[j]);
+        let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+        let walk = d <= max_edge && walkable(obstacles, a, b);
+        let sight = walk
+            || !scene.segment_blocked(
+                [a[0], a[1], CAMERA_HEIGHT],
+                [b[0], b[1], CAMERA_HEIGHT],
+                |_| true,
+            );
+        (walk, sight)
+    })
 }
 
 /// The tallest step a walk takes from one sampled point to the next (m).
@@ -150,11 +166,7 @@ impl Levels {
     pub fn walkable(&self, a: &NavPoint, b: &NavPoint) -> bool {
         if a.storey == b.storey && a.stair.is_none() && b.stair.is_none() {
             let level = &self.levels[a.storey];
-            return !level
-                .obstacles
-                .iter()
-                .chain(&level.voids)
-                .any(|o| o.inflate(BODY_RADIUS).hits_segment(a.p, b.p));
+            return clear_of(level.obstacles.iter().chain(&level.voids), a.p, b.p);
         }
         let len = (b.p[0] - a.p[0]).hypot(b.p[1] - a.p[1]);
         let n = (len / SAMPLE).ceil().max(1.0) as usize;
@@ -203,29 +215,19 @@ pub fn ground_truth_levels(
     blocked: impl Fn([f32; 3], [f32; 3]) -> bool,
     max_edge: f32,
 ) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
-    let n = points.len();
-    let mut unobstructed = vec![vec![false; n]; n];
-    let mut visible = vec![vec![false; n]; n];
-    for i in 0..n {
-        for j in i + 1..n {
-            let (a, b) = (&points[i], &points[j]);
-            let d = ((a.p[0] - b.p[0]).powi(2)
-                + (a.p[1] - b.p[1]).powi(2)
-                + (a.floor - b.floor).powi(2))
-            .sqrt();
-            let walk = d <= max_edge && levels.walkable(a, b);
-            let sight = walk
-                || !blocked(
-                    [a.p[0], a.p[1], a.floor + CAMERA_HEIGHT],
-                    [b.p[0], b.p[1], b.floor + CAMERA_HEIGHT],
-                );
-            unobstructed[i][j] = walk;
-            unobstructed[j][i] = walk;
-            visible[i][j] = sight;
-            visible[j][i] = sight;
-        }
-    }
-    (unobstructed, visible)
+    pair_flags(points.len(), |i, j| {
+        let (a, b) = (&points[i], &points[j]);
+        let d =
+            ((a.p[0] - b.p[0]).powi(2) + (a.p[1] - b.p[1]).powi(2) + (a.floor - b.floor).powi(2))
+                .sqrt();
+        let walk = d <= max_edge && levels.walkable(a, b);
+        let sight = walk
+            || !blocked(
+                [a.p[0], a.p[1], a.floor + CAMERA_HEIGHT],
+                [b.p[0], b.p[1], b.floor + CAMERA_HEIGHT],
+            );
+        (walk, sight)
+    })
 }
 
 /// The connected components of an adjacency matrix, as a component index (0, 1, ...) per node in
