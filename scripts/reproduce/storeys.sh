@@ -5,7 +5,9 @@
 # routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
 # are listed against the truth for tuning its limits.
 #   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis"] scripts/reproduce/storeys.sh
-# Writes results/mapping/storeys/{table.md, stairs_candidates.csv}; the worlds stay in world-<seed>/.
+# Writes results/mapping/storeys/{table.md, stairs_candidates.csv}, and for the first held-out house
+# map.png (our rule's map) and route_climb.png (the guide from its viewpoint 9 on the ground floor
+# to 35 upstairs, over our map); the worlds stay in world-<seed>/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
@@ -35,7 +37,7 @@ keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traver
         "storey_paths", "storey_paths_traversable"]
 lines = ["| seed | rule | houses | P | R | F1 (worst house) | routes | routes between storeys |",
          "|---|---|---|---|---|---|---|---|"]
-cands = ["seed,scan,climb,distance,mismatch,run,true"]
+cands = ["seed,scan,climb,distance,mismatch,run,standing,true"]
 for seed in (100, 300):
     world = os.path.join(out, f"world-{seed}")
     scans = open(os.path.join(world, "scans.txt")).read().split()[:houses]
@@ -65,8 +67,18 @@ for seed in (100, 300):
         for d in json.load(open(f)):
             if d["climb"] > 0.25 and d["floor"] is not None:
                 t = truth[idx[d["a_id"]]]["unobstructed"][idx[d["b_id"]]]
-                cands.append(f"{seed},{s},{d['climb']:.2f},{d['distance']:.2f},{d['floor']:.4f},{d['floor_run']},{int(t)}")
+                cands.append(f"{seed},{s},{d['climb']:.2f},{d['distance']:.2f},{d['floor']:.4f},"
+                             f"{d['floor_run']},{d['standing_run']},{int(t)}")
 open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
 open(os.path.join(out, "stairs_candidates.csv"), "w").write("\n".join(cands) + "\n")
 print("\n".join(lines))
 PY
+# The first held-out house: our map, and a route up its stairs over it.
+world="$out/world-300"
+scan=$(head -n 1 "$world/scans.txt")
+"$bin" map --scans "$world" --scan "$scan" --config "$out/ours.config.json" --objects annotations \
+  --out "$world/$scan.ours.json" --png "$out/map.png" >/dev/null
+ids=($(python3 -c 'import json, sys; t = json.load(open(sys.argv[1])); print(t[9]["image_id"], t[35]["image_id"])' \
+  "$world/connectivity/${scan}_connectivity.json"))
+"$bin" guide --scans "$world" --scan "$scan" --map "$world/$scan.ours.json" --from "${ids[0]}" --to "${ids[1]}" \
+  --png "$out/route_climb.png" | tee "$out/route_climb.txt"

@@ -11,7 +11,8 @@ use crate::matterport::Viewpoint;
 const THUMB_W: u32 = 240;
 const THUMB_H: u32 = 180;
 
-/// Draws the route, over the house's top-down picture when given. `view_image(viewpoint, view)`
+/// Draws the route, over the house's top-down picture when given, one panel per storey (a
+/// flight's stops on the storeys below and above it). `view_image(viewpoint, view)`
 /// gives a keyword's view (any size) or `None`.
 pub fn render(
     viewpoints: &[Viewpoint],
@@ -20,43 +21,52 @@ pub fn render(
     mut view_image: impl FnMut(&str, usize) -> Option<RgbImage>,
 ) -> RgbImage {
     let index = |id: &str| viewpoints.iter().position(|v| v.image_id == id);
-    let (mut canvas, pos) = Canvas::over_viewpoints(viewpoints);
+    let (mut canvas, panels) = Canvas::over_storeys(viewpoints);
     if let Some(top) = top {
-        crate::mapper::pipeline::paint_top_down(&mut canvas, top);
-    }
-    for (i, v) in viewpoints.iter().enumerate() {
-        for j in i + 1..viewpoints.len() {
-            if v.unobstructed.get(j).copied().unwrap_or(false) {
-                canvas.line(pos[i], pos[j], 1.5, [190, 190, 190], None);
-            }
-        }
+        crate::mapper::pipeline::paint_top_down(&mut canvas, top, &panels);
     }
     let path: Vec<usize> = g.path.iter().filter_map(|id| index(id)).collect();
-    for w in path.windows(2) {
-        canvas.line(pos[w[0]], pos[w[1]], 4.0, [30, 90, 220], None);
+    for panel in &panels {
+        for (i, v) in viewpoints.iter().enumerate() {
+            for j in i + 1..viewpoints.len() {
+                if let Some((a, b)) = panel
+                    .edge(i, j)
+                    .filter(|_| v.unobstructed.get(j).copied().unwrap_or(false))
+                {
+                    canvas.line(a, b, 1.5, [190, 190, 190], None);
+                }
+            }
+        }
+        for w in path.windows(2) {
+            if let Some((a, b)) = panel.edge(w[0], w[1]) {
+                canvas.line(a, b, 4.0, [30, 90, 220], None);
+            }
+        }
+        for p in panel.pos.iter().flatten() {
+            canvas.disc(*p, 4.0, [120, 120, 120]);
+        }
+        for (k, &i) in path.iter().enumerate() {
+            let Some(p) = panel.pos[i] else { continue };
+            let color = if k == 0 {
+                [40, 170, 60]
+            } else if k + 1 == path.len() {
+                [220, 40, 40]
+            } else {
+                [30, 90, 220]
+            };
+            canvas.disc(p, 7.0, color);
+            let (x, y) = canvas.to_px(p);
+            draw_text(
+                &mut canvas.image,
+                x as i64 + 9,
+                y as i64 - 16,
+                &(k + 1).to_string(),
+                [0, 0, 0],
+                2,
+            );
+        }
     }
-    for p in &pos {
-        canvas.disc(*p, 4.0, [120, 120, 120]);
-    }
-    for (k, &i) in path.iter().enumerate() {
-        let color = if k == 0 {
-            [40, 170, 60]
-        } else if k + 1 == path.len() {
-            [220, 40, 40]
-        } else {
-            [30, 90, 220]
-        };
-        canvas.disc(pos[i], 7.0, color);
-        let (x, y) = canvas.to_px(pos[i]);
-        draw_text(
-            &mut canvas.image,
-            x as i64 + 9,
-            y as i64 - 16,
-            &(k + 1).to_string(),
-            [0, 0, 0],
-            2,
-        );
-    }
+    canvas.captions(&panels);
     let map = canvas.image;
     let shown: Vec<(usize, &super::Keyword)> = g
         .keywords

@@ -359,6 +359,32 @@ pub struct WalkTest {
     /// Lanes across the body: point `k * lanes + l` is step `k`, lane `l` ([`walk_points`]).
     pub lanes: usize,
     pub transfer: Transfer,
+    /// A sloped walk's points where something stands in the body's way: both cameras see alike
+    /// at every one of [`STANDING_HEIGHTS`] above the point ([`test_sloped_walk`]); empty for a
+    /// level walk.
+    pub standing: Vec<bool>,
+}
+
+/// The longest run of `flags` along any one of `lanes` lanes (flag `k * lanes + l` is step `k`,
+/// lane `l`).
+fn longest_run_of(flags: &[bool], lanes: usize) -> usize {
+    let lanes = lanes.max(1);
+    (0..lanes)
+        .map(|l| {
+            let mut run = 0;
+            flags
+                .iter()
+                .skip(l)
+                .step_by(lanes)
+                .map(|&d| {
+                    run = if d { run + 1 } else { 0 };
+                    run
+                })
+                .max()
+                .unwrap_or(0)
+        })
+        .max()
+        .unwrap_or(0)
 }
 
 impl WalkTest {
@@ -372,23 +398,13 @@ impl WalkTest {
 
     /// The most differing points in a row along any one lane.
     pub fn longest_run(&self) -> usize {
-        let lanes = self.lanes.max(1);
-        (0..lanes)
-            .map(|l| {
-                let mut run = 0;
-                self.differs
-                    .iter()
-                    .skip(l)
-                    .step_by(lanes)
-                    .map(|&d| {
-                        run = if d { run + 1 } else { 0 };
-                        run
-                    })
-                    .max()
-                    .unwrap_or(0)
-            })
-            .max()
-            .unwrap_or(0)
+        longest_run_of(&self.differs, self.lanes)
+    }
+
+    /// The most points in a row along any one lane where something stands in the way (0 for a
+    /// level walk).
+    pub fn longest_standing(&self) -> usize {
+        longest_run_of(&self.standing, self.lanes)
     }
 
     /// True when the walk is clear: at most `max_mismatch` of its points differ and, when
@@ -418,6 +434,9 @@ pub fn test_walk(
 /// How far below a camera a sloped walk's point must lie for the camera to judge it (m).
 const SLOPE_MIN_DROP: f64 = 0.3;
 
+/// Heights above a sloped walk's point where the body passes (m): knee to chest.
+pub const STANDING_HEIGHTS: [f64; 5] = [0.4, 0.5, 0.6, 0.7, 0.8];
+
 /// The free-floor test of a walk that climbs or descends from A's floor to B's (a flight of
 /// stairs): the test points of [`walk_points`], each at the height the walk has reached there (the
 /// floors' heights interpolated along it), are looked up in the two panoramas themselves, each as
@@ -425,6 +444,12 @@ const SLOPE_MIN_DROP: f64 = 0.3;
 /// are ([`test_walk`]). On a flight the points lie within half a riser of the treads, which both
 /// cameras see alike; a walk through a floor, a ceiling or a wall shows each camera something else.
 /// A point within `SLOPE_MIN_DROP` of either camera's height cannot be judged and differs.
+///
+/// Where the surfaces are plain, a walk over a balustrade or a railing (onto a flight from beside
+/// it) can look as alike as one up the flight: the points lie on the rail's two faces. So the
+/// points are looked up again at each of [`STANDING_HEIGHTS`] above the walk: over free stairs the
+/// two cameras see through such a point to different things behind it; where a rail or a wall
+/// stands across the walk, they see its faces at every height, and the point is `standing`.
 pub fn test_sloped_walk(
     sa: &Skybox,
     va: &Viewpoint,
@@ -441,15 +466,16 @@ pub fn test_sloped_walk(
         let t = ((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / len2.max(1e-12);
         fa + t.clamp(0.0, 1.0) * (fb - fa)
     };
-    let look = |sky: &Skybox, v: &Viewpoint| -> Vec<Option<[f32; 3]>> {
+    // The mean colours a camera sees around each point, `above` the walk's surface there.
+    let look = |sky: &Skybox, v: &Viewpoint, above: f64| -> Vec<Option<[f32; 3]>> {
         let cam = v.position();
         let r = v.rotation();
         let n = sky.face_size() as f64;
         let mut samples = Vec::with_capacity(points.len() * 9);
         let mut judged = Vec::with_capacity(points.len());
         for p in &points {
-            let h = height(p);
-            judged.push(cam[2] - h >= SLOPE_MIN_DROP);
+            let h = height(p) + above;
+            judged.push(above > 0.0 || cam[2] - h >= SLOPE_MIN_DROP);
             for dy in [-1.0, 0.0, 1.0] {
                 for dx in [-1.0, 0.0, 1.0] {
                     let d = [
@@ -473,10 +499,35 @@ pub fn test_sloped_walk(
             })
             .collect()
     };
-    let (ca, cb) = (look(sa, va), look(sb, vb));
-    let means: Vec<Option<([f32; 3], [f32; 3])>> =
-        ca.into_iter().zip(cb).map(|(x, y)| x.zip(y)).collect();
-    compare(points, &means, a, b, s)
+    let pairs_at = |above: f64| -> Vec<Option<([f32; 3], [f32; 3])>> {
+        let (ca, cb) = (look(sa, va, above), look(sb, vb, above));
+        ca.into_iter().zip(cb).map(|(x, y)| x.zip(y)).collect()
+    };
+    let means = pairs_at(0.0);
+    let mut walk = compare(points.clone(), &means, a, b, s);
+    let tolerance = if s.photometric.is_some() {
+        s.tolerance
+    } else {
+        s.tolerance * 255.0
+    };
+    let alike = |m: &Option<([f32; 3], [f32; 3])>| match m {
+        Some((x, y)) if s.photometric.is_some() => {
+            walk.transfer.residual(&log_color(*x), &log_color(*y)) <= tolerance
+        }
+        Some((x, y)) => x
+            .iter()
+            .zip(y)
+            .all(|(x, y)| ((x - y).abs() as f64) <= tolerance),
+        None => false,
+    };
+    let mut standing = vec![true; walk.points.len()];
+    for above in STANDING_HEIGHTS {
+        for (st, m) in standing.iter_mut().zip(pairs_at(above)) {
+            *st = *st && alike(&m);
+        }
+    }
+    walk.standing = standing;
+    walk
 }
 
 /// Judges each test point of a walk from `a` to `b` by the mean colours the two sides see there
@@ -546,6 +597,7 @@ fn compare(
         differs,
         lanes: s.lanes.max(1),
         transfer,
+        standing: Vec::new(),
     }
 }
 
@@ -600,6 +652,8 @@ pub fn pair_picture(ma: &FloorMap, mb: &FloorMap, walk: &WalkTest) -> RgbImage {
 /// nearest camera sees it, except within `skip` of a camera (its tripod), where the next nearest
 /// is used when there is one.
 pub struct TopDown {
+    /// Each map's viewpoint: its index among the scan's viewpoints, and its position.
+    pub viewpoints: Vec<usize>,
     pub cameras: Vec<[f64; 2]>,
     pub maps: Vec<FloorMap>,
     pub skip: f64,
@@ -608,10 +662,22 @@ pub struct TopDown {
 impl TopDown {
     /// The colour of world point `p`, or `None` where no map covers it.
     pub fn color_at(&self, p: [f64; 2]) -> Option<[u8; 3]> {
+        self.color_among(p, |_| true)
+    }
+
+    /// The colour of world point `p` in the maps of the viewpoints `keep` says (by index among the
+    /// scan's viewpoints), or `None` where none covers it.
+    pub fn color_among(&self, p: [f64; 2], keep: impl Fn(usize) -> bool) -> Option<[u8; 3]> {
         // The nearest covering camera beyond `skip`, and the nearest covering one at all.
         let mut beyond: Option<(f64, [u8; 3])> = None;
         let mut any = beyond;
-        for (c, m) in self.cameras.iter().zip(&self.maps) {
+        for ((c, m), _) in self
+            .cameras
+            .iter()
+            .zip(&self.maps)
+            .zip(&self.viewpoints)
+            .filter(|(_, v)| keep(**v))
+        {
             let i = (p[0] / m.cell).floor() as i64 - m.i0;
             let j = (p[1] / m.cell).floor() as i64 - m.j0;
             if !((0..m.rgb.width() as i64).contains(&i) && (0..m.rgb.height() as i64).contains(&j))
@@ -1028,6 +1094,7 @@ mod tests {
             differs,
             lanes: 3,
             transfer: Transfer::IDENTITY,
+            standing: Vec::new(),
         };
         assert!((walk.mismatch() - 0.2).abs() < 1e-12);
         assert_eq!(walk.longest_run(), 3);

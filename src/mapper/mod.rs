@@ -124,6 +124,14 @@ pub struct MapperConfig {
     /// seen by one camera and the tread by the other scatters differences along a flight).
     pub stairs_max_mismatch: f64,
     pub stairs_max_run: usize,
+    /// The sloped walk is judged only when at least this much of it (m) lies between the
+    /// untested `floor_margin`s at its ends: a shorter walk is no evidence either way, and its
+    /// pair is neither kept nor joined.
+    pub stairs_min_judged: f64,
+    /// When positive, the sloped walk also fails where one lane has this many points in a row
+    /// with something standing across the walk (a rail or a wall that both cameras see at every
+    /// height above the point, `floor::WalkTest::standing`).
+    pub stairs_max_standing: usize,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -165,6 +173,8 @@ impl Default for MapperConfig {
             stairs_max_slope: 0.9,
             stairs_max_mismatch: 0.25,
             stairs_max_run: 0,
+            stairs_min_judged: 0.0,
+            stairs_max_standing: 0,
             connect_components: false,
             view_width: 640,
             view_height: 480,
@@ -177,7 +187,9 @@ impl MapperConfig {
     /// photometric comparison (each panorama exposed on its own; glossy highlights judged apart, a
     /// camera's own highlight within 0.8 m of it more loosely; the tripod's 0.45 m left untested at
     /// each end; no three differing points in a row on a lane), without the object and SIFT conditions,
-    /// which add nothing to it; a graph left in pieces is joined (`connect_components`). Tuned on
+    /// which add nothing to it; a graph left in pieces is joined (`connect_components`). Pairs
+    /// whose floors differ by up to 1.2 m get the stairs test (its limits chosen on seed-100
+    /// two-storey houses, `scripts/reproduce/storeys.sh`). Tuned on
     /// the seed-100 `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
@@ -197,6 +209,8 @@ impl MapperConfig {
             stairs_max_climb: 1.2,
             stairs_max_mismatch: 0.3,
             stairs_max_run: 5,
+            stairs_min_judged: 0.5,
+            stairs_max_standing: 8,
             connect_components: true,
             ..Self::default()
         }
@@ -226,6 +240,7 @@ impl MapperConfig {
             ("stairs_max_climb", self.stairs_max_climb),
             ("stairs_max_slope", self.stairs_max_slope),
             ("stairs_max_mismatch", self.stairs_max_mismatch),
+            ("stairs_min_judged", self.stairs_min_judged),
             ("floor_max_gain", self.floor_max_gain),
             ("floor_max_balance", self.floor_max_balance),
             ("floor_max_slope", self.floor_max_slope),
@@ -295,13 +310,28 @@ impl MapperConfig {
         }
     }
 
-    /// True when a pair `distance` apart (horizontally) whose floors differ by `climb` is judged
-    /// by the stairs test.
-    pub fn stairs_candidate(&self, climb: f64, distance: f64) -> bool {
+    /// True when a pair `distance` apart (horizontally) whose floors differ by `climb` may be
+    /// joined by a flight of stairs: it climbs more than a step, at most `stairs_max_climb` and
+    /// at most `stairs_max_slope`.
+    pub fn stairs_pair(&self, climb: f64, distance: f64) -> bool {
         self.use_floor
             && climb > self.floor_max_step
             && climb <= self.stairs_max_climb
             && climb <= self.stairs_max_slope * distance
+    }
+
+    /// True when the stairs test passes a sloped walk: few points differ, no long run of them,
+    /// and nothing stands across it (`stairs_max_standing`).
+    pub fn stairs_clear(&self, walk: &floor::WalkTest) -> bool {
+        walk.clear(self.stairs_max_mismatch, self.stairs_max_run)
+            && (self.stairs_max_standing == 0 || walk.longest_standing() < self.stairs_max_standing)
+    }
+
+    /// True when such a pair is judged by the stairs test: at least `stairs_min_judged` of its
+    /// walk lies between the untested margins.
+    pub fn stairs_candidate(&self, climb: f64, distance: f64) -> bool {
+        self.stairs_pair(climb, distance)
+            && distance - 2.0 * self.floor_margin >= self.stairs_min_judged
     }
 
     /// How far around its viewpoint a floor map reaches: every test point of a walk up to
@@ -357,9 +387,15 @@ pub struct PairDecision {
     pub floor: Option<f64>,
     /// The free-floor test's most differing points in a row along one lane.
     pub floor_run: Option<usize>,
+    /// The stairs test's most points in a row along one lane with something standing across the
+    /// walk (`None` for a level pair).
+    pub standing_run: Option<usize>,
     /// How much the floors under the two differ in height (m).
     pub climb: f64,
     pub navigable: bool,
+    /// `connect_components` may join it: on one floor, a climb the stairs test judged, or a climb
+    /// too short to judge (joined only after every judged pair).
+    pub joinable: bool,
     /// Navigable only to join the graph's pieces (`connect_components`).
     pub joined: bool,
 }
@@ -457,14 +493,23 @@ pub fn decide(
             };
             let floor = walk.as_ref().map(floor::WalkTest::mismatch);
             let floor_run = walk.as_ref().map(floor::WalkTest::longest_run);
-            let (max_mismatch, max_run) = if climb <= config.floor_max_step {
-                (config.floor_max_mismatch, config.floor_max_run)
-            } else {
-                (config.stairs_max_mismatch, config.stairs_max_run)
-            };
+            let level = climb <= config.floor_max_step;
+            let standing_run = walk
+                .as_ref()
+                .filter(|_| !level)
+                .map(floor::WalkTest::longest_standing);
+            let joinable = level
+                || walk.is_some()
+                || !config.stairs_candidate(climb, distance) && config.stairs_pair(climb, distance);
             // Without its maps (not computed) the floor test cannot pass.
-            let floor_ok =
-                !config.use_floor || walk.is_some_and(|w| w.clear(max_mismatch, max_run));
+            let floor_ok = !config.use_floor
+                || walk.as_ref().is_some_and(|w| {
+                    if level {
+                        w.clear(config.floor_max_mismatch, config.floor_max_run)
+                    } else {
+                        config.stairs_clear(w)
+                    }
+                });
             PairDecision {
                 a,
                 b,
@@ -473,8 +518,10 @@ pub fn decide(
                 sift,
                 floor,
                 floor_run,
+                standing_run,
                 climb,
                 navigable: distance <= config.max_distance && objects_ok && sift_ok && floor_ok,
+                joinable,
                 joined: false,
             }
         })
@@ -490,24 +537,25 @@ pub fn floor_height(v: &Viewpoint) -> f64 {
     v.position()[2] - v.height
 }
 
-/// Joins the pieces of the graph of navigable decisions: the other candidate pairs, least floor
-/// mismatch first (then least distance; without the free-floor test, by distance alone), become
-/// navigable (and `joined`) where they join two pieces, as Kruskal's algorithm grows a spanning
-/// forest. Pairs where every point differs (walled off, or on different floors) are never joined.
+/// Joins the pieces of the graph of navigable decisions: the other `joinable` candidate pairs,
+/// least floor mismatch first (then least distance; without the free-floor test, by distance
+/// alone), become navigable (and `joined`) where they join two pieces, as Kruskal's algorithm
+/// grows a spanning forest; climbs too short to judge (untested, on different floors) come after
+/// every other pair. Pairs where every point differs (walled off) are never joined.
 pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f64) {
     let mismatch = |d: &PairDecision| d.floor.unwrap_or(0.0);
-    // A pair on different floors joins pieces only when a walk between them was tested.
-    let may_join = |d: &PairDecision| d.climb <= max_step || d.floor.is_some();
+    let untested_climb = |d: &PairDecision| d.climb > max_step && d.floor.is_none();
     let mut order: Vec<usize> = (0..decisions.len())
         .filter(|&k| {
             let d = &decisions[k];
-            !d.navigable && mismatch(d) < 1.0 && may_join(d)
+            !d.navigable && mismatch(d) < 1.0 && d.joinable
         })
         .collect();
     order.sort_by(|&x, &y| {
         let (p, q) = (&decisions[x], &decisions[y]);
-        mismatch(p)
-            .total_cmp(&mismatch(q))
+        untested_climb(p)
+            .cmp(&untested_climb(q))
+            .then(mismatch(p).total_cmp(&mismatch(q)))
             .then(p.distance.total_cmp(&q.distance))
     });
     let taken = crate::graph::join_pieces(
@@ -648,8 +696,10 @@ mod tests {
             sift: [0; 2],
             floor: Some(floor),
             floor_run: Some(0),
+            standing_run: None,
             climb: 0.0,
             navigable,
+            joinable: true,
             joined: false,
         };
         // Pieces {0, 1} and {2, 3}, and 4 alone; candidates between them.
@@ -671,6 +721,26 @@ mod tests {
         let mut ds = vec![d(0, 1, 0.0, true), d(0, 1, 0.5, false)];
         connect_components(2, &mut ds, 0.25);
         assert!(!ds[1].navigable);
+        // Climbs: one too short to judge (untested), one judged though poorly, one not joinable.
+        // The judged one joins first, however much nearer the untested one is; the untested one
+        // joins what nothing else can; the one not joinable never joins.
+        let climb = |a, b, floor: Option<f64>, joinable| PairDecision {
+            floor,
+            climb: 1.0,
+            joinable,
+            ..d(a, b, 0.0, false)
+        };
+        let mut ds = vec![
+            d(0, 1, 0.0, true),
+            climb(1, 2, None, true),
+            climb(0, 2, Some(0.9), true),
+            climb(2, 3, None, true),
+            climb(3, 4, None, false),
+        ];
+        connect_components(5, &mut ds, 0.25);
+        let joined: Vec<(usize, usize)> =
+            ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
+        assert_eq!(joined, vec![(0, 2), (2, 3)]);
     }
 
     #[test]

@@ -193,8 +193,10 @@ pub fn distance_rule_graph(truth: &[Viewpoint], d: f64) -> Vec<Viewpoint> {
             sift: [0; 2],
             floor: None,
             floor_run: None,
+            standing_run: None,
             climb: (super::floor_height(&truth[a]) - super::floor_height(&truth[b])).abs(),
             navigable: truth[a].included && truth[b].included,
+            joinable: true,
             joined: false,
         })
         .collect();
@@ -211,67 +213,96 @@ const TOP_DOWN_SKIP: f64 = 0.45;
 pub fn top_down(scans: &Path, scan: &str, viewpoints: &[Viewpoint]) -> Result<floor::TopDown> {
     use rayon::prelude::*;
     let dir = ScansDir::new(scans);
-    let included: Vec<&Viewpoint> = viewpoints.iter().filter(|v| v.included).collect();
+    let included: Vec<(usize, &Viewpoint)> = viewpoints
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.included)
+        .collect();
     let maps = included
         .par_iter()
-        .map(|v| {
+        .map(|(_, v)| {
             let sky = Skybox::load(&dir, scan, &v.image_id)?;
             Ok(FloorMap::project(&sky, v, TOP_DOWN_RADIUS, 0.04))
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(floor::TopDown {
+        viewpoints: included.iter().map(|(i, _)| *i).collect(),
         cameras: included
             .iter()
-            .map(|v| [v.position()[0], v.position()[1]])
+            .map(|(_, v)| [v.position()[0], v.position()[1]])
             .collect(),
         maps,
         skip: TOP_DOWN_SKIP,
     })
 }
 
-/// Paints `top` under a plot, washed towards white so that the lines over it stand out.
-pub fn paint_top_down(canvas: &mut crate::draw::Canvas, top: &floor::TopDown) {
+/// Paints `top` under a plot of `panels` (one per storey), washed towards white so that the
+/// lines over it stand out: each panel from the maps of its storey's level.
+pub fn paint_top_down(
+    canvas: &mut crate::draw::Canvas,
+    top: &floor::TopDown,
+    panels: &[crate::draw::Panel],
+) {
+    let mut on_level: Vec<Vec<bool>> = Vec::new();
+    for panel in panels {
+        let mut flags = vec![false; panel.pos.len()];
+        for &i in &panel.storey.level {
+            flags[i] = true;
+        }
+        on_level.push(flags);
+    }
     canvas.paint(|p| {
-        top.color_at([p[0] as f64, p[1] as f64])
-            .map(|c| c.map(|v| (v as f32 * 0.7 + 255.0 * 0.3) as u8))
+        let k = panels
+            .iter()
+            .position(|q| (q.x_range.0..q.x_range.1).contains(&p[0]))?;
+        let (shift, level) = (panels[k].shift, &on_level[k]);
+        top.color_among([(p[0] - shift) as f64, p[1] as f64], |i| {
+            level.get(i).copied().unwrap_or(false)
+        })
+        .map(|c| c.map(|v| (v as f32 * 0.7 + 255.0 * 0.3) as u8))
     });
 }
 
 /// A top-down plot of a predicted graph over the truth: viewpoints, predicted edges (green when
 /// true, red when not) and missing true edges (dashed grey), over the house's top-down picture
-/// when given.
+/// when given; one panel per storey ([`crate::draw::Canvas::over_storeys`]), a flight's stops and
+/// their edges on the storeys below and above it.
 pub fn map_picture(
     pred: &[Viewpoint],
     truth: &[Viewpoint],
     top: Option<&floor::TopDown>,
 ) -> image::RgbImage {
-    let (mut canvas, pos) = crate::draw::Canvas::over_viewpoints(truth);
+    let (mut canvas, panels) = crate::draw::Canvas::over_storeys(truth);
     if let Some(top) = top {
-        paint_top_down(&mut canvas, top);
+        paint_top_down(&mut canvas, top, &panels);
     }
-    for i in 0..pos.len() {
-        for j in i + 1..pos.len() {
-            let (p, t) = (pred[i].unobstructed[j], truth[i].unobstructed[j]);
-            if t && !p {
-                canvas.line(pos[i], pos[j], 1.5, [150, 150, 150], Some(6.0));
+    let n = truth.len();
+    for panel in &panels {
+        for i in 0..n {
+            for j in i + 1..n {
+                let (p, t) = (pred[i].unobstructed[j], truth[i].unobstructed[j]);
+                if let Some((a, b)) = panel.edge(i, j).filter(|_| t && !p) {
+                    canvas.line(a, b, 1.5, [150, 150, 150], Some(6.0));
+                }
             }
         }
-    }
-    for i in 0..pos.len() {
-        for j in i + 1..pos.len() {
-            if pred[i].unobstructed[j] {
-                let color = if truth[i].unobstructed[j] {
-                    [40, 170, 60]
-                } else {
-                    [220, 40, 40]
-                };
-                canvas.line(pos[i], pos[j], 2.5, color, None);
+        for i in 0..n {
+            for j in i + 1..n {
+                if let Some((a, b)) = panel.edge(i, j).filter(|_| pred[i].unobstructed[j]) {
+                    let color = if truth[i].unobstructed[j] {
+                        [40, 170, 60]
+                    } else {
+                        [220, 40, 40]
+                    };
+                    canvas.line(a, b, 2.5, color, None);
+                }
             }
         }
+        for p in panel.pos.iter().flatten() {
+            canvas.disc(*p, 5.0, [30, 60, 200]);
+        }
     }
-    for p in &pos {
-        canvas.disc(*p, 5.0, [30, 60, 200]);
-    }
+    canvas.captions(&panels);
     canvas.image
 }
 

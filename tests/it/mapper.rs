@@ -419,6 +419,17 @@ fn camera(
     p: [f32; 2],
     floor: f32,
 ) -> (wayfinder::views::Skybox, matterport::Viewpoint) {
+    camera_at(house, id, p, floor, 128)
+}
+
+/// [`camera`] with skybox faces of `face` pixels.
+fn camera_at(
+    house: &wayfinder::world::House,
+    id: &str,
+    p: [f32; 2],
+    floor: f32,
+    face: u32,
+) -> (wayfinder::views::Skybox, matterport::Viewpoint) {
     let position = [p[0] as f64, p[1] as f64, floor as f64 + 1.5];
     let v = matterport::Viewpoint {
         image_id: id.into(),
@@ -428,7 +439,7 @@ fn camera(
         unobstructed: Vec::new(),
         height: 1.5,
     };
-    let rendered = house.render_viewpoint(&v, 128);
+    let rendered = house.render_viewpoint(&v, face);
     let sky = wayfinder::views::Skybox::new(rendered.color, Path::new(id)).unwrap();
     (sky, v)
 }
@@ -474,4 +485,52 @@ fn the_stairs_test_passes_a_walk_up_the_flight_and_fails_one_over_its_balustrade
     }
     assert!(up >= 5, "{up} of 6 walks up the flight clear");
     assert_eq!(over, 3, "every walk over the balustrade fails");
+}
+
+#[test]
+fn a_walk_over_the_stairwell_railing_is_stood_across_and_one_down_the_flight_is_not() {
+    // A two-storey house (seed 0) whose stairwell railing has plain faces: from the upper floor
+    // 2.4 m out from the flight's centre line and 0.7 m back towards its foot, over the railing,
+    // down to the second stop on the flight, both cameras see alike at the walk's points (the
+    // railing's faces, the floor the walk dips through), so the surface comparison passes it; but
+    // they see alike at every height above those points too: something stands across the walk.
+    // Down the flight from its head they see through those heights to different things.
+    let config = WorldConfig {
+        storeys: 2,
+        ..WorldConfig::default()
+    };
+    let ours = MapperConfig::ours();
+    let settings = ours.floor();
+    let house = wayfinder::world::House::generate(0, 0, &config);
+    let stair = &house.stairs[0];
+    let stops = stair.viewpoints();
+    let face = config.face_size;
+    let second = camera_at(&house, "second", stops[2].0, stops[2].1, face);
+    let head = camera_at(&house, "head", stops[3].0, stops[3].1, face);
+    let across = if stair.axis == 0 { 1 } else { 0 };
+    let mut beside = stops[2].0;
+    beside[across] += -stair.wall_side * 2.4;
+    beside[stair.axis] += 0.7 * (stops[1].0[stair.axis] - stops[2].0[stair.axis]).signum();
+    let upper = camera_at(&house, "beside", beside, stair.z0 + stair.rise, face);
+    let test = |a: &(wayfinder::views::Skybox, matterport::Viewpoint),
+                b: &(wayfinder::views::Skybox, matterport::Viewpoint)| {
+        wayfinder::mapper::floor::test_sloped_walk(&a.0, &a.1, &b.0, &b.1, &settings)
+    };
+    let (down, over) = (test(&head, &second), test(&upper, &second));
+    assert!(
+        over.clear(ours.stairs_max_mismatch, ours.stairs_max_run),
+        "over the railing: the surfaces differ ({:.2}), so this house no longer tests the case",
+        over.mismatch()
+    );
+    assert!(
+        over.longest_standing() >= ours.stairs_max_standing,
+        "over the railing, only {} points in a row stood across",
+        over.longest_standing()
+    );
+    assert!(!ours.stairs_clear(&over));
+    assert!(
+        down.longest_standing() < ours.stairs_max_standing,
+        "down the flight, {} points in a row stood across",
+        down.longest_standing()
+    );
 }
