@@ -24,8 +24,14 @@ pub fn generate_world(
         progress.start(&house.scan, house.viewpoints.len() as u64);
         let summary = write_house(&house, out, config, progress)?;
         progress.finish();
+        // A house of storeys says how many it has: fewer than asked when no flights joined them.
+        let storeys = if config.storeys > 1 {
+            format!("{} of {} storeys, ", summary.storeys, config.storeys)
+        } else {
+            String::new()
+        };
         progress.info(&format!(
-            "{}: {} rooms, {} viewpoints, {} edges, {} objects, {} annotations -> {}",
+            "{}: {storeys}{} rooms, {} viewpoints, {} edges, {} objects, {} annotations -> {}",
             summary.scan,
             summary.rooms,
             summary.viewpoints,

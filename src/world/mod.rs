@@ -499,16 +499,12 @@ fn place_stairs(rng: &mut impl Rng, plan: &Plan, storeys: usize) -> Vec<Stair> {
     let mut stairs: Vec<Stair> = Vec::new();
     for from in 0..storeys.saturating_sub(1) {
         let z0 = from as f32 * plan::WALL_HEIGHT;
-        let placed = (0..8).find_map(|_| {
-            stairs::place(rng, plan, from, z0).filter(|s| {
-                let zones = [s.rect.inflate(0.3), s.foot_landing(), s.head_landing()];
-                !stairs.iter().any(|o| {
-                    let theirs = [o.rect.inflate(0.3), o.foot_landing(), o.head_landing()];
-                    zones.iter().any(|z| theirs.iter().any(|t| t.overlaps(z)))
-                })
-            })
-        });
-        match placed {
+        // Clear of the flights below: their stairwells (with 0.3 m to spare) and landings.
+        let avoid: Vec<Rect> = stairs
+            .iter()
+            .flat_map(|o| [o.rect.inflate(0.3), o.foot_landing(), o.head_landing()])
+            .collect();
+        match (0..8).find_map(|_| stairs::place(rng, plan, from, z0, &avoid)) {
             Some(s) => stairs.push(s),
             None => break,
         }
@@ -624,6 +620,9 @@ fn connect(
 #[derive(Clone, Debug, Serialize)]
 pub struct HouseSummary {
     pub scan: String,
+    /// Storeys with viewpoints (fewer than asked when no flights could be placed or walked to
+    /// join them).
+    pub storeys: usize,
     pub rooms: usize,
     pub viewpoints: usize,
     pub edges: usize,
@@ -811,6 +810,9 @@ pub fn write_house(
         / 2;
     Ok(HouseSummary {
         scan: house.scan.clone(),
+        storeys: (0..house.storeys.len())
+            .filter(|k| house.viewpoint_storeys.contains(k))
+            .count(),
         rooms: house.storeys.iter().map(|st| st.plan.rooms.len()).sum(),
         viewpoints: house.viewpoints.len(),
         edges,

@@ -219,9 +219,15 @@ impl Stair {
 
 /// Places a flight from storey `from` (floor at `z0`) in a room of `plan` (the same rooms on both
 /// storeys): along one wall of a hallway, living or dining room (any room when none of those
-/// fits), with clear floor at its foot and head and no doorway's clearance touched. `None` when no
-/// room fits one.
-pub fn place(rng: &mut impl Rng, plan: &Plan, from: usize, z0: f32) -> Option<Stair> {
+/// fits), with clear floor at its foot and head, no doorway's clearance touched and clear of
+/// every one of `avoid` (the flights below). `None` when no room fits one.
+pub fn place(
+    rng: &mut impl Rng,
+    plan: &Plan,
+    from: usize,
+    z0: f32,
+    avoid: &[Rect],
+) -> Option<Stair> {
     let steps = (WALL_HEIGHT / RISER).round() as usize;
     let run = steps as f32 * TREAD;
     let preferred = |k: RoomKind| {
@@ -278,9 +284,11 @@ pub fn place(rng: &mut impl Rng, plan: &Plan, from: usize, z0: f32) -> Option<St
         options.shuffle(rng);
         if let Some(s) = options.into_iter().find(|s| {
             let zones = [s.rect, s.foot_landing(), s.head_landing()];
-            zones
-                .iter()
-                .all(|z| z.inside(&inner) && !doors.iter().any(|d| d.overlaps(z)))
+            zones.iter().all(|z| {
+                z.inside(&inner)
+                    && !doors.iter().any(|d| d.overlaps(z))
+                    && !avoid.iter().any(|a| a.overlaps(z))
+            })
         }) {
             return Some(s);
         }

@@ -383,3 +383,57 @@ fn demo_runs_the_whole_chain_on_a_tiny_house() {
         );
     }
 }
+
+#[test]
+fn a_route_up_the_stairs_says_stairs_up_and_back_down_says_stairs_down() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = wayfinder::world::WorldConfig {
+        storeys: 2,
+        ..crate::common::tiny_world()
+    };
+    let scan = wayfinder::world::generate::generate_world(dir.path(), 5, 1, &config, &Silent)
+        .unwrap()[0]
+        .scan
+        .clone();
+    let truth = matterport::read_connectivity(
+        &dir.path()
+            .join(format!("connectivity/{scan}_connectivity.json")),
+    )
+    .unwrap();
+    let (objects, spec) = guide::load_objects(dir.path(), &scan, None).unwrap();
+    let floor = |i: usize| truth[i].position()[2] - truth[i].height;
+    let ground = (0..truth.len()).find(|&i| floor(i) < 0.1).unwrap();
+    let upstairs = (0..truth.len()).rev().find(|&i| floor(i) > 2.5).unwrap();
+    let phrase = |from, to| {
+        let q = Query {
+            scan: &scan,
+            viewpoints: &truth,
+            objects: &objects,
+            from,
+            to,
+            weight: EdgeWeight::Hops,
+            spec,
+            seed: 0,
+        };
+        guide::plan(&q).unwrap().phrase
+    };
+    let (up, down) = (phrase(ground, upstairs), phrase(upstairs, ground));
+    assert!(
+        up.contains("stairs up") && !up.contains("stairs down"),
+        "{up}"
+    );
+    assert!(
+        down.contains("stairs down") && !down.contains("stairs up"),
+        "{down}"
+    );
+    // On one floor, no stairs are named.
+    let level = (0..truth.len())
+        .rev()
+        .find(|&i| i != ground && floor(i) < 0.1)
+        .unwrap();
+    let flat = phrase(ground, level);
+    assert!(
+        !flat.contains("stairs up") && !flat.contains("stairs down"),
+        "{flat}"
+    );
+}

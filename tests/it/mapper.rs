@@ -534,3 +534,67 @@ fn a_walk_over_the_stairwell_railing_is_stood_across_and_one_down_the_flight_is_
         down.longest_standing()
     );
 }
+
+#[test]
+fn a_mapped_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor() {
+    // Our rule maps a small two-storey house from its pictures alone: one component, and every
+    // predicted edge between different floors climbs at most stairs_max_climb to or from a stop on
+    // the flight (never storey to storey), at least one of them there.
+    let dir = tempfile::tempdir().unwrap();
+    let config = WorldConfig {
+        storeys: 2,
+        face_size: 128,
+        ..crate::common::tiny_world()
+    };
+    let ours = MapperConfig::ours();
+    for seed in [0, 1] {
+        let out = dir.path().join(seed.to_string());
+        let scan = generate_world(&out, seed, 1, &config, &Silent).unwrap()[0]
+            .scan
+            .clone();
+        let outcome = map_scan(
+            &MapRequest {
+                scans: &out,
+                scan: &scan,
+                objects: Objects::Unused,
+                config: &ours,
+                cache: false,
+            },
+            &Silent,
+        )
+        .unwrap();
+        let (pred, vps) = (&outcome.graph, &outcome.viewpoints);
+        let adjacency: Vec<Vec<bool>> = pred.iter().map(|v| v.unobstructed.clone()).collect();
+        assert!(
+            wayfinder::world::nav::components(&adjacency)
+                .iter()
+                .all(|&c| c == 0),
+            "seed {seed}: the map is in pieces"
+        );
+        let floor = |i: usize| vps[i].position()[2] - vps[i].height;
+        // A storey's floor holds at least three viewpoints; a stop on the flight is alone at its height.
+        let on_flight = |i: usize| {
+            (0..vps.len())
+                .filter(|&j| (floor(j) - floor(i)).abs() < 0.01)
+                .count()
+                < 3
+        };
+        let mut climbs = 0;
+        for i in 0..vps.len() {
+            for j in i + 1..vps.len() {
+                let climb = (floor(i) - floor(j)).abs();
+                if !pred[i].unobstructed[j] || climb <= ours.floor_max_step {
+                    continue;
+                }
+                climbs += 1;
+                assert!(
+                    climb <= ours.stairs_max_climb && (on_flight(i) || on_flight(j)),
+                    "seed {seed}: an edge from floor {:.2} to {:.2}",
+                    floor(i),
+                    floor(j)
+                );
+            }
+        }
+        assert!(climbs > 0, "seed {seed}: no edge climbs");
+    }
+}
