@@ -580,10 +580,10 @@ fn a_mapped_two_storey_house_is_one_component_through_its_stairs_never_through_a
                 < 3
         };
         let mut climbs = 0;
-        for i in 0..vps.len() {
+        for (i, v) in pred.iter().enumerate() {
             for j in i + 1..vps.len() {
                 let climb = (floor(i) - floor(j)).abs();
-                if !pred[i].unobstructed[j] || climb <= ours.floor_max_step {
+                if !v.unobstructed[j] || climb <= ours.floor_max_step {
                     continue;
                 }
                 climbs += 1;
