@@ -198,6 +198,21 @@ impl StagedDir {
         &self.staging
     }
 
+    /// `err` naming the path a file written into the staged folder will have once committed,
+    /// rather than its hidden staging path.
+    pub fn named(&self, err: Error) -> Error {
+        match err {
+            Error::Io { path, err } => {
+                let path = match path.strip_prefix(&self.staging) {
+                    Ok(rest) => self.dest.join(rest),
+                    Err(_) => path,
+                };
+                Error::Io { path, err }
+            }
+            other => other,
+        }
+    }
+
     /// Replaces `dest` with the staged folder. An earlier `dest` is first moved aside under a
     /// hidden name and removed only once the new one is in place.
     pub fn commit(mut self) -> Result<()> {

@@ -715,11 +715,46 @@ pub fn write_house(
     let scans = ScansDir::new(root);
     let dest = root.join(&house.scan);
     let staged = crate::io::StagedDir::new(&dest)?;
+    let annotations =
+        write_scan(house, config, &scans, &staged, progress).map_err(|e| staged.named(e))?;
+    staged.commit()?;
+    matterport::write_connectivity(&scans.connectivity_path(&house.scan), &house.viewpoints)?;
+    add_to_scans_list(&scans, &house.scan)?;
+
+    let edges = house
+        .viewpoints
+        .iter()
+        .map(|v| v.unobstructed.iter().filter(|&&b| b).count())
+        .sum::<usize>()
+        / 2;
+    Ok(HouseSummary {
+        scan: house.scan.clone(),
+        storeys: (0..house.storeys.len())
+            .filter(|k| house.viewpoint_storeys.contains(k))
+            .count(),
+        rooms: house.storeys.iter().map(|st| st.plan.rooms.len()).sum(),
+        viewpoints: house.viewpoints.len(),
+        edges,
+        objects: house.objects.len(),
+        annotations,
+        dir: dest,
+    })
+}
+
+/// Writes the scan folder's files into `staged` (skyboxes, views, their annotations, the layout
+/// and the floor plan); returns how many annotations the views have.
+fn write_scan(
+    house: &House,
+    config: &WorldConfig,
+    scans: &ScansDir,
+    staged: &crate::io::StagedDir,
+    progress: &dyn Progress,
+) -> Result<usize> {
     let outputs: Vec<ViewpointOutput> = house
         .viewpoints
         .par_iter()
         .map(|v| {
-            let out = render_viewpoint(house, v, config, &scans, staged.path());
+            let out = render_viewpoint(house, v, config, scans, staged.path());
             progress.advance(1);
             out
         })
@@ -798,28 +833,7 @@ pub fn write_house(
     crate::io::write_json(&staged.path().join("layout.json"), &layout)?;
     let picture = floor_plan(house);
     crate::io::write_image(&staged.path().join("floorplan.png"), &picture)?;
-    staged.commit()?;
-    matterport::write_connectivity(&scans.connectivity_path(&house.scan), &house.viewpoints)?;
-    add_to_scans_list(&scans, &house.scan)?;
-
-    let edges = house
-        .viewpoints
-        .iter()
-        .map(|v| v.unobstructed.iter().filter(|&&b| b).count())
-        .sum::<usize>()
-        / 2;
-    Ok(HouseSummary {
-        scan: house.scan.clone(),
-        storeys: (0..house.storeys.len())
-            .filter(|k| house.viewpoint_storeys.contains(k))
-            .count(),
-        rooms: house.storeys.iter().map(|st| st.plan.rooms.len()).sum(),
-        viewpoints: house.viewpoints.len(),
-        edges,
-        objects: house.objects.len(),
-        annotations: dataset.annotations.len(),
-        dir: dest,
-    })
+    Ok(dataset.annotations.len())
 }
 
 /// The house's layout as written to `layout.json` (rooms, doors, objects; for experiments): the

@@ -375,6 +375,9 @@ fn map_on_a_full_disk_or_into_a_file_is_an_error_that_changes_nothing() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("too large"), "{err}");
+    // The error names the file as it would have been, not its hidden staging path.
+    let named = err.split(&format!("{}/", new_world.display())).nth(1);
+    assert!(named.is_some_and(|rest| !rest.contains(".tmp")), "{err}");
     assert!(snapshot(&new_world).is_empty(), "a half-written world");
     // A folder that is a file.
     let mut into_file = args.clone();
