@@ -110,6 +110,18 @@ pub fn storeys(floors: &[f64]) -> Vec<Storey> {
     out
 }
 
+/// The lowest and highest x and y of `points`.
+fn extent(points: &[[f32; 2]]) -> ([f32; 2], [f32; 2]) {
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for p in points {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    (lo, hi)
+}
+
 impl Canvas {
     /// A white canvas covering `bounds` (x0, y0, x1, y1) with a margin of `margin` metres.
     pub fn new(bounds: [f32; 4], scale: f32, margin: f32) -> Self {
@@ -131,13 +143,7 @@ impl Canvas {
             .iter()
             .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
             .collect();
-        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-        for p in &pos {
-            for a in 0..2 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
+        let (lo, hi) = extent(&pos);
         (Self::new([lo[0], lo[1], hi[0], hi[1]], 60.0, 1.0), pos)
     }
 
@@ -166,13 +172,7 @@ impl Canvas {
             );
             return (single, vec![panel]);
         }
-        let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-        for p in &pos {
-            for a in 0..2 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
+        let (lo, hi) = extent(&pos);
         const GAP: f32 = 1.0;
         let (margin, width) = (1.0, hi[0] - lo[0] + 2.0);
         let n = levels.len() as f32;

@@ -505,29 +505,26 @@ pub fn test_sloped_walk(
     };
     let means = pairs_at(0.0);
     let mut walk = compare(points.clone(), &means, a, b, s);
-    let tolerance = if s.photometric.is_some() {
-        s.tolerance
-    } else {
-        s.tolerance * 255.0
-    };
-    let alike = |m: &Option<([f32; 3], [f32; 3])>| match m {
-        Some((x, y)) if s.photometric.is_some() => {
-            walk.transfer.residual(&log_color(*x), &log_color(*y)) <= tolerance
-        }
-        Some((x, y)) => x
-            .iter()
-            .zip(y)
-            .all(|(x, y)| ((x - y).abs() as f64) <= tolerance),
-        None => false,
-    };
     let mut standing = vec![true; walk.points.len()];
     for above in STANDING_HEIGHTS {
         for (st, m) in standing.iter_mut().zip(pairs_at(above)) {
-            *st = *st && alike(&m);
+            *st = *st && m.is_some_and(|(x, y)| !plain_difference(s, &walk.transfer, x, y));
         }
     }
     walk.standing = standing;
     walk
+}
+
+/// True when two mean colours differ beyond `s.tolerance`: in absolute colour (a fraction of
+/// 255), or, with the photometric comparison, in log colour after `transfer` (neither gloss nor
+/// a camera's own highlight forgiven).
+fn plain_difference(s: &FloorSettings, transfer: &Transfer, x: [f32; 3], y: [f32; 3]) -> bool {
+    if s.photometric.is_some() {
+        transfer.residual(&log_color(x), &log_color(y)) > s.tolerance
+    } else {
+        let limit = (s.tolerance * 255.0) as f32;
+        x.iter().zip(&y).any(|(x, y)| (x - y).abs() > limit)
+    }
 }
 
 /// Judges each test point of a walk from `a` to `b` by the mean colours the two sides see there
@@ -541,13 +538,9 @@ fn compare(
 ) -> WalkTest {
     let (differs, transfer) = match &s.photometric {
         None => {
-            let limit = (s.tolerance * 255.0) as f32;
             let differs = means
                 .iter()
-                .map(|m| match m {
-                    Some((x, y)) => x.iter().zip(y).any(|(x, y)| (x - y).abs() > limit),
-                    None => true,
-                })
+                .map(|m| m.is_none_or(|(x, y)| plain_difference(s, &Transfer::IDENTITY, x, y)))
                 .collect();
             (differs, Transfer::IDENTITY)
         }
@@ -652,7 +645,7 @@ pub fn pair_picture(ma: &FloorMap, mb: &FloorMap, walk: &WalkTest) -> RgbImage {
 /// nearest camera sees it, except within `skip` of a camera (its tripod), where the next nearest
 /// is used when there is one.
 pub struct TopDown {
-    /// Each map's viewpoint: its index among the scan's viewpoints, and its position.
+    /// Each map's viewpoint, by its index among the scan's viewpoints.
     pub viewpoints: Vec<usize>,
     pub cameras: Vec<[f64; 2]>,
     pub maps: Vec<FloorMap>,
