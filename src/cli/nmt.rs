@@ -51,8 +51,12 @@ pub fn bench(args: &BenchNmtArgs, device: DeviceChoice) -> Result<()> {
         vocab: args.vocab,
     };
     let times = run(&config, &shape, args.repeat, &device.device()?)?;
+    let tensor_ops = times
+        .train_step_tensor_ops
+        .map(|t| format!(" (Burn's tensor operations: {:.1} ms)", t * 1e3))
+        .unwrap_or_default();
     println!(
-        "nmt ({}, batch {}, {} -> {} tokens, vocab {}, emb {}, hidden {}, {} threads): training step {:.1} ms, greedy decode {:.1} ms",
+        "nmt ({}, batch {}, {} -> {} tokens, vocab {}, emb {}, hidden {}, {} threads): training step {:.1} ms{tensor_ops}, greedy decode {:.1} ms",
         device.name(),
         shape.batch,
         shape.source_len,
@@ -97,6 +101,10 @@ pub struct TranslateArgs {
     /// Beam width (default: the model's configuration).
     #[arg(long)]
     pub beam: Option<usize>,
+    /// Choose among the beam's hypotheses by minimum Bayes risk (expected sentence BLEU), as the
+    /// configuration's `decode.mbr` does.
+    #[arg(long)]
+    pub mbr: bool,
     /// The keyword phrase(s), e.g. "bedroom left door ahead".
     #[arg(required = true)]
     pub phrase: Vec<String>,
@@ -119,6 +127,10 @@ pub struct EvalNmtArgs {
     /// Beam width (default: the model's configuration).
     #[arg(long)]
     pub beam: Option<usize>,
+    /// Choose among the beam's hypotheses by minimum Bayes risk (expected sentence BLEU), as the
+    /// configuration's `decode.mbr` does.
+    #[arg(long)]
+    pub mbr: bool,
     /// Score only the first N instructions.
     #[arg(long)]
     pub limit: Option<usize>,
@@ -166,6 +178,9 @@ pub fn translate(args: &TranslateArgs, device: DeviceChoice) -> Result<()> {
     if let Some(b) = args.beam {
         t.config.decode.beam = b;
     }
+    if args.mbr {
+        t.config.decode.mbr = true;
+    }
     let phrases: Vec<Vec<usize>> = args
         .phrase
         .iter()
@@ -192,6 +207,9 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
     let mut t = Translator::load(&args.model, &device.device()?)?;
     if let Some(b) = args.beam {
         t.config.decode.beam = b;
+    }
+    if args.mbr {
+        t.config.decode.mbr = true;
     }
     let split = args.r2r.join(format!("R2R_{}.json", args.split));
     let entries = crate::nmt::r2r::read_split(&split)?;
@@ -232,10 +250,10 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
             .collect();
         crate::io::write_json(out, &records)?;
     }
-    let decoding = if t.config.decode.beam <= 1 {
-        "greedy".to_string()
-    } else {
-        format!("beam {}", t.config.decode.beam)
+    let decoding = match (t.config.decode.beam, t.config.decode.mbr) {
+        (0 | 1, _) => "greedy".to_string(),
+        (b, false) => format!("beam {b}"),
+        (b, true) => format!("beam {b}, MBR"),
     };
     if args.json {
         println!(

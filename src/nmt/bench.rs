@@ -22,10 +22,13 @@ pub struct BenchShape {
     pub vocab: usize,
 }
 
-/// Medians (seconds) of a training step (forward, backward, Adam) and of greedy decoding a batch.
+/// Medians (seconds) of a training step (forward, backward, Adam) and of greedy decoding a batch;
+/// on `flex` also of the training step as Burn's tensor operations (the path before the host GRU
+/// pass and fused loss), timed interleaved with it.
 #[derive(Clone, Debug)]
 pub struct BenchTimes {
     pub train_step: f64,
+    pub train_step_tensor_ops: Option<f64>,
     pub greedy: f64,
 }
 
@@ -52,7 +55,9 @@ pub fn random_batch(shape: &BenchShape, seed: u64) -> (Padded, Padded) {
     (source, target)
 }
 
-/// Times `repeat` training steps and greedy decodes (after one warm-up each).
+/// Times `repeat` training steps and greedy decodes (after one warm-up each); on `flex` each
+/// training step is followed by one of a second model stepped with Burn's tensor operations
+/// ([`wayfinder_ops::dispatch::with_tensor_ops`]).
 pub fn run(
     config: &ModelConfig,
     shape: &BenchShape,
@@ -62,9 +67,12 @@ pub fn run(
     let train_device = device.clone().autodiff();
     train_device.seed(0);
     let mut model = config.init(shape.vocab, &train_device)?;
+    let both = wayfinder_ops::dispatch::is_host_training(&train_device);
+    let mut tensor_model = if both { Some(model.clone()) } else { None };
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let mut tensor_optim = AdamConfig::new().with_epsilon(1e-8).init();
     let (source, target) = random_batch(shape, 1);
-    let mut steps = Vec::new();
+    let (mut steps, mut tensor_steps) = (Vec::new(), Vec::new());
     for i in 0..=repeat {
         let t = Instant::now();
         let (loss, _, _) = model.loss(&source, &target, 0.0);
@@ -74,6 +82,19 @@ pub fn run(
         let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
         if i > 0 {
             steps.push(t.elapsed().as_secs_f64());
+        }
+        if let Some(m) = tensor_model.take() {
+            let t = Instant::now();
+            let m = wayfinder_ops::dispatch::with_tensor_ops(|| {
+                let (loss, _, _) = m.loss(&source, &target, 0.0);
+                let grads = GradientsParams::from_grads(loss.backward(), &m);
+                tensor_optim.step(1e-3, m, grads)
+            });
+            let _ = m.output.bias.as_ref().map(|b| b.val().into_data());
+            if i > 0 {
+                tensor_steps.push(t.elapsed().as_secs_f64());
+            }
+            tensor_model = Some(m);
         }
     }
     let model = model.valid();
@@ -88,6 +109,7 @@ pub fn run(
     }
     Ok(BenchTimes {
         train_step: median(&steps),
+        train_step_tensor_ops: both.then(|| median(&tensor_steps)),
         greedy: median(&decodes),
     })
 }

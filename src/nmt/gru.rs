@@ -1,7 +1,8 @@
 //! A single-layer GRU with PyTorch's formula and parameter layout (`nn.GRU`, gates stacked r, z, n),
-//! built for speed on Burn: the input projection of all three gates is one matrix product per step,
-//! the hidden one another, and padded steps are masked so one pass serves a padded batch in either
-//! direction (what PyTorch's packed sequences give).
+//! built for speed on Burn: the input projections of all three gates and all steps are one matrix
+//! product, the hidden one is one per step, and padded steps are masked so one pass serves a padded
+//! batch in either direction (what PyTorch's packed sequences give). On `flex` the pass is one host
+//! operation with its own backward.
 //!
 //! Burn's own `nn::Gru` computes the same function with six products per step, a `slice_assign` into
 //! the output per step, and no final state for padded batches; [`Gru::to_burn`] converts ours into it
@@ -11,6 +12,8 @@ use burn::module::{Module, Param};
 use burn::nn::Initializer;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor, TensorData};
+
+use wayfinder_ops::gru::train::{Sequence, gru_sequence};
 
 use crate::error::{Error, Result};
 
@@ -107,42 +110,84 @@ impl Gru {
         n.clone() + z * (h - n)
     }
 
-    /// Runs over the steps `inputs` (each `[batch, d_input]`), forwards or `reverse`d, from `h0`
-    /// (zeros by default). `mask[t]` (`[batch, 1]`, 1 for a real token, 0 for padding) keeps the state
-    /// unchanged on padded steps, so the final state is each sequence's state at its last real token
-    /// and a reverse pass starts at each sequence's own end. Returns the outputs in input order and the
-    /// final state.
+    /// Runs over the steps of `x` (`[batch, steps, d_input]`), forwards or `reverse`d, from `h0`
+    /// (zeros by default). `keep` (`[batch * steps]`, row-major: step `t` of row `i` at `i * steps
+    /// + t`; true for a real token) keeps the state unchanged on padded steps, so the final state is
+    /// each sequence's state at its last real token and a reverse pass starts at each sequence's own
+    /// end. Returns the states `[batch, steps, hidden]` in input order and the final state.
+    ///
+    /// The input projections of all steps are one product. On `flex` the pass itself is one host
+    /// operation with its own backward ([`wayfinder_ops::gru::train`]); elsewhere it is Burn tensor
+    /// operations step by step ([`Self::tensor_pass`]); both give the same numbers.
     pub fn forward(
         &self,
-        inputs: &[Tensor<2>],
-        mask: Option<&[Tensor<2>]>,
+        x: Tensor<3>,
+        keep: Option<&[bool]>,
         h0: Option<Tensor<2>>,
         reverse: bool,
-    ) -> (Vec<Tensor<2>>, Tensor<2>) {
-        let steps = inputs.len();
-        let mut h = match h0 {
-            Some(h) => h,
-            None => {
-                let b = inputs.first().map(|x| x.dims()[0]).unwrap_or(0);
-                let device = self.weight_hh.device();
-                Tensor::zeros([b, self.d_hidden], &device)
-            }
-        };
-        let mut outputs: Vec<Option<Tensor<2>>> = vec![None; steps];
-        let order: Vec<usize> = if reverse {
-            (0..steps).rev().collect()
+    ) -> (Tensor<3>, Tensor<2>) {
+        let [b, s, e] = x.dims();
+        let hd = self.d_hidden;
+        let device = self.weight_hh.device();
+        let h0 = h0.unwrap_or_else(|| Tensor::zeros([b, hd], &device));
+        if s == 0 {
+            return (Tensor::zeros([b, 0, hd], &device), h0);
+        }
+        let gi = self
+            .project_input(x.reshape([b * s, e]))
+            .reshape([b, s, 3 * hd]);
+        let states = if wayfinder_ops::dispatch::is_host(&device) {
+            let seq = Sequence {
+                batch: b,
+                steps: s,
+                hidden: hd,
+                keep: keep.map(<[bool]>::to_vec).unwrap_or_default(),
+                reverse,
+            };
+            gru_sequence(gi, self.weight_hh.val(), self.bias_hh.val(), h0, seq)
         } else {
-            (0..steps).collect()
+            self.tensor_pass(gi, keep, h0, reverse)
+        };
+        let last = if reverse { 0 } else { s - 1 };
+        let final_state = states
+            .clone()
+            .slice([0..b, last..last + 1, 0..hd])
+            .reshape([b, hd]);
+        (states, final_state)
+    }
+
+    /// [`Self::forward`]'s pass from the projected inputs `gi` (`[batch, steps, 3H]`) as Burn
+    /// tensor operations, one [`Self::step`] per step, padded steps masked as `h + m (h' - h)`.
+    pub fn tensor_pass(
+        &self,
+        gi: Tensor<3>,
+        keep: Option<&[bool]>,
+        h0: Tensor<2>,
+        reverse: bool,
+    ) -> Tensor<3> {
+        let [b, s, g] = gi.dims();
+        let device = gi.device();
+        let mut h = h0;
+        let mut outputs: Vec<Option<Tensor<2>>> = vec![None; s];
+        let order: Vec<usize> = if reverse {
+            (0..s).rev().collect()
+        } else {
+            (0..s).collect()
         };
         for t in order {
-            let next = self.step(self.project_input(inputs[t].clone()), h.clone());
-            h = match mask {
-                Some(m) => h.clone() + m[t].clone() * (next - h),
+            let x = gi.clone().slice([0..b, t..t + 1, 0..g]).reshape([b, g]);
+            let next = self.step(x, h.clone());
+            h = match keep {
+                Some(k) => {
+                    let m: Vec<f32> = (0..b).map(|i| f32::from(u8::from(k[i * s + t]))).collect();
+                    let m = Tensor::<2>::from_data(TensorData::new(m, [b, 1]), &device);
+                    h.clone() + m * (next - h)
+                }
                 None => next,
             };
             outputs[t] = Some(h.clone());
         }
-        (outputs.into_iter().flatten().collect(), h)
+        Tensor::stack(outputs.into_iter().flatten().collect(), 1)
     }
 
     /// The same GRU as Burn's `nn::Gru` (gate Linears stored `[in, out]`, `reset_after`).

@@ -12,6 +12,8 @@ use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use wayfinder_ops::cross_entropy::{Targets, linear_cross_entropy};
+
 use super::gru::Gru;
 use super::vocab::{EOS, PAD, UNK};
 use crate::error::{Error, Result};
@@ -64,19 +66,19 @@ impl Padded {
         self.ids.len()
     }
 
-    /// Step `t`'s ids (`[batch]`), `<PAD>` past each sequence's end.
-    fn column(&self, t: usize) -> Vec<i64> {
+    /// The ids of every step, batch-major (`[batch * max_len]`), `<PAD>` past each sequence's
+    /// end, each sequence shifted right by `shift` steps behind `<EOS>`s (the decoder's inputs:
+    /// step t reads token t - 1).
+    fn steps(&self, shift: usize) -> Vec<i64> {
+        let s = self.max_len;
         self.ids
             .iter()
-            .map(|s| s.get(t).copied().unwrap_or(PAD) as i64)
-            .collect()
-    }
-
-    /// 1 where step `t` is a real token.
-    fn mask_column(&self, t: usize) -> Vec<f32> {
-        self.ids
-            .iter()
-            .map(|s| if t < s.len() { 1.0 } else { 0.0 })
+            .flat_map(|seq| {
+                (0..s).map(move |t| match t.checked_sub(shift) {
+                    None => EOS as i64,
+                    Some(k) => seq.get(k).copied().unwrap_or(PAD) as i64,
+                })
+            })
             .collect()
     }
 }
@@ -158,30 +160,34 @@ impl Seq2Seq {
         self.dropout.forward(x.reshape([b, e]))
     }
 
+    /// The embeddings `[batch, steps, embedding]` of `ids` (`[batch * steps]`, batch-major).
+    fn embed_steps(&self, table: &Embedding, ids: Vec<i64>, b: usize, s: usize) -> Tensor<3> {
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, s]), &self.device());
+        self.dropout.forward(table.forward(ids))
+    }
+
     /// Encodes a padded batch of sources (every source has at least one token).
     pub fn encode(&self, source: &Padded) -> Encoded {
         let device = self.device();
         let (b, s) = (source.batch(), source.max_len);
-        let inputs: Vec<Tensor<2>> = (0..s)
-            .map(|t| self.embed(&self.source_embedding, source.column(t)))
+        let ids = source.steps(0);
+        let keep: Vec<bool> = (0..b * s)
+            .map(|k| k % s < source.ids[k / s].len())
             .collect();
-        let masks: Vec<Tensor<2>> = (0..s)
-            .map(|t| Tensor::from_data(TensorData::new(source.mask_column(t), [b, 1]), &device))
-            .collect();
-        let (fwd, fwd_last) = self.encoder.forward(&inputs, Some(&masks), None, false);
+        let inputs = self.embed_steps(&self.source_embedding, ids, b, s);
+        let (fwd, fwd_last) = self
+            .encoder
+            .forward(inputs.clone(), Some(&keep), None, false);
         let (outputs, state) = match &self.encoder_reverse {
             Some(rev) => {
-                let (bwd, bwd_last) = rev.forward(&inputs, Some(&masks), None, true);
-                let steps: Vec<Tensor<2>> = fwd
-                    .into_iter()
-                    .zip(bwd)
-                    .map(|(f, r)| Tensor::cat(vec![f, r], 1))
-                    .collect();
-                (steps, Tensor::cat(vec![fwd_last, bwd_last], 1))
+                let (bwd, bwd_last) = rev.forward(inputs, Some(&keep), None, true);
+                (
+                    Tensor::cat(vec![fwd, bwd], 2),
+                    Tensor::cat(vec![fwd_last, bwd_last], 1),
+                )
             }
             None => (fwd, fwd_last),
         };
-        let outputs = Tensor::stack::<3>(outputs, 1);
         let mask: Vec<f32> = source
             .ids
             .iter()
@@ -221,30 +227,28 @@ impl Seq2Seq {
         self.output.forward(f)
     }
 
+    /// The output layer's inputs under teacher forcing for `target`, dropout applied: `[batch,
+    /// target_len, hidden]`.
+    fn teacher_forced(&self, source: &Padded, target: &Padded) -> Tensor<3> {
+        let enc = self.encode(source);
+        let (b, t) = (target.batch(), target.max_len);
+        let inputs = self.embed_steps(&self.target_embedding, target.steps(1), b, t);
+        let (states, _) = self
+            .decoder
+            .forward(inputs, None, Some(enc.state.clone()), false);
+        self.dropout.forward(self.features(&enc, states))
+    }
+
     /// Teacher-forced logits for `target` (each target ends with `<EOS>`): step t reads target t-1
     /// (`<EOS>` at step 0). `[batch, target_len, vocab]`.
     pub fn forward(&self, source: &Padded, target: &Padded) -> Tensor<3> {
-        let enc = self.encode(source);
-        let inputs: Vec<Tensor<2>> = (0..target.max_len)
-            .map(|t| {
-                let ids = if t == 0 {
-                    vec![EOS as i64; target.batch()]
-                } else {
-                    target.column(t - 1)
-                };
-                self.embed(&self.target_embedding, ids)
-            })
-            .collect();
-        let (states, _) = self
-            .decoder
-            .forward(&inputs, None, Some(enc.state.clone()), false);
-        let states = Tensor::stack::<3>(states, 1);
-        self.logits(&enc, states)
+        self.output.forward(self.teacher_forced(source, target))
     }
 
     /// Mean token negative log-likelihood of `target` (padding masked) with label smoothing `eps`
     /// (the loss that is optimised), and the sum of the plain NLL with the token count (for
-    /// perplexity).
+    /// perplexity). On `flex` the output layer and the loss are one host operation
+    /// ([`wayfinder_ops::cross_entropy`]); elsewhere Burn's `log_softmax` and `gather`.
     pub fn loss(
         &self,
         source: &Padded,
@@ -252,18 +256,42 @@ impl Seq2Seq {
         eps: f64,
     ) -> (Tensor<1>, Tensor<1>, usize) {
         let device = self.device();
-        let logits = self.forward(source, target);
-        let [b, t, v] = logits.dims();
-        let logp = log_softmax(logits.reshape([b * t, v]), 1);
+        let (b, t) = (target.batch(), target.max_len);
         let mut targets = Vec::with_capacity(b * t);
-        let mut mask = Vec::with_capacity(b * t);
+        let mut keep = Vec::with_capacity(b * t);
         for seq in &target.ids {
             for step in 0..t {
-                targets.push(seq.get(step).copied().unwrap_or(PAD) as i64);
-                mask.push(if step < seq.len() { 1.0f32 } else { 0.0 });
+                targets.push(seq.get(step).copied().unwrap_or(PAD));
+                keep.push(step < seq.len());
             }
         }
-        let tokens = mask.iter().filter(|&&m| m > 0.0).count();
+        let tokens = keep.iter().filter(|&&k| k).count();
+        let features = self.teacher_forced(source, target);
+        if wayfinder_ops::dispatch::is_host(&device) {
+            // The output layer and its loss as one host operation (one [rows, vocab] buffer).
+            let [_, _, f] = features.dims();
+            let bias = match &self.output.bias {
+                Some(bias) => bias.val(),
+                None => Tensor::zeros([self.vocab_size()], &device),
+            };
+            let targets = Targets {
+                ids: targets.iter().map(|&w| w as u32).collect(),
+                keep,
+                smoothing: eps,
+            };
+            let out = linear_cross_entropy(
+                features.reshape([b * t, f]),
+                self.output.weight.val(),
+                bias,
+                targets,
+            );
+            return (out.clone().narrow(0, 0, 1), out.narrow(0, 1, 1), tokens);
+        }
+        let logits = self.output.forward(features);
+        let v = logits.dims()[2];
+        let logp = log_softmax(logits.reshape([b * t, v]), 1);
+        let targets: Vec<i64> = targets.into_iter().map(|w| w as i64).collect();
+        let mask: Vec<f32> = keep.into_iter().map(|k| f32::from(u8::from(k))).collect();
         let targets = Tensor::<2, Int>::from_data(TensorData::new(targets, [b * t, 1]), &device);
         let mask = Tensor::<1>::from_data(TensorData::new(mask, [b * t]), &device);
         let nll = logp.clone().gather(1, targets).reshape([b * t]).neg() * mask.clone();
@@ -333,6 +361,23 @@ impl Seq2Seq {
         max_len: usize,
         end_after: Option<usize>,
     ) -> Vec<usize> {
+        self.beam_hypotheses(source, width, max_len, end_after)
+            .into_iter()
+            .max_by(|a, b| beam_score(&a.0, a.1).total_cmp(&beam_score(&b.0, b.1)))
+            .map(|(w, _)| w)
+            .unwrap_or_default()
+    }
+
+    /// The finished hypotheses of [`Self::beam`]'s search (words, total log-probability counting
+    /// the final `<EOS>`), in the order they finished: what minimum-Bayes-risk decoding chooses
+    /// among ([`super::bleu::mbr_choice`]).
+    pub fn beam_hypotheses(
+        &self,
+        source: &[usize],
+        width: usize,
+        max_len: usize,
+        end_after: Option<usize>,
+    ) -> Vec<(Vec<usize>, f64)> {
         let width = width.max(1);
         let enc = self.encode(&Padded::new(vec![source.to_vec()]));
         let v = self.vocab_size();
@@ -340,7 +385,7 @@ impl Seq2Seq {
         let mut live: Vec<(Vec<usize>, f64)> = vec![(Vec::new(), 0.0)];
         let mut h = enc.state.clone();
         let mut finished: Vec<(Vec<usize>, f64)> = Vec::new();
-        let score = |words: &[usize], lp: f64| lp / (words.len() + 1) as f64;
+        let score = beam_score;
         for _ in 0..=max_len {
             // Every live hypothesis has as many words as steps taken: at `max_len` they are all
             // finished, cut where greedy decoding cuts.
@@ -422,14 +467,15 @@ impl Seq2Seq {
             finished = live;
         }
         finished
-            .into_iter()
-            .max_by(|a, b| score(&a.0, a.1).total_cmp(&score(&b.0, b.1)))
-            .map(|(w, _)| w)
-            .unwrap_or_default()
     }
 }
 
 /// `<PAD>` and `<UNK>` are never written.
+/// A beam hypothesis's score: its mean log-probability per word, the final `<EOS>` counted.
+fn beam_score(words: &[usize], log_prob: f64) -> f64 {
+    log_prob / (words.len() + 1) as f64
+}
+
 fn banned(logits: Tensor<2>) -> Tensor<2> {
     let v = logits.dims()[1];
     let device = logits.device();

@@ -31,6 +31,10 @@ pub struct TrainConfig {
     pub batch_size: usize,
     pub epochs: usize,
     pub lr: f64,
+    /// With a value, the learning rate falls from `lr` to this along a half cosine over the
+    /// run's steps (all `epochs`); without, it stays `lr`.
+    #[serde(default)]
+    pub lr_min: Option<f64>,
     pub beta_1: f32,
     pub beta_2: f32,
     pub epsilon: f32,
@@ -55,6 +59,10 @@ pub struct DecodeConfig {
     pub beam: usize,
     /// Longest instruction, in words.
     pub max_len: usize,
+    /// With a beam: choose among its finished hypotheses by minimum Bayes risk (the highest
+    /// expected sentence BLEU against the others) instead of the best mean log-probability.
+    #[serde(default)]
+    pub mbr: bool,
 }
 
 /// A full configuration (`configs/nmt_*.json`).
@@ -85,6 +93,9 @@ impl NmtConfig {
                 "train: batch_size, max_source_len must be positive, max_target_len at least 2, lr > 0",
             ));
         }
+        if t.lr_min.is_some_and(|m| !(0.0..=t.lr).contains(&m)) {
+            return Err(Error::format(path, "train.lr_min must be in [0, lr]"));
+        }
         if !(0.0..1.0).contains(&t.label_smoothing) {
             return Err(Error::format(
                 path,
@@ -92,6 +103,20 @@ impl NmtConfig {
             ));
         }
         Ok(config)
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate of step `step` (from 0) of a run of `total` steps: `lr`, or with
+    /// `lr_min` the half cosine `lr_min + (lr - lr_min) (1 + cos(pi step / total)) / 2`.
+    pub fn learning_rate(&self, step: usize, total: usize) -> f64 {
+        match self.lr_min {
+            None => self.lr,
+            Some(min) => {
+                let x = step.min(total) as f64 / total.max(1) as f64;
+                min + (self.lr - min) * 0.5 * (1.0 + (std::f64::consts::PI * x).cos())
+            }
+        }
     }
 }
 
@@ -368,7 +393,9 @@ pub fn train(
             loss_sum += nll;
             tokens_sum += tokens;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(t.lr, model, grads);
+            let total = t.epochs * batches.len();
+            let lr = t.learning_rate((epoch - 1) * batches.len() + step, total);
+            model = optim.step(lr, model, grads);
             run_dir::kill_point("step");
             progress.advance(1);
             let mean = loss_sum / tokens_sum.max(1) as f64;
@@ -415,4 +442,44 @@ pub fn train(
         run.prune()?;
     }
     Ok(state.metrics)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(lr_min: Option<f64>) -> TrainConfig {
+        TrainConfig {
+            batch_size: 64,
+            epochs: 10,
+            lr: 1e-3,
+            lr_min,
+            beta_1: 0.9,
+            beta_2: 0.999,
+            epsilon: 1e-8,
+            grad_clip: None,
+            label_smoothing: 0.0,
+            min_count: 5,
+            max_source_len: 50,
+            max_target_len: 80,
+            seed: 0,
+        }
+    }
+
+    /// The half cosine from `lr` to `lr_min`, by hand: cos(pi / 4) = 0.70711 a quarter of the way.
+    #[test]
+    fn the_learning_rate_falls_along_a_half_cosine_to_lr_min() {
+        let c = config(Some(1e-5));
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        assert!(close(c.learning_rate(0, 100), 1e-3));
+        assert!(close(
+            c.learning_rate(25, 100),
+            1e-5 + 9.9e-4 * 0.853_553_39
+        ));
+        assert!(close(c.learning_rate(50, 100), 5.05e-4));
+        assert!(close(c.learning_rate(100, 100), 1e-5));
+        assert!(close(c.learning_rate(130, 100), 1e-5));
+        let flat = config(None);
+        assert!((0..100).all(|s| flat.learning_rate(s, 100) == 1e-3));
+    }
 }

@@ -67,9 +67,22 @@ impl Translator {
                 })
                 .collect()
         } else {
+            let end = self.vocab.get(".");
             phrases
                 .iter()
-                .map(|p| self.model.beam(p, d.beam, d.max_len, self.vocab.get(".")))
+                .map(|p| {
+                    if d.mbr {
+                        let mut hyps = self.model.beam_hypotheses(p, d.beam, d.max_len, end);
+                        let best = super::bleu::mbr_choice(&hyps).unwrap_or(0);
+                        if hyps.is_empty() {
+                            Vec::new()
+                        } else {
+                            hyps.swap_remove(best).0
+                        }
+                    } else {
+                        self.model.beam(p, d.beam, d.max_len, end)
+                    }
+                })
                 .collect()
         };
         ids.into_iter()

@@ -8,6 +8,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 use wayfinder::nmt::gru::{Gru, TorchGruWeights};
 use wayfinder::nmt::model::{ModelConfig, Padded, Seq2Seq, TorchTensor};
+use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
 
@@ -89,8 +90,14 @@ fn gru_weights(case: &GruCase, suffix: &str) -> TorchGruWeights {
     }
 }
 
+/// On `flex`, the host pass with its own backward; under `with_tensor_ops`, Burn's tensor form.
 #[test]
 fn gru_matches_pytorch_packed_sequences_and_gradients() {
+    gru_against_pytorch();
+    with_tensor_ops(gru_against_pytorch);
+}
+
+fn gru_against_pytorch() {
     let case = reference().gru;
     let device = Device::flex().autodiff();
     let (d_in, h) = (case.input_size, case.hidden_size);
@@ -102,33 +109,13 @@ fn gru_matches_pytorch_packed_sequences_and_gradients() {
         &device,
     )
     .require_grad();
-    let steps: Vec<Tensor<2>> = (0..t)
-        .map(|s| {
-            x.clone()
-                .slice([0..b, s..s + 1, 0..d_in])
-                .reshape([b, d_in])
-        })
-        .collect();
-    let masks: Vec<Tensor<2>> = (0..t)
-        .map(|s| {
-            let m: Vec<f32> = case
-                .lengths
-                .iter()
-                .map(|&n| f32::from(u8::from(s < n)))
-                .collect();
-            Tensor::from_data(TensorData::new(m, [b, 1]), &device)
-        })
-        .collect();
-    let (out_f, h_f) = fwd.forward(&steps, Some(&masks), None, false);
-    let (out_r, h_r) = rev.forward(&steps, Some(&masks), None, true);
+    let keep: Vec<bool> = (0..b * t).map(|k| k % t < case.lengths[k / t]).collect();
+    let (out_f, h_f) = fwd.forward(x.clone(), Some(&keep), None, false);
+    let (out_r, h_r) = rev.forward(x.clone(), Some(&keep), None, true);
     // PyTorch's padded output: [b, t, 2h] with zeros past each length.
-    let out: Vec<Tensor<2>> = out_f
-        .into_iter()
-        .zip(out_r)
-        .zip(&masks)
-        .map(|((f, r), m)| Tensor::cat(vec![f, r], 1) * m.clone())
-        .collect();
-    let out = Tensor::stack::<3>(out, 1);
+    let mask: Vec<f32> = keep.iter().map(|&k| f32::from(u8::from(k))).collect();
+    let mask = Tensor::<3>::from_data(TensorData::new(mask, [b, t, 1]), &device);
+    let out = Tensor::cat(vec![out_f, out_r], 2) * mask;
     assert_close(&values(out.clone()), &case.output.data, 1e-5, "outputs");
     let h_n = Tensor::stack::<3>(vec![h_f, h_r], 0);
     assert_close(&values(h_n.clone()), &case.h_n.data, 1e-5, "h_n");
@@ -177,21 +164,9 @@ fn gru_equals_burns_own_gru() {
         TensorData::new(case.input.data.clone(), [b, t, d_in]),
         &device,
     );
-    let steps: Vec<Tensor<2>> = (0..t)
-        .map(|s| {
-            x.clone()
-                .slice([0..b, s..s + 1, 0..d_in])
-                .reshape([b, d_in])
-        })
-        .collect();
-    let (out, _) = ours.forward(&steps, None, None, false);
+    let (out, _) = ours.forward(x.clone(), None, None, false);
     let burn_out = ours.to_burn().forward(x, None);
-    assert_close(
-        &values(Tensor::stack::<3>(out, 1)),
-        &values(burn_out),
-        1e-5,
-        "burn's Gru",
-    );
+    assert_close(&values(out), &values(burn_out), 1e-5, "burn's Gru");
 }
 
 #[test]
@@ -210,8 +185,14 @@ fn load(case: &ModelCase, device: &Device) -> Seq2Seq {
     Seq2Seq::from_torch(&case.config, case.vocab, &case.weights, device).unwrap()
 }
 
+/// On `flex`, the host GRU pass and fused output loss; under `with_tensor_ops`, Burn's tensor forms.
 #[test]
 fn encoder_decoders_match_pytorch_logits_losses_and_gradients() {
+    models_against_pytorch();
+    with_tensor_ops(models_against_pytorch);
+}
+
+fn models_against_pytorch() {
     for case in reference().models {
         let device = Device::flex().autodiff();
         let model = load(&case, &device);
@@ -538,6 +519,24 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     for k in ["path_id", "instr_idx", "source", "prediction", "references"] {
         assert!(records[0].get(k).is_some(), "{k}");
     }
+    // Minimum-Bayes-risk decoding over a beam of 3, from the command line.
+    let mbr = run_ok(&[
+        "eval-nmt", "--model", model, "--r2r", r2r, "--split", "val_seen", "--tagger", &tagger,
+        "--beam", "3", "--mbr", "--json",
+    ]);
+    let m: serde_json::Value = serde_json::from_str(&mbr).unwrap();
+    assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
+    assert!(m["bleu4"].as_f64().unwrap().is_finite(), "{m}");
+    let sentence = run_ok(&[
+        "translate",
+        "--model",
+        model,
+        "--beam",
+        "3",
+        "--mbr",
+        "bedroom",
+    ]);
+    assert_eq!(sentence.lines().count(), 1, "{sentence}");
 }
 
 #[test]

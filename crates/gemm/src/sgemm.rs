@@ -529,12 +529,18 @@ mod x86 {
             let kc_max = p.k.min(KC);
             let a_len = rows.len().min(K::MC).div_ceil(mr_max) * mr_max * kc_max;
             let b_len = cols.len().min(K::NC).div_ceil(nr_max) * nr_max * kc_max;
-            if apack.len() < a_len {
-                apack.resize(a_len, 0.0);
+            // 16 values of slack, so each buffer can start on a cache line (64 bytes): every
+            // vector load of a packed panel then reads one line, never two.
+            if apack.len() < a_len + 16 {
+                apack.resize(a_len + 16, 0.0);
             }
-            if bpack.len() < b_len {
-                bpack.resize(b_len, 0.0);
+            if bpack.len() < b_len + 16 {
+                bpack.resize(b_len + 16, 0.0);
             }
+            let aligned = |v: &Vec<f32>| v.as_ptr().align_offset(64).min(16);
+            let (a_skip, b_skip) = (aligned(apack), aligned(bpack));
+            let apack = &mut apack[a_skip..];
+            let bpack = &mut bpack[b_skip..];
             let mut tile = [0f32; TILE];
             for jc in cols.clone().step_by(K::NC) {
                 let nc = (cols.end - jc).min(K::NC);

@@ -9,6 +9,8 @@
 //! - Inference elsewhere: Burn's own operations.
 //!
 //! Every form gives the same numbers (the tests compare them with Burn's reference operations).
+//! [`with_tensor_ops`] runs a closure with Burn's own forms everywhere (benchmarks set the two side
+//! by side with it).
 
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
@@ -17,14 +19,42 @@ use burn::tensor::{Device, Tensor};
 
 use crate::conv::{deconv, host_conv2d, im2col::im2col_conv, train};
 
+thread_local! {
+    static TENSOR_OPS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with Burn's tensor forms of every operation on this thread, as on a device without
+/// host kernels: [`is_host_inference`] and [`is_host_training`] say no inside it.
+pub fn with_tensor_ops<R>(f: impl FnOnce() -> R) -> R {
+    /// Puts the flag back as it was, also when `f` panics.
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            TENSOR_OPS.with(|t| t.set(self.0));
+        }
+    }
+    let _restore = Restore(TENSOR_OPS.with(|t| t.replace(true)));
+    f()
+}
+
+fn host_kernels() -> bool {
+    !TENSOR_OPS.with(|t| t.get())
+}
+
 /// Inference on `flex`: the host kernels run (an autodiff device on flex compares equal to flex).
 pub fn is_host_inference(device: &Device) -> bool {
-    !device.is_autodiff() && *device == Device::flex()
+    !device.is_autodiff() && *device == Device::flex() && host_kernels()
 }
 
 /// Training on `flex`: the host operations with their own backward run.
 pub fn is_host_training(device: &Device) -> bool {
-    device.is_autodiff() && *device == Device::flex()
+    device.is_autodiff() && *device == Device::flex() && host_kernels()
+}
+
+/// On `flex`, trained or not: the host operations that have both forms (the GRU's pass, the
+/// output layer's loss) run.
+pub fn is_host(device: &Device) -> bool {
+    *device == Device::flex() && host_kernels()
 }
 
 /// `[top, left, bottom, right]` of an explicit or no padding; `None` for `Same`.

@@ -8,7 +8,8 @@
 //!   with its own backward, the im2col form for other autodiff devices, the deconvolution;
 //! - [`pool`]: max pooling on the host and with its own backward;
 //! - [`roi_align`]: RoIAlign's sampler, row-gathering, host and training forms;
-//! - [`gru`]: a GRU's step on the host;
+//! - [`cross_entropy`]: an output layer and its softmax cross-entropy, fused, with its backward;
+//! - [`gru`]: a GRU's step on the host, and a sequence's pass with its own backward;
 //! - [`matmul`]: the one entry to the matrix product; [`host`]: the one tensor <-> host
 //!   conversion; [`simd`]: vectorised math and runtime CPU dispatch.
 //!
@@ -16,6 +17,7 @@
 //! (`cargo test --release -p wayfinder-ops`).
 
 pub mod conv;
+pub mod cross_entropy;
 pub mod dispatch;
 pub mod gru;
 pub mod host;

@@ -149,7 +149,7 @@ pub unsafe fn matmul_to_ptr(
 /// `a [m, k] x b [k, n] (+ bias [n] on every row)`, all row-major, on all threads.
 ///
 /// # Panics
-/// Unless `a` has `m k` values and `b` `k n`.
+/// Unless `a` has `m k` values, `b` `k n` and `bias` (if any) `n`.
 pub fn product(
     a: &[f32],
     (m, k): (usize, usize),
@@ -163,10 +163,12 @@ pub fn product(
         a.len(),
         b.len()
     );
-    let mut out = match bias {
-        Some(bias) => bias.iter().copied().cycle().take(m * n).collect(),
-        None => vec![0f32; m * n],
-    };
+    let mut out = vec![0f32; m * n];
+    if let Some(bias) = bias {
+        for row in out.chunks_exact_mut(n.max(1)) {
+            row.copy_from_slice(bias);
+        }
+    }
     matmul(
         &mut out,
         n,

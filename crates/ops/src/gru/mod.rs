@@ -1,9 +1,12 @@
 //! A GRU's step on the host (PyTorch's `nn.GRU` gate order r, z, n), for greedy decoding on
 //! `flex`: the input projections of many steps as one product, the hidden projection of a batch
 //! as another, and the gates vectorised (the exponentials of [`crate::simd::exp`], compiled for
-//! AVX2 + FMA where the CPU has them) and split over the threads.
+//! AVX2 + FMA where the CPU has them) and split over the threads. For training, [`train`] is a
+//! whole sequence's pass as one backend operation on `Autodiff<Flex>` with its own backward.
 
 use rayon::prelude::*;
+
+pub mod train;
 
 use crate::matmul::product;
 use crate::simd;
