@@ -36,6 +36,13 @@ def main():
     tgt = torch.randint(3, a.vocab, (a.batch, a.target_len))
     tgt[:, -1] = EOS
     steps, decodes = [], []
+    # Greedy decoding of the model as initialised, so every row runs to the length limit (as
+    # `wayfinder bench nmt`): a trained model may end every row early.
+    for i in range(a.repeat + 1):
+        t = time.perf_counter()
+        model.greedy(src, a.target_len)
+        if i:
+            decodes.append(time.perf_counter() - t)
     for i in range(a.repeat + 1):
         t = time.perf_counter()
         logits = model(src, tgt)
@@ -45,11 +52,6 @@ def main():
         opt.step()
         if i:
             steps.append(time.perf_counter() - t)
-    for i in range(a.repeat + 1):
-        t = time.perf_counter()
-        model.greedy(src, a.target_len)
-        if i:
-            decodes.append(time.perf_counter() - t)
     print(
         f"pytorch {torch.__version__} ({a.threads} threads, batch {a.batch}, {a.source_len} -> "
         f"{a.target_len} tokens, vocab {a.vocab}, emb {a.embedding}, hidden {a.hidden}"

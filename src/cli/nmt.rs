@@ -53,10 +53,10 @@ pub fn bench(args: &BenchNmtArgs, device: DeviceChoice) -> Result<()> {
     let times = run(&config, &shape, args.repeat, &device.device()?)?;
     let tensor_ops = times
         .train_step_tensor_ops
-        .map(|t| format!(" (Burn's tensor operations: {:.1} ms)", t * 1e3))
+        .map(|t| format!("; Burn's tensor operations: {:.1} ms", t * 1e3))
         .unwrap_or_default();
     println!(
-        "nmt ({}, batch {}, {} -> {} tokens, vocab {}, emb {}, hidden {}, {} threads): training step {:.1} ms{tensor_ops}, greedy decode {:.1} ms",
+        "nmt ({}, batch {}, {} -> {} tokens, vocab {}, emb {}, hidden {}, {} threads): training step {:.1} ms (optimiser {:.1} ms{tensor_ops}), greedy decode {:.1} ms",
         device.name(),
         shape.batch,
         shape.source_len,
@@ -66,6 +66,7 @@ pub fn bench(args: &BenchNmtArgs, device: DeviceChoice) -> Result<()> {
         config.hidden,
         rayon::current_num_threads(),
         times.train_step * 1e3,
+        times.optimiser * 1e3,
         times.greedy * 1e3
     );
     Ok(())
@@ -105,6 +106,9 @@ pub struct TranslateArgs {
     /// configuration's `decode.mbr` does.
     #[arg(long)]
     pub mbr: bool,
+    /// The beam's length normalisation (default: the configuration's `decode.length_alpha`).
+    #[arg(long)]
+    pub length_alpha: Option<f64>,
     /// The keyword phrase(s), e.g. "bedroom left door ahead".
     #[arg(required = true)]
     pub phrase: Vec<String>,
@@ -131,6 +135,9 @@ pub struct EvalNmtArgs {
     /// configuration's `decode.mbr` does.
     #[arg(long)]
     pub mbr: bool,
+    /// The beam's length normalisation (default: the configuration's `decode.length_alpha`).
+    #[arg(long)]
+    pub length_alpha: Option<f64>,
     /// Score only the first N instructions.
     #[arg(long)]
     pub limit: Option<usize>,
@@ -181,6 +188,9 @@ pub fn translate(args: &TranslateArgs, device: DeviceChoice) -> Result<()> {
     if args.mbr {
         t.config.decode.mbr = true;
     }
+    if let Some(a) = args.length_alpha {
+        t.config.decode.length_alpha = a;
+    }
     let phrases: Vec<Vec<usize>> = args
         .phrase
         .iter()
@@ -210,6 +220,9 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
     }
     if args.mbr {
         t.config.decode.mbr = true;
+    }
+    if let Some(a) = args.length_alpha {
+        t.config.decode.length_alpha = a;
     }
     let split = args.r2r.join(format!("R2R_{}.json", args.split));
     let entries = crate::nmt::r2r::read_split(&split)?;
@@ -250,11 +263,20 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
             .collect();
         crate::io::write_json(out, &records)?;
     }
-    let decoding = match (t.config.decode.beam, t.config.decode.mbr) {
-        (0 | 1, _) => "greedy".to_string(),
-        (b, false) => format!("beam {b}"),
-        (b, true) => format!("beam {b}, MBR"),
+    let d = &t.config.decode;
+    let alpha = if d.length_alpha == 1.0 {
+        String::new()
+    } else {
+        format!(", length alpha {}", d.length_alpha)
     };
+    let mut decoding = match (d.beam, d.mbr) {
+        (0 | 1, _) if t.members.is_empty() => "greedy".to_string(),
+        (b, false) => format!("beam {}{alpha}", b.max(1)),
+        (b, true) => format!("beam {}{alpha}, MBR", b.max(1)),
+    };
+    if !t.members.is_empty() {
+        decoding += &format!(", an ensemble of {}", t.members.len() + 1);
+    }
     if args.json {
         println!(
             "{}",

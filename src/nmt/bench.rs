@@ -8,6 +8,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use wayfinder_ops::adam::HostAdam;
 
 use super::model::{ModelConfig, Padded};
 use crate::error::Result;
@@ -28,6 +29,8 @@ pub struct BenchShape {
 #[derive(Clone, Debug)]
 pub struct BenchTimes {
     pub train_step: f64,
+    /// The optimiser's update inside the training step ([`HostAdam`] on `flex`).
+    pub optimiser: f64,
     pub train_step_tensor_ops: Option<f64>,
     pub greedy: f64,
 }
@@ -55,9 +58,9 @@ pub fn random_batch(shape: &BenchShape, seed: u64) -> (Padded, Padded) {
     (source, target)
 }
 
-/// Times `repeat` training steps and greedy decodes (after one warm-up each); on `flex` each
-/// training step is followed by one of a second model stepped with Burn's tensor operations
-/// ([`wayfinder_ops::dispatch::with_tensor_ops`]).
+/// Times `repeat` greedy decodes of the model as initialised, then `repeat` training steps (after
+/// one warm-up each); on `flex` each training step is followed by one of a second model stepped
+/// with Burn's tensor operations ([`wayfinder_ops::dispatch::with_tensor_ops`]).
 pub fn run(
     config: &ModelConfig,
     shape: &BenchShape,
@@ -67,21 +70,38 @@ pub fn run(
     let train_device = device.clone().autodiff();
     train_device.seed(0);
     let mut model = config.init(shape.vocab, &train_device)?;
+    let (source, target) = random_batch(shape, 1);
+    // Greedy decoding of the model as initialised, so every row runs to the length limit: after
+    // training steps on these targets (which all end with `<EOS>`) a model may end every row
+    // early, after a number of steps that differs from one implementation to another.
+    let fresh = model.valid();
+    let mut decodes = Vec::new();
+    for i in 0..=repeat {
+        let t = Instant::now();
+        let out = fresh.greedy(&source, shape.target_len);
+        std::hint::black_box(out);
+        if i > 0 {
+            decodes.push(t.elapsed().as_secs_f64());
+        }
+    }
+    drop(fresh);
     let both = wayfinder_ops::dispatch::is_host_training(&train_device);
     let mut tensor_model = if both { Some(model.clone()) } else { None };
-    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let mut optim = HostAdam::new(0.9, 0.999, 1e-8).init(None);
     let mut tensor_optim = AdamConfig::new().with_epsilon(1e-8).init();
-    let (source, target) = random_batch(shape, 1);
-    let (mut steps, mut tensor_steps) = (Vec::new(), Vec::new());
+    let (mut steps, mut updates, mut tensor_steps) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..=repeat {
         let t = Instant::now();
         let (loss, _, _) = model.loss(&source, &target, 0.0);
         let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
+        let u = Instant::now();
         model = optim.step(1e-3, model, grads);
         // Wait for the device before stopping the clock.
         let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
         if i > 0 {
             steps.push(t.elapsed().as_secs_f64());
+            updates.push(u.elapsed().as_secs_f64());
         }
         if let Some(m) = tensor_model.take() {
             let t = Instant::now();
@@ -97,18 +117,9 @@ pub fn run(
             tensor_model = Some(m);
         }
     }
-    let model = model.valid();
-    let mut decodes = Vec::new();
-    for i in 0..=repeat {
-        let t = Instant::now();
-        let out = model.greedy(&source, shape.target_len);
-        std::hint::black_box(out);
-        if i > 0 {
-            decodes.push(t.elapsed().as_secs_f64());
-        }
-    }
     Ok(BenchTimes {
         train_step: median(&steps),
+        optimiser: median(&updates),
         train_step_tensor_ops: both.then(|| median(&tensor_steps)),
         greedy: median(&decodes),
     })

@@ -350,22 +350,21 @@ impl Seq2Seq {
         })
     }
 
-    /// Beam search for one source: the hypothesis of the highest mean log-probability per word
-    /// (counting the final `<EOS>`), at most `max_len` words. With `end_after`, a hypothesis ends
-    /// (`<EOS>`) only right after that word: every R2R instruction ends with a full stop, and
-    /// without it the mean log-probability favours stopping early after a dangling "and".
+    /// Beam search for one source: the hypothesis of the highest log-probability per word
+    /// (counting the final `<EOS>`; [`beam_score`] with `length_alpha`, 1 for the mean), at most
+    /// `max_len` words. With `end_after`, a hypothesis ends (`<EOS>`) only right after that word:
+    /// every R2R instruction ends with a full stop, and without it the mean log-probability
+    /// favours stopping early after a dangling "and".
     pub fn beam(
         &self,
         source: &[usize],
         width: usize,
         max_len: usize,
         end_after: Option<usize>,
+        length_alpha: f64,
     ) -> Vec<usize> {
-        self.beam_hypotheses(source, width, max_len, end_after)
-            .into_iter()
-            .max_by(|a, b| beam_score(&a.0, a.1).total_cmp(&beam_score(&b.0, b.1)))
-            .map(|(w, _)| w)
-            .unwrap_or_default()
+        let hyps = self.beam_hypotheses(source, width, max_len, end_after, length_alpha);
+        best_hypothesis(hyps, length_alpha)
     }
 
     /// The finished hypotheses of [`Self::beam`]'s search (words, total log-probability counting
@@ -377,103 +376,153 @@ impl Seq2Seq {
         width: usize,
         max_len: usize,
         end_after: Option<usize>,
+        length_alpha: f64,
     ) -> Vec<(Vec<usize>, f64)> {
-        let width = width.max(1);
-        let enc = self.encode(&Padded::new(vec![source.to_vec()]));
-        let v = self.vocab_size();
-        // (words, total log-probability) of the live beams; their states are the rows of `h`.
-        let mut live: Vec<(Vec<usize>, f64)> = vec![(Vec::new(), 0.0)];
-        let mut h = enc.state.clone();
-        let mut finished: Vec<(Vec<usize>, f64)> = Vec::new();
-        let score = beam_score;
-        for _ in 0..=max_len {
-            // Every live hypothesis has as many words as steps taken: at `max_len` they are all
-            // finished, cut where greedy decoding cuts.
-            if live.first().is_some_and(|(w, _)| w.len() >= max_len) {
-                finished.append(&mut live);
-                break;
-            }
-            let k = live.len();
-            let enc_k = repeat_encoded(&enc, k);
-            let last: Vec<i64> = live
-                .iter()
-                .map(|(w, _)| *w.last().unwrap_or(&EOS) as i64)
-                .collect();
-            let (logp, next) = self.decode_step(&enc_k, last, h);
-            let logp: Vec<f32> = logp
-                .into_data()
-                .try_into_vec_as::<f32>()
-                .unwrap_or_default();
-            let mut candidates: Vec<(usize, usize, f64)> = Vec::with_capacity(k * width);
-            for (bi, (words, total)) in live.iter().enumerate() {
-                let row = &logp[bi * v..(bi + 1) * v];
-                // `<EOS>` is no candidate where the hypothesis may not end yet.
-                let may_end = end_after.is_none_or(|t| words.last() == Some(&t));
-                let score = |w: usize| {
-                    if w == EOS && !may_end {
-                        f32::NEG_INFINITY
-                    } else {
-                        row[w]
-                    }
-                };
-                let mut order: Vec<usize> = (0..v).collect();
-                order.select_nth_unstable_by(width.min(v) - 1, |&a, &b| {
-                    score(b).total_cmp(&score(a))
-                });
-                for &w in &order[..width.min(v)] {
-                    if w != EOS || may_end {
-                        candidates.push((bi, w, total + row[w] as f64));
-                    }
-                }
-            }
-            candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
-            let mut next_live = Vec::new();
-            let mut rows = Vec::new();
-            for (bi, w, total) in candidates {
-                let words = &live[bi].0;
-                if w == EOS {
-                    finished.push((words.clone(), total));
-                } else if next_live.len() < width {
-                    let mut ws = words.clone();
-                    ws.push(w);
-                    next_live.push((ws, total));
-                    rows.push(bi as i64);
-                }
-                if next_live.len() == width {
-                    break;
-                }
-            }
-            let best_finished = finished
-                .iter()
-                .map(|(w, lp)| score(w, *lp))
-                .fold(f64::NEG_INFINITY, f64::max);
-            let best_live = next_live
-                .iter()
-                .map(|(w, lp)| score(w, *lp))
-                .fold(f64::NEG_INFINITY, f64::max);
-            let stop =
-                next_live.is_empty() || (finished.len() >= width && best_finished >= best_live);
-            // The hypotheses still alive are this step's, not the last step's shorter ones.
-            live = next_live;
-            if stop {
-                break;
-            }
-            let device = self.device();
-            let n = rows.len();
-            let index = Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), &device);
-            h = next.select(0, index);
-        }
-        if finished.is_empty() {
-            finished = live;
-        }
-        finished
+        ensemble_hypotheses(&[self], source, width, max_len, end_after, length_alpha)
     }
 }
 
+/// [`Seq2Seq::beam_hypotheses`] of an ensemble: models of one vocabulary, each encoding the
+/// source and keeping its own decoder states, whose log-probabilities are averaged at each step
+/// (one model: that model's search).
+///
+/// # Panics
+/// Unless there is a model and all have the vocabulary of the first.
+pub fn ensemble_hypotheses(
+    models: &[&Seq2Seq],
+    source: &[usize],
+    width: usize,
+    max_len: usize,
+    end_after: Option<usize>,
+    length_alpha: f64,
+) -> Vec<(Vec<usize>, f64)> {
+    let first = models.first().expect("an ensemble of no model");
+    let width = width.max(1);
+    let v = first.vocab_size();
+    assert!(
+        models.iter().all(|m| m.vocab_size() == v),
+        "an ensemble of models of different vocabularies"
+    );
+    let encs: Vec<Encoded> = models
+        .iter()
+        .map(|m| m.encode(&Padded::new(vec![source.to_vec()])))
+        .collect();
+    // (words, total log-probability) of the live beams; their states are the rows of each
+    // model's `h`.
+    let mut live: Vec<(Vec<usize>, f64)> = vec![(Vec::new(), 0.0)];
+    let mut hs: Vec<Tensor<2>> = encs.iter().map(|e| e.state.clone()).collect();
+    let mut finished: Vec<(Vec<usize>, f64)> = Vec::new();
+    let score = |w: &[usize], lp: f64| beam_score(w, lp, length_alpha);
+    for _ in 0..=max_len {
+        // Every live hypothesis has as many words as steps taken: at `max_len` they are all
+        // finished, cut where greedy decoding cuts.
+        if live.first().is_some_and(|(w, _)| w.len() >= max_len) {
+            finished.append(&mut live);
+            break;
+        }
+        let k = live.len();
+        let last: Vec<i64> = live
+            .iter()
+            .map(|(w, _)| *w.last().unwrap_or(&EOS) as i64)
+            .collect();
+        let mut logp: Option<Tensor<2>> = None;
+        let mut nexts = Vec::with_capacity(models.len());
+        for ((m, enc), h) in models.iter().zip(&encs).zip(hs) {
+            let (lp, next) = m.decode_step(&repeat_encoded(enc, k), last.clone(), h);
+            logp = Some(match logp {
+                Some(sum) => sum + lp,
+                None => lp,
+            });
+            nexts.push(next);
+        }
+        let mut logp = logp.expect("an ensemble of no model");
+        if models.len() > 1 {
+            logp = logp.div_scalar(models.len() as f32);
+        }
+        let logp: Vec<f32> = logp
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap_or_default();
+        let mut candidates: Vec<(usize, usize, f64)> = Vec::with_capacity(k * width);
+        for (bi, (words, total)) in live.iter().enumerate() {
+            let row = &logp[bi * v..(bi + 1) * v];
+            // `<EOS>` is no candidate where the hypothesis may not end yet.
+            let may_end = end_after.is_none_or(|t| words.last() == Some(&t));
+            let score = |w: usize| {
+                if w == EOS && !may_end {
+                    f32::NEG_INFINITY
+                } else {
+                    row[w]
+                }
+            };
+            let mut order: Vec<usize> = (0..v).collect();
+            order.select_nth_unstable_by(width.min(v) - 1, |&a, &b| score(b).total_cmp(&score(a)));
+            for &w in &order[..width.min(v)] {
+                if w != EOS || may_end {
+                    candidates.push((bi, w, total + row[w] as f64));
+                }
+            }
+        }
+        candidates.sort_by(|a, b| b.2.total_cmp(&a.2));
+        let mut next_live = Vec::new();
+        let mut rows = Vec::new();
+        for (bi, w, total) in candidates {
+            let words = &live[bi].0;
+            if w == EOS {
+                finished.push((words.clone(), total));
+            } else if next_live.len() < width {
+                let mut ws = words.clone();
+                ws.push(w);
+                next_live.push((ws, total));
+                rows.push(bi as i64);
+            }
+            if next_live.len() == width {
+                break;
+            }
+        }
+        let best_finished = finished
+            .iter()
+            .map(|(w, lp)| score(w, *lp))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let best_live = next_live
+            .iter()
+            .map(|(w, lp)| score(w, *lp))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let stop = next_live.is_empty() || (finished.len() >= width && best_finished >= best_live);
+        // The hypotheses still alive are this step's, not the last step's shorter ones.
+        live = next_live;
+        if stop {
+            break;
+        }
+        let device = first.device();
+        let n = rows.len();
+        let index = Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), &device);
+        hs = nexts
+            .into_iter()
+            .map(|next| next.select(0, index.clone()))
+            .collect();
+    }
+    if finished.is_empty() {
+        finished = live;
+    }
+    finished
+}
+
 /// `<PAD>` and `<UNK>` are never written.
-/// A beam hypothesis's score: its mean log-probability per word, the final `<EOS>` counted.
-fn beam_score(words: &[usize], log_prob: f64) -> f64 {
-    log_prob / (words.len() + 1) as f64
+/// The words of the hypothesis of the best [`beam_score`] (none of none).
+pub fn best_hypothesis(hyps: Vec<(Vec<usize>, f64)>, length_alpha: f64) -> Vec<usize> {
+    let score = |h: &(Vec<usize>, f64)| beam_score(&h.0, h.1, length_alpha);
+    hyps.into_iter()
+        .max_by(|a, b| score(a).total_cmp(&score(b)))
+        .map(|(w, _)| w)
+        .unwrap_or_default()
+}
+
+/// A beam hypothesis's score: its log-probability over its length (the final `<EOS>` counted) to
+/// the power `length_alpha`: 1 is the mean log-probability per word, 0 the plain sum (which
+/// favours short instructions), above 1 favours longer ones.
+pub fn beam_score(words: &[usize], log_prob: f64, length_alpha: f64) -> f64 {
+    log_prob / ((words.len() + 1) as f64).powf(length_alpha)
 }
 
 fn banned(logits: Tensor<2>) -> Tensor<2> {

@@ -8,9 +8,10 @@
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, grad_clipping::GradientClippingConfig};
+use burn::optim::{GradientsParams, grad_clipping::GradientClippingConfig};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
+use wayfinder_ops::adam::HostAdam;
 
 use super::bleu::corpus_bleu;
 use super::data::{Example, epoch_batches, ordered_batches, source_ids, target_ids};
@@ -63,6 +64,18 @@ pub struct DecodeConfig {
     /// expected sentence BLEU against the others) instead of the best mean log-probability.
     #[serde(default)]
     pub mbr: bool,
+    /// The beam's length normalisation: a hypothesis scores its log-probability over its length
+    /// to this power ([`super::model::beam_score`]; 1, the mean per word, by default).
+    #[serde(default = "one")]
+    pub length_alpha: f64,
+    /// An ensemble's further members: weight files in the model folder (models of the same
+    /// configuration and vocabulary) whose log-probabilities the beam averages with the model's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ensemble: Vec<String>,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A full configuration (`configs/nmt_*.json`).
@@ -340,14 +353,8 @@ pub fn train(
 
     let train_device = device.clone().autodiff();
     train_device.seed(t.seed);
-    let mut adam = AdamConfig::new()
-        .with_beta_1(t.beta_1)
-        .with_beta_2(t.beta_2)
-        .with_epsilon(t.epsilon);
-    if let Some(c) = t.grad_clip {
-        adam = adam.with_grad_clipping(Some(GradientClippingConfig::Norm(c)));
-    }
-    let mut optim = adam.init();
+    let mut optim = HostAdam::new(t.beta_1, t.beta_2, t.epsilon)
+        .init(t.grad_clip.map(GradientClippingConfig::Norm));
     let mut model = config.model.init(vocab.len(), &train_device)?;
     let mut state = RunState {
         epoch: 0,

@@ -7,7 +7,7 @@ use std::path::Path;
 use burn::tensor::Device;
 
 use super::data::{ordered_batches, source_ids};
-use super::model::{ModelConfig, Padded, Seq2Seq};
+use super::model::{ModelConfig, Padded, Seq2Seq, best_hypothesis, ensemble_hypotheses};
 use super::train::NmtConfig;
 use super::vocab::Vocab;
 use crate::error::{Error, Result};
@@ -18,26 +18,32 @@ pub struct Translator {
     pub config: NmtConfig,
     pub vocab: Vocab,
     pub model: Seq2Seq,
+    /// The ensemble's further members (`decode.ensemble`), decoded together with `model`.
+    pub members: Vec<Seq2Seq>,
 }
 
 impl Translator {
     /// Loads a run folder (or a shipped model folder): `config.json`, `vocab.json` and
-    /// `model.safetensors`. A relative folder missing from the working folder is looked for in
-    /// the checkout, as every shipped default is ([`crate::shipped`]).
+    /// `model.safetensors`, and the weights of the ensemble's further members the configuration
+    /// names (`decode.ensemble`, files in the folder). A relative folder missing from the working
+    /// folder is looked for in the checkout, as every shipped default is ([`crate::shipped`]).
     pub fn load(dir: &Path, device: &Device) -> Result<Self> {
         let dir = &crate::shipped::resolve_shipped(dir);
         let config = NmtConfig::load(&dir.join("config.json"))?;
         let vocab = read_vocab(dir)?;
-        let model = load_model(
-            &config.model,
-            vocab.len(),
-            &dir.join("model.safetensors"),
-            device,
-        )?;
+        let load = |name: &str| load_model(&config.model, vocab.len(), &dir.join(name), device);
+        let model = load("model.safetensors")?;
+        let members = config
+            .decode
+            .ensemble
+            .iter()
+            .map(|name| load(name))
+            .collect::<Result<_>>()?;
         Ok(Self {
             config,
             vocab,
             model,
+            members,
         })
     }
 
@@ -56,7 +62,7 @@ impl Translator {
     /// Writes instructions for tokenised phrases with the configured decoding.
     pub fn translate(&self, phrases: &[Vec<usize>]) -> Vec<Vec<String>> {
         let d = &self.config.decode;
-        let ids: Vec<Vec<usize>> = if d.beam <= 1 {
+        let ids: Vec<Vec<usize>> = if d.beam <= 1 && self.members.is_empty() {
             ordered_batches(phrases.len(), 64)
                 .into_iter()
                 .flat_map(|b| {
@@ -68,19 +74,18 @@ impl Translator {
                 .collect()
         } else {
             let end = self.vocab.get(".");
+            let models: Vec<&Seq2Seq> = std::iter::once(&self.model).chain(&self.members).collect();
             phrases
                 .iter()
                 .map(|p| {
-                    if d.mbr {
-                        let mut hyps = self.model.beam_hypotheses(p, d.beam, d.max_len, end);
-                        let best = super::bleu::mbr_choice(&hyps).unwrap_or(0);
-                        if hyps.is_empty() {
-                            Vec::new()
-                        } else {
-                            hyps.swap_remove(best).0
-                        }
+                    let mut hyps =
+                        ensemble_hypotheses(&models, p, d.beam, d.max_len, end, d.length_alpha);
+                    if !d.mbr {
+                        best_hypothesis(hyps, d.length_alpha)
+                    } else if let Some(best) = super::bleu::mbr_choice(&hyps) {
+                        hyps.swap_remove(best).0
                     } else {
-                        self.model.beam(p, d.beam, d.max_len, end)
+                        Vec::new()
                     }
                 })
                 .collect()

@@ -7,7 +7,7 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 use wayfinder::nmt::gru::{Gru, TorchGruWeights};
-use wayfinder::nmt::model::{ModelConfig, Padded, Seq2Seq, TorchTensor};
+use wayfinder::nmt::model::{ModelConfig, Padded, Seq2Seq, TorchTensor, ensemble_hypotheses};
 use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
@@ -319,16 +319,16 @@ fn beam_of_width_one_is_greedy_and_beams_return_finished_hypotheses() {
     for case in reference().models {
         let model = load(&case, &Device::flex());
         for (source, greedy) in case.sources.iter().zip(&case.greedy) {
-            let beam1 = model.beam(source, 1, case.greedy_max_len, None);
+            let beam1 = model.beam(source, 1, case.greedy_max_len, None, 1.0);
             assert_eq!(&beam1, greedy, "{}", case.name);
-            let beam4 = model.beam(source, 4, case.greedy_max_len, None);
+            let beam4 = model.beam(source, 4, case.greedy_max_len, None, 1.0);
             assert!(beam4.len() <= case.greedy_max_len);
             assert!(!beam4.iter().any(|&w| w < 2), "no <PAD>/<UNK>/<EOS> inside");
             // With an end word, what comes back is a finished hypothesis: it ends with that word
             // (then <EOS>) or runs to the length limit, never a beam cut short mid-search.
             for end in [greedy.last().copied().unwrap_or(2), 2, 3] {
                 for width in [1, 4] {
-                    let ended = model.beam(source, width, case.greedy_max_len, Some(end));
+                    let ended = model.beam(source, width, case.greedy_max_len, Some(end), 1.0);
                     assert!(
                         ended.last() == Some(&end) || ended.len() == case.greedy_max_len,
                         "{} width {width}: {ended:?} ends neither with {end} nor at {}",
@@ -338,6 +338,61 @@ fn beam_of_width_one_is_greedy_and_beams_return_finished_hypotheses() {
                 }
             }
         }
+    }
+}
+
+/// An ensemble's beam averages its members' log-probabilities: with itself a model is alone (the
+/// same hypotheses and totals); two models at width 1 take, at each step, the word of the best
+/// mean log-probability of the two (teacher-forced along the words found, `<PAD>` and `<UNK>`
+/// never written), and the total is the sum of those means.
+#[test]
+fn an_ensemble_averages_its_members_log_probabilities() {
+    let cases = reference().models;
+    let device = Device::flex();
+    let (a, b) = (load(&cases[0], &device), load(&cases[1], &device));
+    let (max_len, v) = (cases[0].greedy_max_len, cases[0].vocab);
+    assert_eq!(v, cases[1].vocab);
+    for source in &cases[0].sources {
+        let alone = a.beam_hypotheses(source, 3, max_len, None, 1.0);
+        let twice = ensemble_hypotheses(&[&a, &a], source, 3, max_len, None, 1.0);
+        assert_eq!(alone.len(), twice.len());
+        for ((w1, s1), (w2, s2)) in alone.iter().zip(&twice) {
+            assert_eq!(w1, w2);
+            assert!((s1 - s2).abs() < 1e-4, "alone {s1}, with itself {s2}");
+        }
+
+        let found = ensemble_hypotheses(&[&a, &b], source, 1, max_len, None, 1.0);
+        let (words, total) = &found[0];
+        let mut target = words.clone();
+        if words.len() < max_len {
+            target.push(2); // it ended: <EOS> is counted
+        }
+        let (src, tgt) = (
+            Padded::new(vec![source.clone()]),
+            Padded::new(vec![target.clone()]),
+        );
+        // Log-probabilities over the words that may be written (ids 2.., <EOS> included).
+        let log_probs = |m: &Seq2Seq| {
+            let logits = values(m.forward(&src, &tgt));
+            logits
+                .chunks_exact(v)
+                .map(|row| {
+                    let top = row[2..].iter().fold(f32::NEG_INFINITY, |x, &y| x.max(y)) as f64;
+                    let sum: f64 = row[2..].iter().map(|&x| (x as f64 - top).exp()).sum();
+                    let norm = top + sum.ln();
+                    row.iter().map(|&x| x as f64 - norm).collect::<Vec<f64>>()
+                })
+                .collect::<Vec<_>>()
+        };
+        let (la, lb) = (log_probs(&a), log_probs(&b));
+        let mut want = 0.0;
+        for (t, &w) in target.iter().enumerate() {
+            let mean = |j: usize| (la[t][j] + lb[t][j]) / 2.0;
+            let best = (2..v).max_by(|&x, &y| mean(x).total_cmp(&mean(y))).unwrap();
+            assert_eq!(w, best, "step {t} of {target:?}");
+            want += mean(w);
+        }
+        assert!((total - want).abs() < 1e-3, "total {total} against {want}");
     }
 }
 

@@ -3,6 +3,7 @@
 //! The models in `wayfinder` say what they compute; this crate is why they are fast on a CPU, in
 //! the spirit of `torchvision.ops` apart from `torchvision.models`. It depends on Burn and
 //! `crates/gemm`, never on wayfinder:
+//! - [`adam`]: Adam's update in one pass on the host;
 //! - [`dispatch`]: the one place that decides which form of an operation runs on a device;
 //! - [`conv`]: the host convolution (im2col tiles, Winograd, prepared weights), its training form
 //!   with its own backward, the im2col form for other autodiff devices, the deconvolution;
@@ -16,6 +17,7 @@
 //! Every kernel is tested against Burn's reference operation
 //! (`cargo test --release -p wayfinder-ops`).
 
+pub mod adam;
 pub mod conv;
 pub mod cross_entropy;
 pub mod dispatch;
