@@ -350,36 +350,32 @@ impl Seq2Seq {
         })
     }
 
-    /// Beam search for one source: the hypothesis of the highest log-probability per word
-    /// (counting the final `<EOS>`; [`beam_score`] with `length_alpha`, 1 for the mean), at most
-    /// `max_len` words. With `end_after`, a hypothesis ends (`<EOS>`) only right after that word:
-    /// every R2R instruction ends with a full stop, and without it the mean log-probability
-    /// favours stopping early after a dangling "and".
-    pub fn beam(
-        &self,
-        source: &[usize],
-        width: usize,
-        max_len: usize,
-        end_after: Option<usize>,
-        length_alpha: f64,
-    ) -> Vec<usize> {
-        let hyps = self.beam_hypotheses(source, width, max_len, end_after, length_alpha);
-        best_hypothesis(hyps, length_alpha)
+    /// Beam search for one source: the hypothesis of the best [`beam_score`] ([`BeamSearch`]).
+    pub fn beam(&self, source: &[usize], search: &BeamSearch) -> Vec<usize> {
+        best_hypothesis(self.beam_hypotheses(source, search), search.length_alpha)
     }
 
     /// The finished hypotheses of [`Self::beam`]'s search (words, total log-probability counting
     /// the final `<EOS>`), in the order they finished: what minimum-Bayes-risk decoding chooses
     /// among ([`super::bleu::mbr_choice`]).
-    pub fn beam_hypotheses(
-        &self,
-        source: &[usize],
-        width: usize,
-        max_len: usize,
-        end_after: Option<usize>,
-        length_alpha: f64,
-    ) -> Vec<(Vec<usize>, f64)> {
-        ensemble_hypotheses(&[self], source, width, max_len, end_after, length_alpha)
+    pub fn beam_hypotheses(&self, source: &[usize], search: &BeamSearch) -> Vec<(Vec<usize>, f64)> {
+        ensemble_hypotheses(&[self], source, search)
     }
+}
+
+/// How a beam search runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BeamSearch {
+    /// Hypotheses kept at each step (at least 1).
+    pub width: usize,
+    /// Longest instruction, in words.
+    pub max_len: usize,
+    /// A hypothesis ends (`<EOS>`) only right after this word: every R2R instruction ends with a
+    /// full stop, and without it the mean log-probability favours stopping early after a dangling
+    /// "and".
+    pub end_after: Option<usize>,
+    /// The length normalisation of [`beam_score`] (1: the mean log-probability per word).
+    pub length_alpha: f64,
 }
 
 /// [`Seq2Seq::beam_hypotheses`] of an ensemble: models of one vocabulary, each encoding the
@@ -391,11 +387,14 @@ impl Seq2Seq {
 pub fn ensemble_hypotheses(
     models: &[&Seq2Seq],
     source: &[usize],
-    width: usize,
-    max_len: usize,
-    end_after: Option<usize>,
-    length_alpha: f64,
+    search: &BeamSearch,
 ) -> Vec<(Vec<usize>, f64)> {
+    let &BeamSearch {
+        width,
+        max_len,
+        end_after,
+        length_alpha,
+    } = search;
     let first = models.first().expect("an ensemble of no model");
     let width = width.max(1);
     let v = first.vocab_size();

@@ -7,7 +7,9 @@ use std::path::Path;
 use burn::tensor::Device;
 
 use super::data::{ordered_batches, source_ids};
-use super::model::{ModelConfig, Padded, Seq2Seq, best_hypothesis, ensemble_hypotheses};
+use super::model::{
+    BeamSearch, ModelConfig, Padded, Seq2Seq, best_hypothesis, ensemble_hypotheses,
+};
 use super::train::NmtConfig;
 use super::vocab::Vocab;
 use crate::error::{Error, Result};
@@ -75,11 +77,16 @@ impl Translator {
         } else {
             let end = self.vocab.get(".");
             let models: Vec<&Seq2Seq> = std::iter::once(&self.model).chain(&self.members).collect();
+            let search = BeamSearch {
+                width: d.beam,
+                max_len: d.max_len,
+                end_after: end,
+                length_alpha: d.length_alpha,
+            };
             phrases
                 .iter()
                 .map(|p| {
-                    let mut hyps =
-                        ensemble_hypotheses(&models, p, d.beam, d.max_len, end, d.length_alpha);
+                    let mut hyps = ensemble_hypotheses(&models, p, &search);
                     if !d.mbr {
                         best_hypothesis(hyps, d.length_alpha)
                     } else if let Some(best) = super::bleu::mbr_choice(&hyps) {

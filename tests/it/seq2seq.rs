@@ -7,7 +7,9 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 use wayfinder::nmt::gru::{Gru, TorchGruWeights};
-use wayfinder::nmt::model::{ModelConfig, Padded, Seq2Seq, TorchTensor, ensemble_hypotheses};
+use wayfinder::nmt::model::{
+    BeamSearch, ModelConfig, Padded, Seq2Seq, TorchTensor, ensemble_hypotheses,
+};
 use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
@@ -314,21 +316,31 @@ fn models_against_pytorch() {
     }
 }
 
+/// A beam search of `width` with the mean log-probability per word.
+fn search(width: usize, max_len: usize, end_after: Option<usize>) -> BeamSearch {
+    BeamSearch {
+        width,
+        max_len,
+        end_after,
+        length_alpha: 1.0,
+    }
+}
+
 #[test]
 fn beam_of_width_one_is_greedy_and_beams_return_finished_hypotheses() {
     for case in reference().models {
         let model = load(&case, &Device::flex());
         for (source, greedy) in case.sources.iter().zip(&case.greedy) {
-            let beam1 = model.beam(source, 1, case.greedy_max_len, None, 1.0);
+            let beam1 = model.beam(source, &search(1, case.greedy_max_len, None));
             assert_eq!(&beam1, greedy, "{}", case.name);
-            let beam4 = model.beam(source, 4, case.greedy_max_len, None, 1.0);
+            let beam4 = model.beam(source, &search(4, case.greedy_max_len, None));
             assert!(beam4.len() <= case.greedy_max_len);
             assert!(!beam4.iter().any(|&w| w < 2), "no <PAD>/<UNK>/<EOS> inside");
             // With an end word, what comes back is a finished hypothesis: it ends with that word
             // (then <EOS>) or runs to the length limit, never a beam cut short mid-search.
             for end in [greedy.last().copied().unwrap_or(2), 2, 3] {
                 for width in [1, 4] {
-                    let ended = model.beam(source, width, case.greedy_max_len, Some(end), 1.0);
+                    let ended = model.beam(source, &search(width, case.greedy_max_len, Some(end)));
                     assert!(
                         ended.last() == Some(&end) || ended.len() == case.greedy_max_len,
                         "{} width {width}: {ended:?} ends neither with {end} nor at {}",
@@ -353,15 +365,15 @@ fn an_ensemble_averages_its_members_log_probabilities() {
     let (max_len, v) = (cases[0].greedy_max_len, cases[0].vocab);
     assert_eq!(v, cases[1].vocab);
     for source in &cases[0].sources {
-        let alone = a.beam_hypotheses(source, 3, max_len, None, 1.0);
-        let twice = ensemble_hypotheses(&[&a, &a], source, 3, max_len, None, 1.0);
+        let alone = a.beam_hypotheses(source, &search(3, max_len, None));
+        let twice = ensemble_hypotheses(&[&a, &a], source, &search(3, max_len, None));
         assert_eq!(alone.len(), twice.len());
         for ((w1, s1), (w2, s2)) in alone.iter().zip(&twice) {
             assert_eq!(w1, w2);
             assert!((s1 - s2).abs() < 1e-4, "alone {s1}, with itself {s2}");
         }
 
-        let found = ensemble_hypotheses(&[&a, &b], source, 1, max_len, None, 1.0);
+        let found = ensemble_hypotheses(&[&a, &b], source, &search(1, max_len, None));
         let (words, total) = &found[0];
         let mut target = words.clone();
         if words.len() < max_len {
