@@ -41,6 +41,27 @@ pub fn examples(entries: &[R2rEntry], tagger: &Tagger) -> Vec<Example> {
     out
 }
 
+/// `examples` and, for each, its source paired with the target of every other example of its path
+/// (in path order, then the order of `examples`).
+pub fn cross_targets(examples: Vec<Example>) -> Vec<Example> {
+    let mut by_path: std::collections::BTreeMap<u64, Vec<usize>> = Default::default();
+    for (i, e) in examples.iter().enumerate() {
+        by_path.entry(e.path_id).or_default().push(i);
+    }
+    let mut out = examples.clone();
+    for members in by_path.values() {
+        for &i in members {
+            for &j in members.iter().filter(|&&j| j != i) {
+                out.push(Example {
+                    target: examples[j].target.clone(),
+                    ..examples[i].clone()
+                });
+            }
+        }
+    }
+    out
+}
+
 /// The ids of a source phrase, at most `max_len` of them.
 pub fn source_ids(vocab: &Vocab, words: &[String], max_len: usize) -> Vec<usize> {
     words.iter().take(max_len).map(|w| vocab.id(w)).collect()
@@ -101,6 +122,42 @@ mod tests {
         for b in &a {
             assert!(b.windows(2).all(|w| lengths[w[0]] <= lengths[w[1]]));
         }
+    }
+
+    #[test]
+    fn cross_targets_pair_each_source_with_its_paths_other_instructions() {
+        let ex = |path, i: usize, src: &str, tgt: &str| Example {
+            path_id: path,
+            instr_idx: i,
+            source: vec![src.to_string()],
+            target: vec![tgt.to_string()],
+        };
+        let all = cross_targets(vec![
+            ex(7, 0, "door", "exit the door"),
+            ex(7, 1, "stairs", "go up the stairs"),
+            ex(9, 0, "sink", "stop at the sink"),
+        ]);
+        let pairs: Vec<(u64, usize, &str, &str)> = all
+            .iter()
+            .map(|e| {
+                (
+                    e.path_id,
+                    e.instr_idx,
+                    e.source[0].as_str(),
+                    e.target[0].as_str(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            pairs,
+            vec![
+                (7, 0, "door", "exit the door"),
+                (7, 1, "stairs", "go up the stairs"),
+                (9, 0, "sink", "stop at the sink"),
+                (7, 0, "door", "go up the stairs"),
+                (7, 1, "stairs", "exit the door"),
+            ]
+        );
     }
 
     #[test]

@@ -50,6 +50,10 @@ pub struct TrainConfig {
     /// Target tokens kept, `<EOS>` included.
     pub max_target_len: usize,
     pub seed: u64,
+    /// Also train each source on its path's other instructions (the keywords of one annotator's
+    /// instruction, the words of another's): a path's three instructions make nine pairs.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub cross_targets: bool,
 }
 
 /// How instructions are written.
@@ -328,7 +332,10 @@ pub fn train(
     let tagger = Tagger::load(&paths.tagger)?;
     let train_entries = read_split(&paths.r2r.join("R2R_train.json"))?;
     let val_entries = read_split(&paths.r2r.join("R2R_val_seen.json"))?;
-    let train_ex = super::data::examples(&train_entries, &tagger);
+    let mut train_ex = super::data::examples(&train_entries, &tagger);
+    if t.cross_targets {
+        train_ex = super::data::cross_targets(train_ex);
+    }
     let val_ex = super::data::examples(&val_entries, &tagger);
     let vocab = if resume && paths.out.join("vocab.json").exists() {
         read_vocab(&paths.out)?
@@ -470,6 +477,7 @@ mod tests {
             max_source_len: 50,
             max_target_len: 80,
             seed: 0,
+            cross_targets: false,
         }
     }
 
