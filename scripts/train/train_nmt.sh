@@ -15,16 +15,23 @@ prefix="${2:-runs/nmt_attention_cosine}"
 bin="${BIN:-target/release/wayfinder}"
 [ -x "$bin" ] || cargo build --release --quiet
 
+# json_set IN OUT SECTION.KEY VALUE: IN with SECTION.KEY set to VALUE (JSON), written to OUT.
+json_set() {
+  python3 - "$@" <<'EOF'
+import json, sys
+src, dst, key, value = sys.argv[1:]
+c = json.load(open(src))
+section, name = key.split(".")
+c[section][name] = json.loads(value)
+json.dump(c, open(dst, "w"), indent=2)
+EOF
+}
+
 config=configs/nmt_attention_cosine.json
 train() { # seed run
   local seed="$1" run="$2" cfg="$2.config.json"
   mkdir -p "$(dirname "$run")"
-  python3 - "$config" "$seed" "$cfg" <<'EOF'
-import json, sys
-c = json.load(open(sys.argv[1]))
-c["train"]["seed"] = int(sys.argv[2])
-json.dump(c, open(sys.argv[3], "w"), indent=2)
-EOF
+  json_set "$config" "$cfg" train.seed "$seed"
   local resume=()
   [ -d "$run" ] && ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
   "$bin" --threads 1 train-nmt --config "$cfg" --r2r "$r2r" --out "$run" "${resume[@]}"
@@ -41,10 +48,5 @@ cp "$prefix/config.json" "$prefix/vocab.json" "$prefix/model.safetensors" "$pref
 cp "$prefix-seed1/model.safetensors" models/nmt/member-2.safetensors
 cp "$prefix-seed1/metrics.csv" models/nmt/metrics-member-2.csv
 cmp -s "$prefix/vocab.json" "$prefix-seed1/vocab.json" || { echo "the two runs' vocabularies differ" >&2; exit 1; }
-python3 - models/nmt/config.json <<'EOF'
-import json, sys
-c = json.load(open(sys.argv[1]))
-c["decode"]["ensemble"] = ["member-2.safetensors"]
-json.dump(c, open(sys.argv[1], "w"), indent=2)
-EOF
+json_set models/nmt/config.json models/nmt/config.json decode.ensemble '["member-2.safetensors"]'
 "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split val_unseen

@@ -269,10 +269,10 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
     } else {
         format!(", length alpha {}", d.length_alpha)
     };
-    let mut decoding = match (d.beam, d.mbr) {
-        (0 | 1, _) if t.members.is_empty() => "greedy".to_string(),
-        (b, false) => format!("beam {}{alpha}", b.max(1)),
-        (b, true) => format!("beam {}{alpha}, MBR", b.max(1)),
+    let mut decoding = match (t.greedy(), d.mbr) {
+        (true, _) => "greedy".to_string(),
+        (false, false) => format!("beam {}{alpha}", d.beam.max(1)),
+        (false, true) => format!("beam {}{alpha}, MBR", d.beam.max(1)),
     };
     if !t.members.is_empty() {
         decoding += &format!(", an ensemble of {}", t.members.len() + 1);

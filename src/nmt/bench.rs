@@ -10,7 +10,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use wayfinder_ops::adam::HostAdam;
 
-use super::model::{ModelConfig, Padded};
+use super::model::{ModelConfig, Padded, Seq2Seq};
 use crate::error::Result;
 use crate::stats::median;
 
@@ -58,6 +58,12 @@ pub fn random_batch(shape: &BenchShape, seed: u64) -> (Padded, Padded) {
     (source, target)
 }
 
+/// Waits for the device to finish `model`'s pending work (by reading one of its parameters), so
+/// a clock stopped after it times that work.
+fn wait(model: &Seq2Seq) {
+    let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
+}
+
 /// Times `repeat` greedy decodes of the model as initialised, then `repeat` training steps (after
 /// one warm-up each); on `flex` each training step is followed by one of a second model stepped
 /// with Burn's tensor operations ([`wayfinder_ops::dispatch::with_tensor_ops`]).
@@ -94,11 +100,10 @@ pub fn run(
         let t = Instant::now();
         let (loss, _, _) = model.loss(&source, &target, 0.0);
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
+        wait(&model);
         let u = Instant::now();
         model = optim.step(1e-3, model, grads);
-        // Wait for the device before stopping the clock.
-        let _ = model.output.bias.as_ref().map(|b| b.val().into_data());
+        wait(&model);
         if i > 0 {
             steps.push(t.elapsed().as_secs_f64());
             updates.push(u.elapsed().as_secs_f64());
@@ -110,7 +115,7 @@ pub fn run(
                 let grads = GradientsParams::from_grads(loss.backward(), &m);
                 tensor_optim.step(1e-3, m, grads)
             });
-            let _ = m.output.bias.as_ref().map(|b| b.val().into_data());
+            wait(&m);
             if i > 0 {
                 tensor_steps.push(t.elapsed().as_secs_f64());
             }

@@ -424,17 +424,16 @@ pub fn ensemble_hypotheses(
             .iter()
             .map(|(w, _)| *w.last().unwrap_or(&EOS) as i64)
             .collect();
-        let mut logp: Option<Tensor<2>> = None;
-        let mut nexts = Vec::with_capacity(models.len());
-        for ((m, enc), h) in models.iter().zip(&encs).zip(hs) {
-            let (lp, next) = m.decode_step(&repeat_encoded(enc, k), last.clone(), h);
-            logp = Some(match logp {
-                Some(sum) => sum + lp,
-                None => lp,
-            });
-            nexts.push(next);
-        }
-        let mut logp = logp.expect("an ensemble of no model");
+        let (logps, nexts): (Vec<Tensor<2>>, Vec<Tensor<2>>) = models
+            .iter()
+            .zip(&encs)
+            .zip(hs)
+            .map(|((m, enc), h)| m.decode_step(&repeat_encoded(enc, k), last.clone(), h))
+            .unzip();
+        let mut logp = logps
+            .into_iter()
+            .reduce(|a, b| a + b)
+            .expect("an ensemble of no model");
         if models.len() > 1 {
             logp = logp.div_scalar(models.len() as f32);
         }
@@ -507,7 +506,6 @@ pub fn ensemble_hypotheses(
     finished
 }
 
-/// `<PAD>` and `<UNK>` are never written.
 /// The words of the hypothesis of the best [`beam_score`] (none of none).
 pub fn best_hypothesis(hyps: Vec<(Vec<usize>, f64)>, length_alpha: f64) -> Vec<usize> {
     let score = |h: &(Vec<usize>, f64)| beam_score(&h.0, h.1, length_alpha);
@@ -524,6 +522,7 @@ pub fn beam_score(words: &[usize], log_prob: f64, length_alpha: f64) -> f64 {
     log_prob / ((words.len() + 1) as f64).powf(length_alpha)
 }
 
+/// `<PAD>` and `<UNK>` are never written.
 fn banned(logits: Tensor<2>) -> Tensor<2> {
     let v = logits.dims()[1];
     let device = logits.device();

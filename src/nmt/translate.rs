@@ -61,10 +61,16 @@ impl Translator {
         Ok(ids)
     }
 
+    /// Whether [`Self::translate`] decodes greedily: a beam of at most 1 and no ensemble (an
+    /// ensemble always runs the beam search, of width 1 at least).
+    pub fn greedy(&self) -> bool {
+        self.config.decode.beam <= 1 && self.members.is_empty()
+    }
+
     /// Writes instructions for tokenised phrases with the configured decoding.
     pub fn translate(&self, phrases: &[Vec<usize>]) -> Vec<Vec<String>> {
         let d = &self.config.decode;
-        let ids: Vec<Vec<usize>> = if d.beam <= 1 && self.members.is_empty() {
+        let ids: Vec<Vec<usize>> = if self.greedy() {
             ordered_batches(phrases.len(), 64)
                 .into_iter()
                 .flat_map(|b| {
