@@ -22,6 +22,7 @@ pub mod io;
 pub mod mapper;
 pub mod matterport;
 pub mod nmt;
+pub mod parallel;
 pub mod plot;
 pub mod progress;
 pub mod run_dir;

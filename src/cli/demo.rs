@@ -82,6 +82,8 @@ pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
     let map = MapArgs {
         scans: args.out.clone(),
         scan: s.scan.clone(),
+        all: false,
+        shard: None,
         objects: args.objects,
         detector: args.detector.clone(),
         detector_config: None,

@@ -12,6 +12,7 @@ use crate::detector::transform::Chw;
 use crate::detector::{MaskRcnn, MaskRcnnConfig};
 use crate::device::DeviceChoice;
 use crate::error::{Error, Result};
+use crate::parallel::Ranks;
 use crate::progress::Progress;
 use crate::stats::median;
 
@@ -77,6 +78,14 @@ pub struct EvalDetectorArgs {
     /// Print the scores as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also write the scores (the JSON) to this file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Shard K of N of a job array (e.g. `$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`): this
+    /// process takes its part of the images and the last shard to finish scores them all (needs
+    /// --out). Under mpirun the ranks split the work by themselves.
+    #[arg(long)]
+    pub shard: Option<super::Shard>,
 }
 
 #[derive(Debug, Args)]
@@ -272,7 +281,7 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
     Ok(())
 }
 
-pub fn train(args: &TrainDetectorArgs, device: DeviceChoice) -> Result<()> {
+pub fn train(args: &TrainDetectorArgs, device: DeviceChoice, ranks: &Ranks) -> Result<()> {
     use crate::detector::training::{DetectorPaths, train};
     let paths = DetectorPaths {
         config: args.config.clone(),
@@ -280,15 +289,16 @@ pub fn train(args: &TrainDetectorArgs, device: DeviceChoice) -> Result<()> {
         images: args.images.clone(),
         out: args.out.clone(),
     };
-    let bars = super::progress::Bars::new();
+    let progress = super::progress::for_rank(ranks);
     let metrics = train(
         &paths,
         &device.device()?,
         args.resume,
         args.stop_after,
-        &bars,
+        progress.as_ref(),
+        ranks,
     )?;
-    if let Some(m) = metrics.last() {
+    if let Some(m) = metrics.last().filter(|_| ranks.is_root()) {
         println!(
             "train-detector: step {}: loss {:.4}; model {}, curves {}",
             m.step,
@@ -300,21 +310,33 @@ pub fn train(args: &TrainDetectorArgs, device: DeviceChoice) -> Result<()> {
     Ok(())
 }
 
-pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice) -> Result<()> {
+pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice, ranks: &Ranks) -> Result<()> {
+    let mut shard = None;
+    let ranks = super::Shard::or_job(args.shard, ranks, args.out.as_deref(), &mut shard)?;
     let (cfg, model) = load_model(&args.config, &args.weights, device)?;
-    let (boxes, masks, n) = crate::detector::training::eval(
+    let parts_dir = super::parts_dir(args.out.as_deref());
+    let scores = crate::detector::training::eval(
         &cfg,
         &model,
         &args.coco,
         &args.images,
         args.limit,
-        &super::progress::Bars::new(),
+        super::progress::for_rank(ranks).as_ref(),
+        &crate::parallel::Split {
+            ranks,
+            parts_dir: &parts_dir,
+        },
     )?;
+    let Some((boxes, masks, n)) = scores else {
+        super::shard_done("eval-detector", ranks);
+        return Ok(());
+    };
+    let summary = serde_json::json!({"images": n, "bbox": boxes.stats, "segm": masks.stats});
+    if let Some(out) = &args.out {
+        crate::io::write_json(out, &summary)?;
+    }
     if args.json {
-        println!(
-            "{}",
-            serde_json::json!({"images": n, "bbox": boxes.stats, "segm": masks.stats})
-        );
+        println!("{summary}");
     } else {
         println!(
             "{n} images: box AP {:.3} (AP50 {:.3}, AP75 {:.3}); mask AP {:.3} (AP50 {:.3}, AP75 {:.3})",

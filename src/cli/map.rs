@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::mapper::MapperConfig;
 use crate::mapper::floor::TopDown;
 use crate::mapper::pipeline::{self, MapOutcome, MapRequest, Objects};
+use crate::parallel::Ranks;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ObjectSource {
@@ -41,14 +42,24 @@ pub struct FloorPairArgs {
     pub out: PathBuf,
 }
 
-#[derive(Debug, Args)]
+#[derive(Clone, Debug, Args)]
 pub struct MapArgs {
     /// Scans folder (Matterport layout).
     #[arg(long)]
     pub scans: PathBuf,
     /// Scan id.
-    #[arg(long)]
+    #[arg(long, required_unless_present = "all", default_value = "")]
     pub scan: String,
+    /// Map every scan of the folder (`scans.txt`, else its connectivity files' scans): `--out`,
+    /// and `--png` and `--decisions` when given, are then folders of `{scan}_connectivity.json`
+    /// (Matterport's connectivity layout, for eval-map), `{scan}_map.png` and
+    /// `{scan}_decisions.json`. Under mpirun the ranks share the scans out.
+    #[arg(long, conflicts_with = "scan")]
+    pub all: bool,
+    /// With --all: shard K of N of a job array (e.g. `$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`)
+    /// maps its part of the scans.
+    #[arg(long, requires = "all")]
+    pub shard: Option<super::Shard>,
     /// Object source: a detector (the shipped demo detector by default; a real scan has no
     /// annotations) or the scan's annotations (the oracle of generated houses, for experiments).
     #[arg(long, value_enum, default_value_t = ObjectSource::Detector)]
@@ -131,9 +142,57 @@ impl MapArgs {
     }
 }
 
-pub fn map_cmd(args: &MapArgs, device: DeviceChoice) -> Result<()> {
+pub fn map_cmd(args: &MapArgs, device: DeviceChoice, ranks: &Ranks) -> Result<()> {
     let rule = args.rule()?;
-    map_with(args, &rule, rule.use_objects, device).map(drop)
+    if !args.all {
+        return map_with(args, &rule, rule.use_objects, device).map(drop);
+    }
+    let mut shard = None;
+    let ranks = super::Shard::or_job(args.shard, ranks, Some(&args.out), &mut shard)?;
+    let scans = crate::matterport::ScansDir::new(&args.scans).scans()?;
+    let mine = &scans[ranks.part(scans.len())];
+    for dir in [Some(&args.out), args.png.as_ref(), args.decisions.as_ref()]
+        .into_iter()
+        .flatten()
+    {
+        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+    }
+    let mut edges = 0;
+    for (i, scan) in mine.iter().enumerate() {
+        println!("scan {} of {} ({scan}):", i + 1, mine.len());
+        let one = MapArgs {
+            scan: scan.clone(),
+            all: false,
+            shard: None,
+            out: args.out.join(format!("{scan}_connectivity.json")),
+            png: args.png.as_ref().map(|d| d.join(format!("{scan}_map.png"))),
+            decisions: args
+                .decisions
+                .as_ref()
+                .map(|d| d.join(format!("{scan}_decisions.json"))),
+            ..args.clone()
+        };
+        let (outcome, _) = map_with(&one, &rule, rule.use_objects, device)?;
+        edges += outcome.edges();
+    }
+    let mut totals = [mine.len() as f64, edges as f64];
+    if ranks.is_mpi() {
+        ranks.all_reduce_sum(&mut totals)?;
+    }
+    if ranks.is_root() || ranks.is_shard() {
+        let whose = if ranks.is_shard() {
+            format!("shard {}/{}: ", ranks.rank(), ranks.size())
+        } else {
+            String::new()
+        };
+        println!(
+            "{whose}{} scans mapped, {} edges -> {}",
+            totals[0],
+            totals[1],
+            args.out.display()
+        );
+    }
+    Ok(())
 }
 
 /// `map` with the rule `config` (`args.config` is not looked at): maps, writes the graph, the

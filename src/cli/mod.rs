@@ -80,6 +80,89 @@ pub enum Command {
     Info,
 }
 
+/// `--shard K/N`: shard K (from 0) of a job array of N.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub k: usize,
+    pub n: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let bad = || format!("`{s}`: expected K/N with 0 <= K < N, e.g. 0/4");
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let (k, n) = (
+            k.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if k >= n {
+            return Err(bad());
+        }
+        Ok(Shard { k, n })
+    }
+}
+
+impl Shard {
+    /// The ranks batch work splits over: this shard's place when `shard` is given (kept in
+    /// `slot`), else the job's `ranks`.
+    fn or_job<'a>(
+        shard: Option<Shard>,
+        ranks: &'a crate::parallel::Ranks,
+        out: Option<&std::path::Path>,
+        slot: &'a mut Option<crate::parallel::Ranks>,
+    ) -> Result<&'a crate::parallel::Ranks> {
+        match shard {
+            Some(s) => Ok(slot.insert(s.ranks(ranks, out)?)),
+            None => Ok(ranks),
+        }
+    }
+
+    /// This shard's place, checked: a job array's shards leave their parts beside `out`, and
+    /// under mpirun the ranks split the work without it.
+    fn ranks(
+        self,
+        mpi: &crate::parallel::Ranks,
+        out: Option<&std::path::Path>,
+    ) -> Result<crate::parallel::Ranks> {
+        if mpi.is_mpi() {
+            return Err(crate::Error::Invalid(
+                "--shard is for job arrays: under mpirun the ranks split the work by themselves"
+                    .into(),
+            ));
+        }
+        if out.is_none() && self.n > 1 {
+            return Err(crate::Error::Invalid(
+                "--shard needs --out: the shards leave their parts beside it and the last one merges them"
+                    .into(),
+            ));
+        }
+        crate::parallel::Ranks::shard(self.k, self.n)
+    }
+}
+
+/// Where the shards of a job array writing `out` leave their parts: `<out>.parts/`.
+fn parts_dir(out: Option<&std::path::Path>) -> std::path::PathBuf {
+    let mut p = out
+        .unwrap_or(std::path::Path::new("wayfinder"))
+        .as_os_str()
+        .to_owned();
+    p.push(".parts");
+    p.into()
+}
+
+/// What a shard that did not merge says (an MPI rank other than the root says nothing).
+fn shard_done(command: &str, ranks: &crate::parallel::Ranks) {
+    if ranks.is_shard() {
+        println!(
+            "{command}: shard {}/{} done; the last shard to finish merges the parts",
+            ranks.rank(),
+            ranks.size()
+        );
+    }
+}
+
 /// `WIDTHxHEIGHT`, e.g. `640x480`.
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
     let (w, h) = s
@@ -98,29 +181,43 @@ pub fn run(cli: Cli) -> Result<()> {
             .num_threads(n.max(1))
             .build_global();
     }
-    match cli.command {
-        Command::Demo(args) => demo::demo(&args, cli.device),
+    // Under mpirun or srun: this process's rank (MPI initialised here, finalised on return).
+    let ranks = crate::parallel::Ranks::from_env()?;
+    let result = command(cli.command, cli.device, &ranks);
+    if let Err(e) = &result
+        && ranks.is_mpi()
+    {
+        // The other ranks would wait for this one in their next collective: end the job.
+        eprintln!("Error on rank {} of {}: {e}", ranks.rank(), ranks.size());
+        ranks.abort(1);
+    }
+    result
+}
+
+fn command(command: Command, device: DeviceChoice, ranks: &crate::parallel::Ranks) -> Result<()> {
+    match command {
+        Command::Demo(args) => demo::demo(&args, device),
         Command::World(args) => world::world_cmd(&args),
         Command::Views(args) => world::views_cmd(&args),
-        Command::Map(args) => map::map_cmd(&args, cli.device),
+        Command::Map(args) => map::map_cmd(&args, device, ranks),
         Command::EvalMap(args) => map::eval_map_cmd(&args),
         Command::GraphStats(args) => map::graph_stats_cmd(&args),
         Command::FloorPair(args) => map::floor_pair(&args),
         Command::TrainTagger(args) => tagger::train_tagger(&args),
-        Command::TrainNmt(args) => nmt::train(&args, cli.device),
-        Command::Translate(args) => nmt::translate(&args, cli.device),
-        Command::EvalNmt(args) => nmt::eval(&args, cli.device),
-        Command::Guide(args) => guide::guide(&args, cli.device),
-        Command::EvalGuide(args) => guide::eval_guide(&args, cli.device),
+        Command::TrainNmt(args) => nmt::train(&args, device, ranks),
+        Command::Translate(args) => nmt::translate(&args, device),
+        Command::EvalNmt(args) => nmt::eval(&args, device, ranks),
+        Command::Guide(args) => guide::guide(&args, device),
+        Command::EvalGuide(args) => guide::eval_guide(&args, device),
         Command::Sift(args) => sift::sift_cmd(&args),
         Command::SiftMatch(args) => sift::sift_match_cmd(&args),
-        Command::Bench(command) => bench::run(&command, cli.device),
-        Command::Detect(args) => detect::detect(&args, cli.device),
-        Command::TrainDetector(args) => detect::train(&args, cli.device),
-        Command::EvalDetector(args) => detect::eval(&args, cli.device),
+        Command::Bench(command) => bench::run(&command, device),
+        Command::Detect(args) => detect::detect(&args, device),
+        Command::TrainDetector(args) => detect::train(&args, device, ranks),
+        Command::EvalDetector(args) => detect::eval(&args, device, ranks),
         Command::Info => {
-            let sum = crate::device::check_device(cli.device)?;
-            println!("device {}: ok (2x2 matmul sum {sum})", cli.device.name());
+            let sum = crate::device::check_device(device)?;
+            println!("device {}: ok (2x2 matmul sum {sum})", device.name());
             println!("threads: {}", rayon::current_num_threads());
             Ok(())
         }

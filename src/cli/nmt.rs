@@ -4,11 +4,10 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::progress::Bars;
 use crate::device::DeviceChoice;
 use crate::error::Result;
 use crate::nmt::model::ModelConfig;
-use crate::progress::Progress;
+use crate::parallel::Ranks;
 
 #[derive(Debug, Args)]
 pub struct BenchNmtArgs {
@@ -147,9 +146,14 @@ pub struct EvalNmtArgs {
     /// Print the scores as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Shard K of N of a job array (e.g. `$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`): this
+    /// process decodes its part of the split and the last shard to finish scores them all (needs
+    /// --out). Under mpirun the ranks split the work by themselves.
+    #[arg(long)]
+    pub shard: Option<super::Shard>,
 }
 
-pub fn train(args: &TrainNmtArgs, device: DeviceChoice) -> Result<()> {
+pub fn train(args: &TrainNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<()> {
     use crate::nmt::train::{TrainPaths, train};
     let paths = TrainPaths {
         config: args.config.clone(),
@@ -157,15 +161,16 @@ pub fn train(args: &TrainNmtArgs, device: DeviceChoice) -> Result<()> {
         tagger: args.tagger.clone(),
         out: args.out.clone(),
     };
-    let progress = Bars::new();
+    let progress = super::progress::for_rank(ranks);
     let metrics = train(
         &paths,
         &device.device()?,
         args.resume,
         args.stop_after,
-        &progress,
+        progress.as_ref(),
+        ranks,
     )?;
-    if let Some(last) = metrics.last() {
+    if let Some(last) = metrics.last().filter(|_| ranks.is_root()) {
         println!(
             "train-nmt: epoch {} of {}: val_seen BLEU-1 {:.4}, BLEU-4 {:.4}; curves in {}",
             last.epoch,
@@ -211,8 +216,18 @@ struct Prediction<'a> {
     references: &'a [String],
 }
 
-pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
-    use crate::nmt::train::{bleu_scores, evaluate_loss, path_references, prepare};
+/// One process's share of `eval-nmt`: its instructions, in order, and its token NLL.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Part {
+    predictions: Vec<Vec<String>>,
+    nll_sum: f64,
+    tokens: usize,
+}
+
+pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<()> {
+    use crate::nmt::train::{bleu_scores, loss_sum, path_references, prepare};
+    let mut shard = None;
+    let ranks = super::Shard::or_job(args.shard, ranks, args.out.as_deref(), &mut shard)?;
     use crate::nmt::translate::Translator;
     let mut t = Translator::load(&args.model, &device.device()?)?;
     if let Some(b) = args.beam {
@@ -232,18 +247,40 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice) -> Result<()> {
         examples.truncate(n);
     }
     let data = prepare(examples, &t.vocab, &t.config.train);
-    let bars = Bars::new();
-    bars.start("decoding", data.sources.len() as u64);
-    let mut predictions = Vec::with_capacity(data.sources.len());
-    for chunk in data.sources.chunks(64) {
-        predictions.extend(t.translate(chunk));
+    // This process's part of the split (all of it alone); the merging process scores them all.
+    let mine = data.slice(ranks.part(data.sources.len()));
+    let bars = super::progress::for_rank(ranks);
+    bars.start("decoding", mine.sources.len() as u64);
+    let mut part = Part {
+        predictions: Vec::with_capacity(mine.sources.len()),
+        nll_sum: 0.0,
+        tokens: 0,
+    };
+    for chunk in mine.sources.chunks(64) {
+        part.predictions.extend(t.translate(chunk));
         bars.advance(chunk.len() as u64);
     }
     bars.finish();
+    (part.nll_sum, part.tokens) = loss_sum(&t.model, &mine, 128);
+    let bytes = serde_json::to_vec(&part).expect("serialisable");
+    let parts_dir = super::parts_dir(args.out.as_deref());
+    let Some(parts) = crate::parallel::collect_parts(ranks, &bytes, &parts_dir)? else {
+        super::shard_done("eval-nmt", ranks);
+        return Ok(());
+    };
+    let (mut predictions, mut nll_sum, mut tokens) = (Vec::new(), 0.0, 0);
+    for (k, p) in parts.iter().enumerate() {
+        let p: Part = serde_json::from_slice(p).map_err(|e| {
+            crate::Error::format(&parts_dir, format!("part {k} of {}: {e}", parts.len()))
+        })?;
+        predictions.extend(p.predictions);
+        nll_sum += p.nll_sum;
+        tokens += p.tokens;
+    }
     let refs = path_references(&entries);
     let (b1, b4) = bleu_scores(&predictions, &data.examples, &refs, false);
     let (l1, l4) = bleu_scores(&predictions, &data.examples, &refs, true);
-    let nll = evaluate_loss(&t.model, &data, 128);
+    let nll = nll_sum / tokens.max(1) as f64;
     if let Some(out) = &args.out {
         let texts: std::collections::HashMap<u64, &[String]> = entries
             .iter()

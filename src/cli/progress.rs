@@ -87,3 +87,13 @@ impl Progress for Bars {
         }
     }
 }
+
+/// Bars on the root rank; the other ranks of an MPI job report nothing (the root's bars and lines
+/// are the job's).
+pub fn for_rank(ranks: &crate::parallel::Ranks) -> Box<dyn Progress> {
+    if ranks.is_root() {
+        Box::new(Bars::new())
+    } else {
+        Box::new(crate::progress::Silent)
+    }
+}

@@ -76,6 +76,20 @@ impl BatchNorm2d {
         )
     }
 
+    /// The running mean and variance, any pending update folded in.
+    pub fn running_stats(&self) -> [Tensor<1>; 2] {
+        [
+            self.running_mean.value_sync().detach(),
+            self.running_var.value_sync().detach(),
+        ]
+    }
+
+    /// Replaces the running mean and variance (as a forward pass's update does).
+    pub fn set_running_stats(&self, [mean, var]: [Tensor<1>; 2]) {
+        self.running_mean.update(mean.detach());
+        self.running_var.update(var.detach());
+    }
+
     /// The per-channel scale and shift of the running statistics.
     pub fn scale_shift(&self) -> (Tensor<1>, Tensor<1>) {
         let (mean, var) = self.running(&self.weight.device());
@@ -283,6 +297,22 @@ pub struct ResNetBody {
     pub layer2: Vec<Bottleneck>,
     pub layer3: Vec<Bottleneck>,
     pub layer4: Vec<Bottleneck>,
+}
+
+impl ResNetBody {
+    /// Every batch norm of the body, the stem's first, then block by block.
+    pub fn batch_norms(&self) -> Vec<&BatchNorm2d> {
+        let mut norms = vec![&self.bn1];
+        for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
+            for b in layer {
+                norms.extend([&b.bn1, &b.bn2, &b.bn3]);
+                if let Some(d) = &b.downsample {
+                    norms.push(&d.bn);
+                }
+            }
+        }
+        norms
+    }
 }
 
 impl ResNetConfig {

@@ -5,7 +5,6 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use rand::Rng;
 use rayon::prelude::*;
 
 use super::boxes::Box4;
@@ -202,17 +201,12 @@ pub fn decode(e: &Entry, flip: bool) -> Result<Sample> {
     })
 }
 
-/// Decodes a batch on worker threads; each entry flipped with probability `flip_prob` (drawn from
-/// `rng` in order, so the batch is seeded).
-pub fn decode_batch(entries: &[&Entry], flip_prob: f64, rng: &mut impl Rng) -> Result<Vec<Sample>> {
-    let flips: Vec<bool> = entries
-        .iter()
-        .map(|_| rng.random::<f64>() < flip_prob)
-        .collect();
+/// Decodes a batch on worker threads, entry i flipped horizontally where `flips[i]`.
+pub fn decode_batch(entries: &[&Entry], flips: &[bool]) -> Result<Vec<Sample>> {
     entries
         .par_iter()
         .zip(flips)
-        .map(|(e, f)| decode(e, f))
+        .map(|(e, &f)| decode(e, f))
         .collect()
 }
 

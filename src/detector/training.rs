@@ -12,17 +12,20 @@ use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::momentum::MomentumConfig;
 use burn::optim::{GradientsParams, SgdConfig};
 use burn::tensor::Device;
-use rand::SeedableRng;
+use burn::tensor::{Tensor, TensorData};
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::backbone::BatchNorm2d;
 use super::data::{self, Entry};
 use super::losses::Sampling;
 use super::{MaskRcnn, MaskRcnnConfig};
 use crate::coco::{Rle, Segmentation};
 use crate::coco_eval::{DetectionResult, IouType, Summary, evaluate};
 use crate::error::{Error, Result};
+use crate::parallel::{self, Ranks};
 use crate::plot::{Chart, Panel};
 use crate::progress::Progress;
 use crate::run_dir::{self, MetricsRow, RunDir};
@@ -186,12 +189,20 @@ pub struct DetectorPaths {
 
 /// Trains (or resumes) a detector; returns the logged metrics. Reports a bar over the steps, the
 /// data's warnings and a resume as `info`, and a line per logged step as `detail`.
+///
+/// Over several MPI `ranks` the run is data-parallel: rank r takes its part of each batch's images
+/// ([`Ranks::part`]), each image's loss over the whole batch's size as in one process, and one
+/// all-reduce sums the gradients and loss terms; every image's flip and samples come from its own
+/// generator, seeded by (seed, step, place in the batch), and batch norm's running statistics are
+/// combined as if the images had passed in order ([`merge_running_stats`]), so each rank takes
+/// the step of one process. The root writes the run folder.
 pub fn train(
     paths: &DetectorPaths,
     device: &Device,
     resume: bool,
     stop_after: Option<usize>,
     progress: &dyn Progress,
+    ranks: &Ranks,
 ) -> Result<Vec<StepMetrics>> {
     let run_config: DetectorRunConfig = crate::io::read_json(&paths.config)?;
     run_config
@@ -219,7 +230,9 @@ pub fn train(
     if entries.is_empty() {
         return Err(Error::format(&paths.coco, "no image with a usable object"));
     }
-    crate::io::write_json(&paths.out.join("config.json"), &run_config)?;
+    if ranks.is_root() {
+        crate::io::write_json(&paths.out.join("config.json"), &run_config)?;
+    }
     let train_device = device.clone().autodiff();
     train_device.seed(t.seed);
     let mut sgd = SgdConfig::new()
@@ -234,6 +247,7 @@ pub fn train(
     }
     let mut optim = sgd.init();
     let mut model = freeze_layers(cfg.init(&train_device), cfg.trainable_layers);
+    parallel::initialise_in_order(&model);
     let mut state = RunState {
         step: 0,
         metrics: Vec::new(),
@@ -253,6 +267,14 @@ pub fn train(
             checkpoint.number
         ));
     }
+    if ranks.size() > 1 {
+        progress.info(&format!(
+            "train-detector: data-parallel over {} ranks, {} images per batch",
+            ranks.size(),
+            t.batch_size
+        ));
+    }
+    parallel::check_replicas(ranks, &model, "the start")?;
     let last = run_dir::stop_at(state.step, t.steps, stop_after);
     let per_epoch = entries.len().div_ceil(t.batch_size);
     progress.start("training", (last - state.step) as u64);
@@ -271,12 +293,31 @@ pub fn train(
             .iter()
             .map(|&i| &entries[i])
             .collect();
-        let mut rng = ChaCha8Rng::seed_from_u64(t.seed.wrapping_add(1 + step as u64));
+        // Image i of the batch draws its flip and its samples from its own generator.
+        let mine = ranks.part(batch.len());
+        let mut rngs: Vec<ChaCha8Rng> = mine
+            .clone()
+            .map(|i| ChaCha8Rng::seed_from_u64(image_seed(t.seed, step, i)))
+            .collect();
+        let flips: Vec<bool> = rngs
+            .iter_mut()
+            .map(|r| r.random::<f64>() < t.hflip_prob)
+            .collect();
         train_device.seed(t.seed.wrapping_add(step as u64));
-        let samples = data::decode_batch(&batch, t.hflip_prob, &mut rng)?;
+        let samples = data::decode_batch(&batch[mine.clone()], &flips)?;
+        let norms: Vec<&BatchNorm2d> = model
+            .backbone
+            .body
+            .batch_norms()
+            .into_iter()
+            .filter(|bn| bn.batch_stats && ranks.is_mpi())
+            .collect();
+        let before: Vec<[Tensor<1>; 2]> = norms.iter().map(|bn| bn.running_stats()).collect();
         let mut total = None;
+        // The five loss terms, summed over the ranks with the gradients.
         let mut parts = [0f64; 5];
-        for s in &samples {
+        let n_batch = batch.len() as f64;
+        for (s, rng) in samples.iter().zip(&mut rngs) {
             let (input, padded, size) = super::transform::prepare(
                 &s.image,
                 cfg.image_mean,
@@ -286,14 +327,7 @@ pub fn train(
                 32,
             );
             let target = data::resize_target(&s.target, size);
-            let l = model.losses(
-                cfg,
-                input,
-                padded,
-                size,
-                &target,
-                Sampling::Random(&mut rng),
-            );
+            let l = model.losses(cfg, input, padded, size, &target, Sampling::Random(rng));
             for (p, v) in parts.iter_mut().zip([
                 &l.objectness,
                 &l.rpn_box_reg,
@@ -301,15 +335,23 @@ pub fn train(
                 &l.box_reg,
                 &l.mask,
             ]) {
-                *p += v.clone().into_scalar::<f64>() / samples.len() as f64;
+                *p += v.clone().into_scalar::<f64>() / n_batch;
             }
-            let tl = l.total().div_scalar(samples.len() as f64);
+            let tl = l.total().div_scalar(n_batch);
             total = Some(match total {
                 None => tl,
                 Some(acc) => acc + tl,
             });
         }
-        let Some(total) = total else { continue };
+        let grads = match total {
+            Some(total) => GradientsParams::from_grads(total.backward(), &model),
+            None => GradientsParams::new(),
+        };
+        let grads = parallel::sum_gradients(ranks, &model, grads, &mut parts)?;
+        merge_running_stats(ranks, &norms, &before, mine, batch.len())?;
+        if batch.is_empty() {
+            continue;
+        }
         let value: f64 = parts.iter().sum();
         if !value.is_finite() {
             progress.finish();
@@ -317,7 +359,6 @@ pub fn train(
                 "train-detector: the loss became {value} at step {step} (terms {parts:?}): lower the learning rate or set grad_clip"
             )));
         }
-        let grads = GradientsParams::from_grads(total.backward(), &model);
         let lr = t.lr_at(step);
         model = optim.step(lr, model, grads);
         run_dir::kill_point("step");
@@ -357,19 +398,77 @@ pub fn train(
             // `valid` also folds batch norm's pending running-statistics update into the shared
             // state, which saving alone would miss.
             let inference = model.valid();
-            let mut outputs = crate::io::StagedFiles::default();
-            run_dir::stage_weights(&mut outputs, &inference, &paths.out.join("model.bpk"))?;
-            run.stage_metrics(&mut outputs, &state.metrics)?;
-            run.save_checkpoint(done, &model, &optim, &state, outputs)?;
-            run.prune()?;
+            parallel::check_replicas(ranks, &inference, &format!("step {done}"))?;
+            if ranks.is_root() {
+                let mut outputs = crate::io::StagedFiles::default();
+                run_dir::stage_weights(&mut outputs, &inference, &paths.out.join("model.bpk"))?;
+                run.stage_metrics(&mut outputs, &state.metrics)?;
+                run.save_checkpoint(done, &model, &optim, &state, outputs)?;
+                run.prune()?;
+            }
         }
     }
     progress.finish();
+    parallel::report_reduce(ranks, progress, "train-detector");
     Ok(state.metrics)
+}
+
+/// The seed of image `place` of step `step`'s batch (its flip and its box and anchor samples).
+fn image_seed(seed: u64, step: usize, place: usize) -> u64 {
+    crate::nmt::model::mix64(seed ^ crate::nmt::model::mix64((step as u64) << 16 ^ place as u64))
+}
+
+/// Batch norm's running statistics after a step whose images were split over the ranks, as one
+/// process would have them. Image j (of `batch`) moves a statistic to `a r + m s_j` (`a = 1 - m`),
+/// so after the batch `r_B = a^B r_0 + sum_j m a^(B-1-j) s_j`; the rank holding images [lo, hi)
+/// ended at `R = a^(hi-lo) r_0 + sum_(lo<=j<hi) m a^(hi-1-j) s_j`, and `a^(B-hi) (R - a^(hi-lo)
+/// r_0)` is its share of the sum, which one all-reduce adds up.
+fn merge_running_stats(
+    ranks: &Ranks,
+    norms: &[&BatchNorm2d],
+    before: &[[Tensor<1>; 2]],
+    mine: std::ops::Range<usize>,
+    batch: usize,
+) -> Result<()> {
+    if norms.is_empty() {
+        return Ok(());
+    }
+    let a = 1.0 - BatchNorm2d::MOMENTUM;
+    let (own, after) = (a.powi(mine.len() as i32), a.powi((batch - mine.end) as i32));
+    let mut shares = Vec::new();
+    for (bn, [mean0, var0]) in norms.iter().zip(before) {
+        let [mean, var] = bn.running_stats();
+        for (now, then) in [(mean, mean0), (var, var0)] {
+            let share = (now - then.clone().mul_scalar(own)).mul_scalar(after);
+            shares.extend(share.into_data().convert::<f64>().iter::<f64>());
+        }
+    }
+    ranks.all_reduce_sum(&mut shares)?;
+    let all = a.powi(batch as i32);
+    let mut offset = 0;
+    for (bn, [mean0, var0]) in norms.iter().zip(before) {
+        let c = mean0.dims()[0];
+        let device = mean0.device();
+        let merged = |then: &Tensor<1>, offset: usize| {
+            let sum: Vec<f32> = shares[offset..offset + c]
+                .iter()
+                .map(|&v| v as f32)
+                .collect();
+            then.clone().mul_scalar(all)
+                + Tensor::<1>::from_data(TensorData::new(sum, [c]), &device)
+        };
+        bn.set_running_stats([merged(mean0, offset), merged(var0, offset + c)]);
+        offset += 2 * c;
+    }
+    Ok(())
 }
 
 /// COCO box and mask AP of `model` on a COCO set (`limit` images at most), with a bar over the
 /// images.
+///
+/// Split over ranks (MPI ranks, or shards of a job array that leave their parts in
+/// `split.parts_dir`), each takes its part of the images and the merging process scores them all (the
+/// others return `None`): the same summaries as one process.
 pub fn eval(
     cfg: &MaskRcnnConfig,
     model: &MaskRcnn,
@@ -377,7 +476,9 @@ pub fn eval(
     images: &Path,
     limit: Option<usize>,
     progress: &dyn Progress,
-) -> Result<(Summary, Summary, usize)> {
+    split: &parallel::Split,
+) -> Result<Option<(Summary, Summary, usize)>> {
+    let (ranks, parts_dir) = (split.ranks, split.parts_dir);
     let loaded = data::load(coco, images, &cfg.class_names)?;
     let category_of: std::collections::HashMap<usize, u32> =
         loaded.class_of.iter().map(|(&c, &k)| (k, c)).collect();
@@ -390,9 +491,10 @@ pub fn eval(
     let keep: std::collections::HashSet<u64> = entries.iter().map(|e| e.image_id).collect();
     gt.images.retain(|i| keep.contains(&i.id));
     gt.annotations.retain(|a| keep.contains(&a.image_id));
-    progress.start("evaluating", entries.len() as u64);
+    let mine = &entries[ranks.part(entries.len())];
+    progress.start("evaluating", mine.len() as u64);
     let mut results = Vec::new();
-    for e in &entries {
+    for e in mine {
         let s = data::decode(e, false)?;
         for d in model.detect(cfg, &s.image) {
             let Some(&category_id) = category_of.get(&d.label) else {
@@ -420,9 +522,20 @@ pub fn eval(
         progress.advance(1);
     }
     progress.finish();
-    Ok((
+    let bytes = serde_json::to_vec(&results)
+        .map_err(|e| Error::Invalid(format!("eval-detector: detections: {e}")))?;
+    let Some(parts) = split.collect(&bytes)? else {
+        return Ok(None);
+    };
+    let mut results = Vec::new();
+    for (k, p) in parts.iter().enumerate() {
+        let part: Vec<DetectionResult> = serde_json::from_slice(p)
+            .map_err(|e| Error::format(parts_dir, format!("part {k} of {}: {e}", parts.len())))?;
+        results.extend(part);
+    }
+    Ok(Some((
         evaluate(&gt, &results, IouType::Bbox),
         evaluate(&gt, &results, IouType::Segm),
         entries.len(),
-    ))
+    )))
 }

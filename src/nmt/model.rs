@@ -160,21 +160,49 @@ impl Seq2Seq {
         self.dropout.forward(x.reshape([b, e]))
     }
 
-    /// The embeddings `[batch, steps, embedding]` of `ids` (`[batch * steps]`, batch-major).
-    fn embed_steps(&self, table: &Embedding, ids: Vec<i64>, b: usize, s: usize) -> Tensor<3> {
+    /// The embeddings `[batch, steps, embedding]` of `ids` (`[batch * steps]`, batch-major),
+    /// dropout applied (keyed, with `keys`, at `site`).
+    fn embed_steps(
+        &self,
+        table: &Embedding,
+        ids: Vec<i64>,
+        [b, s]: [usize; 2],
+        keys: Option<&[u64]>,
+        site: u64,
+    ) -> Tensor<3> {
         let ids = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, s]), &self.device());
-        self.dropout.forward(table.forward(ids))
+        self.drop(table.forward(ids), keys, site)
+    }
+
+    /// Dropout of `x` (`[batch, steps, features]`) while training: with `keys` (one per row),
+    /// row i's mask is a function of `keys[i]`, `site`, the step and the feature alone
+    /// ([`keyed_mask`]), so the rows of a batch split over processes draw the masks that one
+    /// process would; without, Burn's dropout from the device's generator.
+    fn drop(&self, x: Tensor<3>, keys: Option<&[u64]>, site: u64) -> Tensor<3> {
+        let p = self.dropout.prob;
+        match keys {
+            Some(keys) if p > 0.0 && x.device().is_autodiff() => {
+                let (dims, device) = (x.dims(), x.device());
+                let mask = keyed_mask(keys, site, dims, p);
+                x * Tensor::<3>::from_data(TensorData::new(mask, dims), &device)
+            }
+            _ => self.dropout.forward(x),
+        }
     }
 
     /// Encodes a padded batch of sources (every source has at least one token).
     pub fn encode(&self, source: &Padded) -> Encoded {
+        self.encode_keyed(source, None)
+    }
+
+    fn encode_keyed(&self, source: &Padded, keys: Option<&[u64]>) -> Encoded {
         let device = self.device();
         let (b, s) = (source.batch(), source.max_len);
         let ids = source.steps(0);
         let keep: Vec<bool> = (0..b * s)
             .map(|k| k % s < source.ids[k / s].len())
             .collect();
-        let inputs = self.embed_steps(&self.source_embedding, ids, b, s);
+        let inputs = self.embed_steps(&self.source_embedding, ids, [b, s], keys, 1);
         let (fwd, fwd_last) = self
             .encoder
             .forward(inputs.clone(), Some(&keep), None, false);
@@ -229,31 +257,45 @@ impl Seq2Seq {
 
     /// The output layer's inputs under teacher forcing for `target`, dropout applied: `[batch,
     /// target_len, hidden]`.
-    fn teacher_forced(&self, source: &Padded, target: &Padded) -> Tensor<3> {
-        let enc = self.encode(source);
+    fn teacher_forced(&self, source: &Padded, target: &Padded, keys: Option<&[u64]>) -> Tensor<3> {
+        let enc = self.encode_keyed(source, keys);
         let (b, t) = (target.batch(), target.max_len);
-        let inputs = self.embed_steps(&self.target_embedding, target.steps(1), b, t);
+        let inputs = self.embed_steps(&self.target_embedding, target.steps(1), [b, t], keys, 2);
         let (states, _) = self
             .decoder
             .forward(inputs, None, Some(enc.state.clone()), false);
-        self.dropout.forward(self.features(&enc, states))
+        self.drop(self.features(&enc, states), keys, 3)
     }
 
     /// Teacher-forced logits for `target` (each target ends with `<EOS>`): step t reads target t-1
     /// (`<EOS>` at step 0). `[batch, target_len, vocab]`.
     pub fn forward(&self, source: &Padded, target: &Padded) -> Tensor<3> {
-        self.output.forward(self.teacher_forced(source, target))
+        self.output
+            .forward(self.teacher_forced(source, target, None))
     }
 
     /// Mean token negative log-likelihood of `target` (padding masked) with label smoothing `eps`
     /// (the loss that is optimised), and the sum of the plain NLL with the token count (for
     /// perplexity). On `flex` the output layer and the loss are one host operation
-    /// ([`wayfinder_ops::cross_entropy`]); elsewhere Burn's `log_softmax` and `gather`.
+    /// ([`wayfinder_ops::cross_entropy`]); elsewhere Burn's `log_softmax` and `gather`. Dropout
+    /// from the device's generator ([`Self::loss_keyed`] for keyed masks).
     pub fn loss(
         &self,
         source: &Padded,
         target: &Padded,
         eps: f64,
+    ) -> (Tensor<1>, Tensor<1>, usize) {
+        self.loss_keyed(source, target, eps, None)
+    }
+
+    /// [`Self::loss`] with dropout masks keyed by row (`keys`, one per example; see
+    /// [`Self::drop`]): what training uses.
+    pub fn loss_keyed(
+        &self,
+        source: &Padded,
+        target: &Padded,
+        eps: f64,
+        keys: Option<&[u64]>,
     ) -> (Tensor<1>, Tensor<1>, usize) {
         let device = self.device();
         let (b, t) = (target.batch(), target.max_len);
@@ -266,7 +308,7 @@ impl Seq2Seq {
             }
         }
         let tokens = keep.iter().filter(|&&k| k).count();
-        let features = self.teacher_forced(source, target);
+        let features = self.teacher_forced(source, target, keys);
         if wayfinder_ops::dispatch::is_host(&device) {
             // The output layer and its loss as one host operation (one [rows, vocab] buffer).
             let [_, _, f] = features.dims();
@@ -644,5 +686,66 @@ impl Seq2Seq {
             device,
         )));
         Ok(model)
+    }
+}
+
+/// SplitMix64's finaliser: a bijective mix of 64 bits.
+pub fn mix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Inverted dropout's multipliers for `[rows, steps, features]` (`0` or `1 / (1 - p)`): element
+/// (i, t, f) is dropped when a uniform number made from `mix64(keys[i], site, t, f)` falls under
+/// `p`, whatever the batch's other rows or its padded length.
+pub fn keyed_mask(keys: &[u64], site: u64, [b, s, f]: [usize; 3], p: f64) -> Vec<f32> {
+    use rayon::prelude::*;
+    assert_eq!(keys.len(), b, "one dropout key per row");
+    let scale = (1.0 / (1.0 - p)) as f32;
+    let threshold = (p * (1u64 << 24) as f64) as u64;
+    let mut mask = vec![0f32; b * s * f];
+    mask.par_chunks_mut(s * f)
+        .zip(keys)
+        .for_each(|(row, &key)| {
+            let row_key = mix64(key ^ mix64(site));
+            for (t, step) in row.chunks_mut(f).enumerate() {
+                let step_key = mix64(row_key ^ (t as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+                for (j, m) in step.iter_mut().enumerate() {
+                    let u = mix64(step_key ^ j as u64) >> 40;
+                    *m = if u < threshold { 0.0 } else { scale };
+                }
+            }
+        });
+    mask
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A row's mask depends on its key alone (not on the batch's other rows or padded length),
+    /// drops about `p` of the elements and scales the rest by `1 / (1 - p)`.
+    #[test]
+    fn keyed_dropout_masks_follow_the_row_key_alone() {
+        let (p, f) = (0.3, 64);
+        let both = keyed_mask(&[11, 22], 3, [2, 5, f], p);
+        let alone = keyed_mask(&[22], 3, [1, 4, f], p);
+        assert_eq!(
+            &both[5 * f..5 * f + 4 * f],
+            &alone[..],
+            "row 22's first 4 steps"
+        );
+        assert_ne!(
+            keyed_mask(&[22], 4, [1, 4, f], p),
+            alone,
+            "another site draws anew"
+        );
+        let big = keyed_mask(&[1, 2, 3, 4], 1, [4, 50, 256], p);
+        let dropped = big.iter().filter(|&&m| m == 0.0).count() as f64 / big.len() as f64;
+        assert!((dropped - p).abs() < 0.01, "{dropped}");
+        let scale = (1.0 / (1.0 - p)) as f32;
+        assert!(big.iter().all(|&m| m == 0.0 || m == scale));
     }
 }

@@ -15,12 +15,14 @@ use wayfinder_ops::adam::HostAdam;
 
 use super::bleu::corpus_bleu;
 use super::data::{Example, epoch_batches, ordered_batches, source_ids, target_ids};
+use super::model::mix64;
 use super::model::{ModelConfig, Padded, Seq2Seq};
 use super::r2r::read_split;
 use super::tagger::Tagger;
 use super::translate::{load_model, read_vocab};
 use super::vocab::Vocab;
 use crate::error::{Error, Result};
+use crate::parallel::{self, Ranks};
 use crate::plot::{Chart, Panel};
 use crate::progress::Progress;
 use crate::run_dir::{self, MetricsRow, RunDir};
@@ -186,13 +188,60 @@ fn pick(v: &[Vec<usize>], idx: &[usize]) -> Padded {
 
 /// Teacher-forced mean token NLL of a split (no dropout).
 pub fn evaluate_loss(model: &Seq2Seq, data: &Prepared, batch: usize) -> f64 {
+    let (sum, n) = loss_sum(model, data, batch);
+    sum / n.max(1) as f64
+}
+
+/// The teacher-forced NLL summed over a split's tokens, and their count.
+pub fn loss_sum(model: &Seq2Seq, data: &Prepared, batch: usize) -> (f64, usize) {
     let (mut sum, mut n) = (0.0, 0usize);
     for b in ordered_batches(data.sources.len(), batch) {
         let (_, nll, tokens) = model.loss(&pick(&data.sources, &b), &pick(&data.targets, &b), 0.0);
         sum += nll.into_scalar::<f64>();
         n += tokens;
     }
-    sum / n.max(1) as f64
+    (sum, n)
+}
+
+impl Prepared {
+    /// The examples `range` of the split.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Prepared {
+        Prepared {
+            examples: self.examples[range.clone()].to_vec(),
+            sources: self.sources[range.clone()].to_vec(),
+            targets: self.targets[range].to_vec(),
+        }
+    }
+}
+
+/// The validation loss and, on the root, the greedy instructions of the whole split, each rank
+/// scoring its part ([`Ranks::part`]): the same numbers as one process.
+fn validate(
+    ranks: &Ranks,
+    model: &Seq2Seq,
+    vocab: &Vocab,
+    data: &Prepared,
+    max_len: usize,
+) -> Result<(f64, Option<Vec<Vec<String>>>)> {
+    let mine = data.slice(ranks.part(data.sources.len()));
+    let (sum, n) = loss_sum(model, &mine, 128);
+    let mut totals = [sum, n as f64];
+    ranks.all_reduce_sum(&mut totals)?;
+    let predictions = decode_all(model, vocab, &mine, max_len);
+    let bytes = serde_json::to_vec(&predictions)
+        .map_err(|e| Error::Invalid(format!("train-nmt: validation results: {e}")))?;
+    let gathered = ranks
+        .gather(&bytes)?
+        .map(|parts| {
+            parts
+                .iter()
+                .map(|p| serde_json::from_slice::<Vec<Vec<String>>>(p))
+                .collect::<std::result::Result<Vec<_>, _>>()
+                .map(|v| v.concat())
+        })
+        .transpose()
+        .map_err(|e| Error::Invalid(format!("train-nmt: a rank's validation results: {e}")))?;
+    Ok((totals[0] / totals[1].max(1.0), gathered))
 }
 
 /// Corpus BLEU-1 and BLEU-4 of `predictions` (one per example) against the instructions of each
@@ -307,12 +356,19 @@ impl MetricsRow for EpochMetrics {
 /// Trains (or, with `resume`, continues) a run; returns the metrics of every epoch. Reports a bar
 /// per epoch, the data's size, a resume and each epoch's scores as `info`, and a line every 25
 /// batches as `detail`.
+///
+/// Over several MPI `ranks` the run is data-parallel: each batch is split over the ranks, each
+/// computes its part's gradients (its loss weighted by its share of the batch's tokens) and one
+/// all-reduce sums them, so every rank takes the step one process would take; dropout masks are
+/// keyed by the example's place in the batch, so they are the same too. Validation is split the
+/// same way; the root writes the run folder.
 pub fn train(
     paths: &TrainPaths,
     device: &Device,
     resume: bool,
     stop_after: Option<usize>,
     progress: &dyn Progress,
+    ranks: &Ranks,
 ) -> Result<Vec<EpochMetrics>> {
     let config = NmtConfig::load(&paths.config)?;
     let t = config.train.clone();
@@ -346,8 +402,10 @@ pub fn train(
             .collect();
         Vocab::build(tokens.iter().map(|s| s.as_slice()), t.min_count)
     };
-    crate::io::write_json(&run_config, &config)?;
-    crate::io::write_json(&paths.out.join("vocab.json"), &vocab.words)?;
+    if ranks.is_root() {
+        crate::io::write_json(&run_config, &config)?;
+        crate::io::write_json(&paths.out.join("vocab.json"), &vocab.words)?;
+    }
     let train_data = prepare(train_ex, &vocab, &t);
     let val_data = prepare(val_ex, &vocab, &t);
     let val_refs = path_references(&val_entries);
@@ -363,6 +421,7 @@ pub fn train(
     let mut optim = HostAdam::new(t.beta_1, t.beta_2, t.epsilon)
         .init(t.grad_clip.map(GradientClippingConfig::Norm));
     let mut model = config.model.init(vocab.len(), &train_device)?;
+    parallel::initialise_in_order(&model);
     let mut state = RunState {
         epoch: 0,
         metrics: Vec::new(),
@@ -383,6 +442,15 @@ pub fn train(
         ));
     }
 
+    if ranks.size() > 1 {
+        progress.info(&format!(
+            "train-nmt: data-parallel over {} ranks, {} examples per rank and batch",
+            ranks.size(),
+            t.batch_size / ranks.size()
+        ));
+    }
+    parallel::check_replicas(ranks, &model, "the start")?;
+
     let lengths: Vec<usize> = train_data.targets.iter().map(|s| s.len()).collect();
     let last = run_dir::stop_at(state.epoch, t.epochs, stop_after);
     for epoch in state.epoch + 1..=last {
@@ -392,12 +460,35 @@ pub fn train(
         progress.start(&format!("epoch {epoch}"), batches.len() as u64);
         let (mut loss_sum, mut tokens_sum) = (0.0, 0usize);
         for (step, b) in batches.iter().enumerate() {
-            let (loss, nll, tokens) = model.loss(
-                &pick(&train_data.sources, b),
-                &pick(&train_data.targets, b),
-                t.label_smoothing,
-            );
-            let nll = nll.into_scalar::<f64>();
+            let global_step = (epoch - 1) * batches.len() + step;
+            let range = ranks.part(b.len());
+            let mine = &b[range.clone()];
+            // Dropout keys: the run's seed, the step and the example's place in the batch.
+            let step_key = mix64(t.seed ^ mix64(global_step as u64));
+            let keys: Vec<u64> = range.map(|k| mix64(step_key ^ k as u64)).collect();
+            let (grads, nll, tokens) = if mine.is_empty() {
+                (GradientsParams::new(), 0.0, 0)
+            } else {
+                let (loss, nll, tokens) = model.loss_keyed(
+                    &pick(&train_data.sources, mine),
+                    &pick(&train_data.targets, mine),
+                    t.label_smoothing,
+                    Some(&keys),
+                );
+                // The part's mean loss weighted by its share of the batch's tokens: the ranks'
+                // gradients sum to the batch's.
+                let loss = if ranks.is_mpi() {
+                    let batch_tokens: usize = b.iter().map(|&i| train_data.targets[i].len()).sum();
+                    loss.mul_scalar(tokens as f64 / batch_tokens.max(1) as f64)
+                } else {
+                    loss
+                };
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                (grads, nll.into_scalar::<f64>(), tokens)
+            };
+            let mut sums = [nll, tokens as f64];
+            let grads = parallel::sum_gradients(ranks, &model, grads, &mut sums)?;
+            let (nll, tokens) = (sums[0], sums[1] as usize);
             if !nll.is_finite() {
                 progress.finish();
                 return Err(Error::Invalid(format!(
@@ -406,7 +497,6 @@ pub fn train(
             }
             loss_sum += nll;
             tokens_sum += tokens;
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
             let total = t.epochs * batches.len();
             let lr = t.learning_rate((epoch - 1) * batches.len() + step, total);
             model = optim.step(lr, model, grads);
@@ -425,8 +515,14 @@ pub fn train(
         }
         progress.finish();
         let valid = model.valid();
-        let val_loss = evaluate_loss(&valid, &val_data, 128);
-        let predictions = decode_all(&valid, &vocab, &val_data, config.decode.max_len);
+        let (val_loss, predictions) =
+            validate(ranks, &valid, &vocab, &val_data, config.decode.max_len)?;
+        parallel::check_replicas(ranks, &model, &format!("epoch {epoch}"))?;
+        let Some(predictions) = predictions else {
+            // Not the root: the root scores and writes the epoch.
+            state.epoch = epoch;
+            continue;
+        };
         let (b1, b4) = bleu_scores(&predictions, &val_data.examples, &val_refs, false);
         let row = EpochMetrics {
             epoch,
@@ -455,6 +551,7 @@ pub fn train(
         run.save_checkpoint(epoch, &model, &optim, &state, outputs)?;
         run.prune()?;
     }
+    parallel::report_reduce(ranks, progress, "train-nmt");
     Ok(state.metrics)
 }
 

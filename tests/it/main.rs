@@ -10,6 +10,7 @@ mod guide;
 mod mapper;
 mod matterport;
 mod nmt;
+mod parallel;
 mod seq2seq;
 mod sift;
 mod views;
