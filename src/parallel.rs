@@ -358,7 +358,7 @@ pub fn sum_gradients<M: Module>(
     for (k, (id, shape)) in params.iter().enumerate() {
         let n: usize = shape.iter().product();
         if let Some(g) = take_gradient(&mut grads, *id, shape.len()) {
-            buffer[offset..offset + n].copy_from_slice(&g.values);
+            buffer[offset..offset + n].copy_from_slice(&g);
             buffer[total + k] = 1.0;
         }
         offset += n;
@@ -384,15 +384,11 @@ pub fn sum_gradients<M: Module>(
     Ok(summed)
 }
 
-struct Gradient {
-    values: Vec<f32>,
-}
-
-fn take_gradient(grads: &mut GradientsParams, id: ParamId, rank: usize) -> Option<Gradient> {
-    fn take<const D: usize>(grads: &mut GradientsParams, id: ParamId) -> Option<Gradient> {
+/// The values of parameter `id`'s gradient (of `rank` dimensions), taken out of `grads`.
+fn take_gradient(grads: &mut GradientsParams, id: ParamId, rank: usize) -> Option<Vec<f32>> {
+    fn take<const D: usize>(grads: &mut GradientsParams, id: ParamId) -> Option<Vec<f32>> {
         let g = grads.remove::<D>(id)?;
-        let values = g.into_data().convert::<f32>().try_into_vec::<f32>().ok()?;
-        Some(Gradient { values })
+        g.into_data().convert::<f32>().try_into_vec::<f32>().ok()
     }
     match rank {
         1 => take::<1>(grads, id),
