@@ -28,10 +28,21 @@ pub enum IouType {
     Segm,
 }
 
-/// `COCOeval.stats`: AP, AP50, AP75, AP small/medium/large, AR@1, AR@10, AR@100, AR small/medium/large.
+/// `COCOeval.stats`: AP, AP50, AP75, AP small/medium/large, AR@1, AR@10, AR@100, AR small/medium/large;
+/// and each category's AP and AP50 (all areas, 100 detections) from `COCOeval.eval['precision']`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
     pub stats: [f64; 12],
+    pub per_category: Vec<CategoryAp>,
+}
+
+/// One category's AP (IoU 0.50:0.95) and AP50, -1 where it has no ground truth: pycocotools'
+/// `precision[:, :, k, 0, -1]` averaged over the values above -1 (and `precision[0, :, k, 0, -1]`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CategoryAp {
+    pub category_id: u32,
+    pub ap: f64,
+    pub ap50: f64,
 }
 
 impl Summary {
@@ -289,14 +300,17 @@ pub fn evaluate(gt: &Dataset, results: &[DetectionResult], kind: IouType) -> Sum
         }
     }
     // summarize.
-    let ap = |t: Option<usize>, ai: usize, mi: usize| -> f64 {
+    let ap_of = |t: Option<usize>, k: Option<usize>, ai: usize, mi: usize| -> f64 {
         let mut vals = Vec::new();
         for (ti, per_r) in precision.iter().enumerate() {
             if t.is_some_and(|t| t != ti) {
                 continue;
             }
             for per_k in per_r {
-                for per_a in per_k {
+                for (ki, per_a) in per_k.iter().enumerate() {
+                    if k.is_some_and(|k| k != ki) {
+                        continue;
+                    }
                     let v = per_a[ai][mi];
                     if v > -1.0 {
                         vals.push(v);
@@ -325,7 +339,19 @@ pub fn evaluate(gt: &Dataset, results: &[DetectionResult], kind: IouType) -> Sum
     // iouThrs index of .5 and .75.
     let t50 = thresholds.iter().position(|&t| (t - 0.5).abs() < 1e-9);
     let t75 = thresholds.iter().position(|&t| (t - 0.75).abs() < 1e-9);
+    let ap = |t: Option<usize>, ai: usize, mi: usize| ap_of(t, None, ai, mi);
+    let last = MAX_DETS.len() - 1;
+    let per_category = cat_ids
+        .iter()
+        .enumerate()
+        .map(|(ki, &category_id)| CategoryAp {
+            category_id,
+            ap: ap_of(None, Some(ki), 0, last),
+            ap50: ap_of(t50, Some(ki), 0, last),
+        })
+        .collect();
     Summary {
+        per_category,
         stats: [
             ap(None, 0, 2),
             ap(t50, 0, 2),

@@ -4,6 +4,10 @@
 (`{scan}/views/{file}`), for train-detector and eval-detector.
 
     python3 scripts/train/merge_coco.py runs/detector_data/train
+    python3 scripts/train/merge_coco.py runs/detector_data/train one two   # DIR/one, DIR/two
+
+With subfolders, each is a scans folder of its own (`DIR/SUB/scans.txt`) and the file names are
+`SUB/{scan}/views/{file}`.
 """
 import json
 import os
@@ -12,16 +16,18 @@ import sys
 
 def main():
     root = sys.argv[1]
+    subs = sys.argv[2:] or [""]
     out = {"images": [], "annotations": [], "categories": None}
     img_id = ann_id = 0
-    for scan in open(os.path.join(root, "scans.txt")).read().split():
-        d = json.load(open(os.path.join(root, scan, "views_coco.json")))
+    scans = [(sub, scan) for sub in subs for scan in open(os.path.join(root, sub, "scans.txt")).read().split()]
+    for sub, scan in scans:
+        d = json.load(open(os.path.join(root, sub, scan, "views_coco.json")))
         out["categories"] = d["categories"]
         remap = {}
         for im in d["images"]:
             img_id += 1
             remap[im["id"]] = img_id
-            out["images"].append({**im, "id": img_id, "file_name": f"{scan}/views/{im['file_name']}"})
+            out["images"].append({**im, "id": img_id, "file_name": os.path.join(sub, scan, "views", im["file_name"])})
         for a in d["annotations"]:
             ann_id += 1
             out["annotations"].append({**a, "id": ann_id, "image_id": remap[a["image_id"]]})

@@ -75,6 +75,10 @@ pub struct EvalDetectorArgs {
     /// Evaluate the first N images only.
     #[arg(long)]
     pub limit: Option<usize>,
+    /// Score the views degraded further than their capture: exposure x0.8-1.2, noise of 2.5/255,
+    /// JPEG 85 (drawn per image id).
+    #[arg(long)]
+    pub degrade: bool,
     /// Print the scores as JSON.
     #[arg(long)]
     pub json: bool,
@@ -318,20 +322,51 @@ pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice, ranks: &Ranks) -> Res
     let scores = crate::detector::training::eval(
         &cfg,
         &model,
-        &args.coco,
-        &args.images,
-        args.limit,
+        &crate::detector::training::EvalSet {
+            coco: &args.coco,
+            images: &args.images,
+            limit: args.limit,
+            degrade: args.degrade,
+        },
         super::progress::for_rank(ranks).as_ref(),
         &crate::parallel::Split {
             ranks,
             parts_dir: &parts_dir,
         },
     )?;
-    let Some((boxes, masks, n)) = scores else {
+    let Some(scores) = scores else {
         super::shard_done("eval-detector", ranks);
         return Ok(());
     };
-    let summary = serde_json::json!({"images": n, "bbox": boxes.stats, "segm": masks.stats});
+    let (boxes, masks, n) = (&scores.boxes, &scores.masks, scores.images);
+    // Per category with ground truth in the set (pycocotools: -1 where a category has none).
+    let per_class: Vec<_> = boxes
+        .per_category
+        .iter()
+        .zip(&masks.per_category)
+        .filter(|(b, _)| b.ap50 > -1.0)
+        .map(|(b, m)| {
+            let name = scores
+                .categories
+                .get(&b.category_id)
+                .cloned()
+                .unwrap_or_default();
+            (name, b, m)
+        })
+        .collect();
+    let summary = serde_json::json!({
+        "images": n,
+        "bbox": boxes.stats,
+        "segm": masks.stats,
+        "per_class": per_class.iter().map(|(name, b, m)| serde_json::json!({
+            "category_id": b.category_id,
+            "name": name,
+            "box_ap": b.ap,
+            "box_ap50": b.ap50,
+            "mask_ap": m.ap,
+            "mask_ap50": m.ap50,
+        })).collect::<Vec<_>>(),
+    });
     if let Some(out) = &args.out {
         crate::io::write_json(out, &summary)?;
     }
@@ -347,6 +382,16 @@ pub fn eval(args: &EvalDetectorArgs, device: DeviceChoice, ranks: &Ranks) -> Res
             masks.ap50(),
             masks.ap75()
         );
+        println!(
+            "{:<16} {:>7} {:>9} {:>8} {:>10}",
+            "class", "box AP", "box AP50", "mask AP", "mask AP50"
+        );
+        for (name, b, m) in &per_class {
+            println!(
+                "{name:<16} {:>7.3} {:>9.3} {:>8.3} {:>10.3}",
+                b.ap, b.ap50, m.ap, m.ap50
+            );
+        }
     }
     Ok(())
 }

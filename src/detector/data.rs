@@ -1,11 +1,9 @@
 //! COCO instances for training and evaluation: an images folder and an annotations JSON, RLE masks
 //! (compressed or not), crowd regions, categories mapped by name onto the configuration's classes;
-//! seeded shuffling, horizontal flips, and images decoded on worker threads.
+//! horizontal flips (the rest of the augmentation and the batches' decoding: `augment`).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-
-use rayon::prelude::*;
 
 use super::boxes::Box4;
 use super::losses::Target;
@@ -199,15 +197,6 @@ pub fn decode(e: &Entry, flip: bool) -> Result<Sample> {
             width: w,
         },
     })
-}
-
-/// Decodes a batch on worker threads, entry i flipped horizontally where `flips[i]`.
-pub fn decode_batch(entries: &[&Entry], flips: &[bool]) -> Result<Vec<Sample>> {
-    entries
-        .par_iter()
-        .zip(flips)
-        .map(|(e, &f)| decode(e, f))
-        .collect()
 }
 
 /// A target resized with its image (boxes scaled, masks by nearest neighbour, as torchvision).

@@ -4,6 +4,7 @@
 //! (TwoMLPHead + FastRCNNPredictor) and the mask head (4 convolutions, a deconvolution, the
 //! predictor), with the image transform and the way back to the original image ([`transform`]).
 
+pub mod augment;
 pub mod backbone;
 pub mod boxes;
 pub mod data;

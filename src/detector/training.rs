@@ -18,6 +18,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::augment::{self, AugmentConfig, Draw};
 use super::backbone::BatchNorm2d;
 use super::data::{self, Entry};
 use super::losses::Sampling;
@@ -47,6 +48,17 @@ pub struct DetectorTrainConfig {
     #[serde(default)]
     pub grad_clip: Option<f32>,
     pub hflip_prob: f64,
+    /// Photometric, scale and crop augmentation (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub augment: Option<AugmentConfig>,
+    /// Repeat-factor sampling (LVIS): an image whose rarest class is in a share `f` of the images
+    /// is seen `max(1, sqrt(repeat_threshold / f))` times an epoch (the fraction by a seeded draw).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repeat_threshold: Option<f64>,
+    /// The learning rate after warm-up: `steps` (drops by `gamma` at the milestones) or `cosine`
+    /// (half a cosine from `lr` to 0 over the steps after warm-up).
+    #[serde(default)]
+    pub schedule: Schedule,
     pub checkpoint_every: usize,
     pub log_every: usize,
     pub seed: u64,
@@ -60,8 +72,18 @@ pub struct DetectorRunConfig {
     pub train: DetectorTrainConfig,
 }
 
+/// The learning-rate schedule after warm-up.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    #[default]
+    Steps,
+    Cosine,
+}
+
 impl DetectorTrainConfig {
-    /// The learning rate at `step` (0-based): linear warm-up from `warmup_factor`, then the steps.
+    /// The learning rate at `step` (0-based): linear warm-up from `warmup_factor`, then the steps
+    /// or the cosine.
     pub fn lr_at(&self, step: usize) -> f64 {
         let warm = if step < self.warmup_steps {
             let a = step as f64 / self.warmup_steps as f64;
@@ -69,8 +91,121 @@ impl DetectorTrainConfig {
         } else {
             1.0
         };
-        let decays = self.milestones.iter().filter(|&&m| step >= m).count();
-        self.lr * warm * self.gamma.powi(decays as i32)
+        let after = match self.schedule {
+            Schedule::Steps => {
+                let decays = self.milestones.iter().filter(|&&m| step >= m).count();
+                self.gamma.powi(decays as i32)
+            }
+            Schedule::Cosine => {
+                let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
+                let t = (step.saturating_sub(self.warmup_steps) as f64 / span).min(1.0);
+                0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        };
+        self.lr * warm * after
+    }
+
+    /// The settings' consistency, as a message for the configuration's error.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if self.batch_size == 0 || self.checkpoint_every == 0 || self.log_every == 0 {
+            return Err(
+                "train: batch_size, checkpoint_every and log_every must be positive".into(),
+            );
+        }
+        if self.schedule == Schedule::Cosine && !self.milestones.is_empty() {
+            return Err("train: milestones belong to the `steps` schedule, not `cosine`".into());
+        }
+        if self
+            .repeat_threshold
+            .is_some_and(|t| !(t > 0.0 && t <= 1.0))
+        {
+            return Err("train: repeat_threshold must be in (0, 1]".into());
+        }
+        self.augment.as_ref().map_or(Ok(()), AugmentConfig::check)
+    }
+}
+
+/// Each image's repeat factor under repeat-factor sampling with threshold `t` (LVIS, Gupta et al.
+/// 2019): `max over its classes c of max(1, sqrt(t / f_c))`, `f_c` the share of images holding
+/// class c.
+pub fn repeat_factors(entries: &[Entry], t: f64) -> Vec<f64> {
+    let mut holding: std::collections::HashMap<usize, usize> = Default::default();
+    for e in entries {
+        let mut classes: Vec<usize> = e.objects.iter().map(|o| o.1).collect();
+        classes.sort_unstable();
+        classes.dedup();
+        for c in classes {
+            *holding.entry(c).or_default() += 1;
+        }
+    }
+    let n = entries.len() as f64;
+    entries
+        .iter()
+        .map(|e| {
+            e.objects
+                .iter()
+                .map(|o| (t / (holding[&o.1] as f64 / n)).sqrt().max(1.0))
+                .fold(1.0, f64::max)
+        })
+        .collect()
+}
+
+/// The images of epoch `epoch` in order: every image once (or, with `repeats`, `floor(r)` times
+/// and once more with probability `r - floor(r)`), shuffled by (seed, epoch).
+pub fn epoch_order(n: usize, repeats: Option<&[f64]>, seed: u64, epoch: usize) -> Vec<usize> {
+    let key = seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9);
+    let mut order: Vec<usize> = match repeats {
+        None => (0..n).collect(),
+        Some(r) => {
+            let mut draw = ChaCha8Rng::seed_from_u64(crate::nmt::model::mix64(key));
+            (0..n)
+                .flat_map(|i| {
+                    let whole = r[i].floor();
+                    let extra = usize::from(draw.random::<f64>() < r[i] - whole);
+                    std::iter::repeat_n(i, whole as usize + extra)
+                })
+                .collect()
+        }
+    };
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(key));
+    order
+}
+
+/// Steps' batches over epochs of varying length (repeat-factor sampling): the epoch holding a
+/// step, found by walking the epochs from the first.
+struct Epochs<'a> {
+    n: usize,
+    repeats: Option<&'a [f64]>,
+    seed: u64,
+    batch: usize,
+    epoch: usize,
+    first_step: usize,
+    order: Vec<usize>,
+}
+
+impl<'a> Epochs<'a> {
+    fn new(n: usize, repeats: Option<&'a [f64]>, seed: u64, batch: usize) -> Self {
+        Self {
+            n,
+            repeats,
+            seed,
+            batch,
+            epoch: 0,
+            first_step: 0,
+            order: epoch_order(n, repeats, seed, 0),
+        }
+    }
+
+    /// The images of `step`'s batch (steps asked in increasing order).
+    fn batch(&mut self, step: usize) -> &[usize] {
+        while step >= self.first_step + self.order.len().div_ceil(self.batch).max(1) {
+            self.first_step += self.order.len().div_ceil(self.batch).max(1);
+            self.epoch += 1;
+            self.order = epoch_order(self.n, self.repeats, self.seed, self.epoch);
+        }
+        let k = step - self.first_step;
+        let end = ((k + 1) * self.batch).min(self.order.len());
+        &self.order[(k * self.batch).min(end)..end]
     }
 }
 
@@ -210,12 +345,7 @@ pub fn train(
         .check()
         .map_err(|e| Error::format(&paths.config, e.to_string()))?;
     let (cfg, t) = (&run_config.model, &run_config.train);
-    if t.batch_size == 0 || t.checkpoint_every == 0 || t.log_every == 0 {
-        return Err(Error::format(
-            &paths.config,
-            "train: batch_size, checkpoint_every and log_every must be positive",
-        ));
-    }
+    t.check().map_err(|e| Error::format(&paths.config, e))?;
     let run = RunDir::create(&paths.out, 6)?;
     let previous = run.resume_point(resume)?;
     let loaded = data::load(&paths.coco, &paths.images, &cfg.class_names)?;
@@ -276,35 +406,29 @@ pub fn train(
     }
     parallel::check_replicas(ranks, &model, "the start")?;
     let last = run_dir::stop_at(state.step, t.steps, stop_after);
-    let per_epoch = entries.len().div_ceil(t.batch_size);
+    let repeats = t.repeat_threshold.map(|r| repeat_factors(&entries, r));
+    let mut epochs = Epochs::new(entries.len(), repeats.as_deref(), t.seed, t.batch_size);
+    let crop_keep = t.augment.as_ref().map_or(0.0, |a| a.crop_keep);
     progress.start("training", (last - state.step) as u64);
     let start = std::time::Instant::now();
     let seconds_before = state.seconds;
     let (mut sums, mut n_sum) = (state.window, state.window_steps);
     for step in state.step..last {
-        // The order of an epoch is seeded by (seed, epoch); the flips and samples by (seed, step).
-        let epoch = step / per_epoch;
-        let mut order: Vec<usize> = (0..entries.len()).collect();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
-            t.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9),
-        ));
-        let k = step % per_epoch;
-        let batch: Vec<&Entry> = order[k * t.batch_size..((k + 1) * t.batch_size).min(order.len())]
-            .iter()
-            .map(|&i| &entries[i])
-            .collect();
-        // Image i of the batch draws its flip and its samples from its own generator.
+        // The order of an epoch is seeded by (seed, epoch); each image's augmentation and samples
+        // by (seed, step, its place in the batch).
+        let batch: Vec<&Entry> = epochs.batch(step).iter().map(|&i| &entries[i]).collect();
         let mine = ranks.part(batch.len());
         let mut rngs: Vec<ChaCha8Rng> = mine
             .clone()
             .map(|i| ChaCha8Rng::seed_from_u64(image_seed(t.seed, step, i)))
             .collect();
-        let flips: Vec<bool> = rngs
-            .iter_mut()
-            .map(|r| r.random::<f64>() < t.hflip_prob)
+        let draws: Vec<Draw> = batch[mine.clone()]
+            .iter()
+            .zip(&mut rngs)
+            .map(|(e, r)| Draw::new(t.augment.as_ref(), t.hflip_prob, e.width, e.height, r))
             .collect();
         train_device.seed(t.seed.wrapping_add(step as u64));
-        let samples = data::decode_batch(&batch[mine.clone()], &flips)?;
+        let samples = augment::decode_batch(&batch[mine.clone()], &draws, crop_keep)?;
         let norms: Vec<&BatchNorm2d> = model
             .backbone
             .body
@@ -317,13 +441,13 @@ pub fn train(
         // The five loss terms, summed over the ranks with the gradients.
         let mut parts = [0f64; 5];
         let n_batch = batch.len() as f64;
-        for (s, rng) in samples.iter().zip(&mut rngs) {
+        for ((s, rng), d) in samples.iter().zip(&mut rngs).zip(&draws) {
             let (input, padded, size) = super::transform::prepare(
                 &s.image,
                 cfg.image_mean,
                 cfg.image_std,
-                cfg.min_size,
-                cfg.max_size,
+                cfg.min_size * d.scale,
+                cfg.max_size * d.scale,
                 32,
             );
             let target = data::resize_target(&s.target, size);
@@ -463,8 +587,25 @@ fn merge_running_stats(
     Ok(())
 }
 
-/// COCO box and mask AP of `model` on a COCO set (`limit` images at most), with a bar over the
-/// images.
+/// What [`eval`] scores: COCO box and mask AP over `images` views, and the set's category names
+/// (by id) for the per-category rows.
+pub struct DetectorScores {
+    pub boxes: Summary,
+    pub masks: Summary,
+    pub images: usize,
+    pub categories: std::collections::BTreeMap<u32, String>,
+}
+
+/// The views [`eval`] scores: a COCO set over an images folder, its first `limit` images (all when
+/// `None`), each degraded further by [`augment::degradation`] where `degrade`.
+pub struct EvalSet<'a> {
+    pub coco: &'a Path,
+    pub images: &'a Path,
+    pub limit: Option<usize>,
+    pub degrade: bool,
+}
+
+/// COCO box and mask AP of `model` on a COCO set, with a bar over the images.
 ///
 /// Split over ranks (MPI ranks, or shards of a job array that leave their parts in
 /// `split.parts_dir`), each takes its part of the images and the merging process scores them all (the
@@ -472,13 +613,12 @@ fn merge_running_stats(
 pub fn eval(
     cfg: &MaskRcnnConfig,
     model: &MaskRcnn,
-    coco: &Path,
-    images: &Path,
-    limit: Option<usize>,
+    set: &EvalSet,
     progress: &dyn Progress,
     split: &parallel::Split,
-) -> Result<Option<(Summary, Summary, usize)>> {
+) -> Result<Option<DetectorScores>> {
     let (ranks, parts_dir) = (split.ranks, split.parts_dir);
+    let (coco, images, limit, degrade) = (set.coco, set.images, set.limit, set.degrade);
     let loaded = data::load(coco, images, &cfg.class_names)?;
     let category_of: std::collections::HashMap<usize, u32> =
         loaded.class_of.iter().map(|(&c, &k)| (k, c)).collect();
@@ -495,7 +635,11 @@ pub fn eval(
     progress.start("evaluating", mine.len() as u64);
     let mut results = Vec::new();
     for e in mine {
-        let s = data::decode(e, false)?;
+        let s = if degrade {
+            augment::decode(e, &augment::degradation(e.image_id), 0.0)?
+        } else {
+            data::decode(e, false)?
+        };
         for d in model.detect(cfg, &s.image) {
             let Some(&category_id) = category_of.get(&d.label) else {
                 continue;
@@ -533,9 +677,109 @@ pub fn eval(
             .map_err(|e| Error::format(parts_dir, format!("part {k} of {}: {e}", parts.len())))?;
         results.extend(part);
     }
-    Ok(Some((
-        evaluate(&gt, &results, IouType::Bbox),
-        evaluate(&gt, &results, IouType::Segm),
-        entries.len(),
-    )))
+    Ok(Some(DetectorScores {
+        boxes: evaluate(&gt, &results, IouType::Bbox),
+        masks: evaluate(&gt, &results, IouType::Segm),
+        images: entries.len(),
+        categories: gt
+            .categories
+            .iter()
+            .map(|c| (c.id, c.name.clone()))
+            .collect(),
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(classes: &[usize]) -> Entry {
+        Entry {
+            image_id: 0,
+            file: PathBuf::new(),
+            width: 1,
+            height: 1,
+            objects: classes
+                .iter()
+                .map(|&c| {
+                    (
+                        [0.0, 0.0, 1.0, 1.0],
+                        c,
+                        Rle {
+                            height: 1,
+                            width: 1,
+                            counts: vec![0, 1],
+                        },
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn repeat_factors_follow_the_rarest_class() {
+        // Class 1 in three images of four, class 2 in one, class 3 in two: at t = 0.5 class 2
+        // repeats sqrt(0.5 / 0.25) = sqrt 2, class 3 sqrt(0.5 / 0.5) = 1; at t = 1 class 1
+        // sqrt(4 / 3), class 2 2 and class 3 sqrt 2.
+        let entries = [entry(&[1]), entry(&[1, 2, 2]), entry(&[1, 3]), entry(&[3])];
+        let r = repeat_factors(&entries, 0.5);
+        assert_eq!(r, vec![1.0, 2f64.sqrt(), 1.0, 1.0]);
+        let r = repeat_factors(&entries, 1.0);
+        assert_eq!(r, vec![(4f64 / 3.0).sqrt(), 2.0, 2f64.sqrt(), 2f64.sqrt()]);
+    }
+
+    #[test]
+    fn epochs_shuffle_as_before_and_repeat_by_factor() {
+        // Without repeats an epoch is 0..n shuffled by (seed, epoch), as the loop had it.
+        let mut want: Vec<usize> = (0..10).collect();
+        want.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            3 ^ 2u64.wrapping_mul(0x9E37_79B9),
+        ));
+        assert_eq!(epoch_order(10, None, 3, 2), want);
+        // With factors 1, 2.5 and 1: image 1 comes 2 or 3 times, about half of each.
+        let (mut threes, mut total) = (0, 0);
+        for e in 0..200 {
+            let o = epoch_order(3, Some(&[1.0, 2.5, 1.0]), 7, e);
+            let ones = o.iter().filter(|&&i| i == 1).count();
+            assert!(ones == 2 || ones == 3);
+            assert_eq!(o.iter().filter(|&&i| i != 1).count(), 2);
+            threes += usize::from(ones == 3);
+            total += o.len();
+        }
+        assert!((70..130).contains(&threes), "{threes}");
+        // Batches walk the epochs in order, whatever their lengths; an epoch's last batch may be short.
+        let factors = [1.0, 2.5, 1.0];
+        let mut epochs = Epochs::new(3, Some(&factors), 7, 2);
+        let mut walked = Vec::new();
+        let mut step = 0;
+        while walked.len() < total {
+            walked.extend_from_slice(epochs.batch(step));
+            step += 1;
+        }
+        let each: Vec<usize> = (0..200)
+            .flat_map(|e| epoch_order(3, Some(&factors), 7, e))
+            .collect();
+        assert_eq!(walked, each);
+    }
+
+    #[test]
+    fn cosine_falls_from_lr_to_zero_after_warm_up() {
+        let mut t: DetectorTrainConfig = serde_json::from_value(serde_json::json!({
+            "batch_size": 2, "steps": 110, "lr": 0.01, "momentum": 0.9, "weight_decay": 0.0001,
+            "warmup_steps": 10, "warmup_factor": 0.001, "milestones": [], "gamma": 0.1,
+            "hflip_prob": 0.5, "checkpoint_every": 10, "log_every": 10, "seed": 0,
+            "schedule": "cosine"
+        }))
+        .unwrap();
+        assert!((t.lr_at(0) - 0.01 * 0.001).abs() < 1e-12);
+        assert!((t.lr_at(10) - 0.01).abs() < 1e-12);
+        assert!((t.lr_at(60) - 0.005).abs() < 1e-12);
+        assert!(
+            (t.lr_at(35) - 0.01 * 0.5 * (1.0 + std::f64::consts::FRAC_PI_4.cos())).abs() < 1e-12
+        );
+        assert!(t.lr_at(110).abs() < 1e-12);
+        assert!(t.check().is_ok());
+        t.milestones = vec![50];
+        assert!(t.check().unwrap_err().contains("milestones"));
+    }
 }

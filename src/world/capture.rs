@@ -292,7 +292,7 @@ pub fn tone(x: f32, gamma: f32, shoulder: f32) -> f32 {
 
 /// A standard normal value for pixel `index` of face `face` (a hash, so faces develop in parallel
 /// and the same seed gives the same noise).
-fn gaussian(seed: u64, face: usize, index: usize) -> f32 {
+pub fn gaussian(seed: u64, face: usize, index: usize) -> f32 {
     let mut z = seed ^ ((face as u64) << 56) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
     let mut next = || {
         z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);

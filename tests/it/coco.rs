@@ -89,6 +89,13 @@ fn coco_ap_equals_pycocotools_for_boxes_and_masks() {
         gt: wayfinder::coco::Dataset,
         detections: Vec<DetectionResult>,
         stats: std::collections::HashMap<String, Vec<f64>>,
+        per_category: std::collections::HashMap<String, Vec<CategoryRow>>,
+    }
+    #[derive(serde::Deserialize)]
+    struct CategoryRow {
+        category_id: u32,
+        ap: f64,
+        ap50: f64,
     }
     let r: Reference = serde_json::from_str(
         &std::fs::read_to_string(crate::common::fixture("cocoeval_reference.json")).unwrap(),
@@ -112,6 +119,18 @@ fn coco_ap_equals_pycocotools_for_boxes_and_masks() {
                 (got - want).abs() < 1e-9,
                 "{name} stats[{i}]: {got} vs pycocotools {want}"
             );
+        }
+        let want = &r.per_category[name];
+        assert_eq!(s.per_category.len(), want.len(), "{name}: categories");
+        for (got, want) in s.per_category.iter().zip(want) {
+            assert_eq!(got.category_id, want.category_id);
+            for (g, w, what) in [(got.ap, want.ap, "AP"), (got.ap50, want.ap50, "AP50")] {
+                assert!(
+                    (g - w).abs() < 1e-9,
+                    "{name} category {}: {what} {g} vs pycocotools {w}",
+                    want.category_id
+                );
+            }
         }
     }
 }

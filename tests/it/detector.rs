@@ -817,6 +817,93 @@ pub(crate) mod cli_training {
     }
 
     #[test]
+    fn augmented_repeat_sampled_cosine_training_resumes_to_the_same_losses() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cfg, coco, images) = setup(dir.path(), 6);
+        let mut run: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&cfg).unwrap()).unwrap();
+        let t = &mut run["train"];
+        t["schedule"] = serde_json::json!("cosine");
+        t["milestones"] = serde_json::json!([]);
+        t["repeat_threshold"] = serde_json::json!(0.5);
+        t["augment"] = serde_json::json!({
+            "exposure_ev": 0.5, "white_balance": 0.1, "noise": 0.02, "jpeg_prob": 0.5,
+            "jpeg_quality": [60, 90], "scale": [0.8, 1.2], "crop_prob": 0.5, "crop_min": 0.6
+        });
+        let augmented = dir.path().join("augmented.json");
+        std::fs::write(&augmented, serde_json::to_vec(&run).unwrap()).unwrap();
+        let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+        let train = |config: &std::path::Path, out: &std::path::Path, extra: &[&str]| {
+            let mut a = vec![
+                "train-detector".to_string(),
+                "--config".into(),
+                s(config),
+                "--coco".into(),
+                s(&coco),
+                "--images".into(),
+                s(&images),
+                "--out".into(),
+                s(out),
+            ];
+            a.extend(extra.iter().map(|x| x.to_string()));
+            let args: Vec<&str> = a.iter().map(String::as_str).collect();
+            run_ok(&args)
+        };
+        let rows = |p: &std::path::Path| -> Vec<String> {
+            std::fs::read_to_string(p.join("metrics.csv"))
+                .unwrap()
+                .lines()
+                .skip(1)
+                .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+                .collect()
+        };
+        let (plain, whole, parts) = (
+            dir.path().join("plain"),
+            dir.path().join("whole"),
+            dir.path().join("parts"),
+        );
+        train(&cfg, &plain, &[]);
+        train(&augmented, &whole, &[]);
+        train(&augmented, &parts, &["--stop-after", "3"]);
+        train(&augmented, &parts, &["--resume"]);
+        assert_eq!(rows(&whole).len(), 6);
+        assert_eq!(rows(&whole), rows(&parts), "resumed mid-epoch, the same draws");
+        // The augmentation changes what the model sees from the first step on.
+        assert_ne!(rows(&whole)[0], rows(&plain)[0]);
+        // The cosine after 2 warm-up steps: step 5 (0-based) is 3/4 of the way, lr 0.01 x
+        // (1 + cos(3 pi / 4)) / 2; step 2 is the top.
+        let lr = |row: &str| row.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+        let want = 0.01 * 0.5 * (1.0 + (0.75 * std::f64::consts::PI).cos());
+        assert!((lr(&rows(&whole)[5]) - want).abs() < 1e-6, "{}", rows(&whole)[5]);
+        assert!((lr(&rows(&whole)[2]) - 0.01).abs() < 1e-6);
+        let scores = dir.path().join("scores.json");
+        run_ok(&[
+            "eval-detector",
+            "--config",
+            &s(&whole.join("config.json")),
+            "--weights",
+            &s(&whole.join("model.bpk")),
+            "--coco",
+            &s(&coco),
+            "--images",
+            &s(&images),
+            "--limit",
+            "3",
+            "--degrade",
+            "--out",
+            &s(&scores),
+        ]);
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&scores).unwrap()).unwrap();
+        let rows = v["per_class"].as_array().unwrap();
+        assert!(!rows.is_empty());
+        for r in rows {
+            assert!(r["name"].as_str().is_some_and(|n| !n.is_empty()));
+            assert!((0.0..=1.0).contains(&r["box_ap50"].as_f64().unwrap()));
+        }
+    }
+
+    #[test]
     fn bad_coco_data_is_named() {
         let dir = tempfile::tempdir().unwrap();
         let (cfg, coco, images) = setup(dir.path(), 1);
