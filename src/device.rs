@@ -1,6 +1,7 @@
 //! The compute device, chosen at run time: Burn's pure-Rust `flex` CPU backend (the default),
-//! `ndarray` (inference only, behind the `ndarray` cargo feature) or `wgpu` (a GPU, or lavapipe on a
-//! CPU-only machine).
+//! `ndarray` (inference only, behind the `ndarray` cargo feature), `wgpu` (a GPU, or lavapipe on a
+//! CPU-only machine) or `cuda` (an NVIDIA GPU through Burn's CUDA backend, behind the `cuda` cargo
+//! feature; the driver is loaded at run time, so the feature builds without CUDA installed).
 
 use burn::tensor::{Device, DeviceKind, Tensor};
 use serde::{Deserialize, Serialize};
@@ -18,6 +19,10 @@ pub enum DeviceChoice {
     Ndarray,
     /// WebGPU through wgpu: a GPU, or Vulkan's lavapipe on the CPU.
     Wgpu,
+    /// An NVIDIA GPU through Burn's CUDA backend (needs the `cuda` feature): GPU
+    /// `WAYFINDER_CUDA_DEVICE`, else the process's local rank under an MPI launcher (one GPU a
+    /// rank), else 0.
+    Cuda,
 }
 
 impl DeviceChoice {
@@ -27,6 +32,7 @@ impl DeviceChoice {
             DeviceChoice::Flex => Ok(Device::flex()),
             DeviceChoice::Wgpu => Ok(Device::wgpu(DeviceKind::DefaultDevice)),
             DeviceChoice::Ndarray => ndarray_device(),
+            DeviceChoice::Cuda => cuda_device(cuda_index(|v| std::env::var(v).ok())?),
         }
     }
 
@@ -35,6 +41,7 @@ impl DeviceChoice {
             DeviceChoice::Flex => "flex",
             DeviceChoice::Ndarray => "ndarray",
             DeviceChoice::Wgpu => "wgpu",
+            DeviceChoice::Cuda => "cuda",
         }
     }
 }
@@ -50,6 +57,43 @@ fn ndarray_device() -> Result<Device> {
     Err(Error::Device {
         device: "ndarray".into(),
         message: "this binary was built without the `ndarray` cargo feature (rebuild with --features ndarray)".into(),
+    })
+}
+
+/// Environment variables by which launchers give a process its rank among those of its machine
+/// (Open MPI, Slurm, MPICH/PMI).
+const LOCAL_RANK_VARS: [&str; 3] = [
+    "OMPI_COMM_WORLD_LOCAL_RANK",
+    "SLURM_LOCALID",
+    "MPI_LOCALRANKID",
+];
+
+/// The CUDA device a process takes, from its environment (`var` looks a variable up):
+/// `WAYFINDER_CUDA_DEVICE`, else its local rank, else 0.
+pub fn cuda_index(var: impl Fn(&str) -> Option<String>) -> Result<usize> {
+    for name in std::iter::once("WAYFINDER_CUDA_DEVICE").chain(LOCAL_RANK_VARS) {
+        if let Some(v) = var(name) {
+            return v.trim().parse().map_err(|_| Error::Device {
+                device: "cuda".into(),
+                message: format!("{name}={v:?} is not a device index"),
+            });
+        }
+    }
+    Ok(0)
+}
+
+#[cfg(feature = "cuda")]
+fn cuda_device(index: usize) -> Result<Device> {
+    Ok(Device::cuda(index))
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda_device(_index: usize) -> Result<Device> {
+    Err(Error::Device {
+        device: "cuda".into(),
+        message:
+            "this binary was built without the `cuda` cargo feature (rebuild with --features cuda)"
+                .into(),
     })
 }
 
@@ -78,4 +122,46 @@ pub fn check_device(choice: DeviceChoice) -> Result<f32> {
         });
     }
     Ok(sum)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cuda_device_follows_the_override_then_the_local_rank() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |name: &str| {
+                pairs
+                    .iter()
+                    .find(|(k, _)| *k == name)
+                    .map(|(_, v)| v.to_string())
+            }
+        };
+        assert_eq!(cuda_index(env(&[])).unwrap(), 0);
+        assert_eq!(cuda_index(env(&[("SLURM_LOCALID", "3")])).unwrap(), 3);
+        assert_eq!(
+            cuda_index(env(&[
+                ("OMPI_COMM_WORLD_LOCAL_RANK", "1"),
+                ("SLURM_LOCALID", "3")
+            ]))
+            .unwrap(),
+            1
+        );
+        assert_eq!(
+            cuda_index(env(&[
+                ("WAYFINDER_CUDA_DEVICE", "2"),
+                ("SLURM_LOCALID", "3")
+            ]))
+            .unwrap(),
+            2
+        );
+        let e = cuda_index(env(&[("SLURM_LOCALID", "x")]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("SLURM_LOCALID") && e.contains("device index"),
+            "{e}"
+        );
+    }
 }

@@ -141,7 +141,7 @@ fn bad_inputs_fail_with_clear_errors_and_write_nothing() {
 }
 
 #[test]
-fn info_checks_the_flex_device_and_rejects_missing_ndarray() {
+fn info_checks_the_flex_device_and_rejects_missing_ndarray_and_cuda() {
     let o = wayfinder(&["info"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("device flex: ok (2x2 matmul sum 134)"));
@@ -149,6 +149,18 @@ fn info_checks_the_flex_device_and_rejects_missing_ndarray() {
         let o = wayfinder(&["--device", "ndarray", "info"]);
         assert!(!o.status.success());
         assert!(stderr(&o).contains("ndarray"), "{}", stderr(&o));
+    }
+    // Without the feature, or on a machine without an NVIDIA driver, `cuda` is a short error.
+    let o = wayfinder(&["--device", "cuda", "info"]);
+    if !o.status.success() {
+        let e = stderr(&o);
+        assert!(
+            e.contains("device `cuda`") && !e.contains("panicked"),
+            "{e}"
+        );
+        if !cfg!(feature = "cuda") {
+            assert!(e.contains("--features cuda"), "{e}");
+        }
     }
 }
 

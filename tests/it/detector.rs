@@ -867,14 +867,22 @@ pub(crate) mod cli_training {
         train(&augmented, &parts, &["--stop-after", "3"]);
         train(&augmented, &parts, &["--resume"]);
         assert_eq!(rows(&whole).len(), 6);
-        assert_eq!(rows(&whole), rows(&parts), "resumed mid-epoch, the same draws");
+        assert_eq!(
+            rows(&whole),
+            rows(&parts),
+            "resumed mid-epoch, the same draws"
+        );
         // The augmentation changes what the model sees from the first step on.
         assert_ne!(rows(&whole)[0], rows(&plain)[0]);
         // The cosine after 2 warm-up steps: step 5 (0-based) is 3/4 of the way, lr 0.01 x
         // (1 + cos(3 pi / 4)) / 2; step 2 is the top.
         let lr = |row: &str| row.split(',').nth(1).unwrap().parse::<f64>().unwrap();
         let want = 0.01 * 0.5 * (1.0 + (0.75 * std::f64::consts::PI).cos());
-        assert!((lr(&rows(&whole)[5]) - want).abs() < 1e-6, "{}", rows(&whole)[5]);
+        assert!(
+            (lr(&rows(&whole)[5]) - want).abs() < 1e-6,
+            "{}",
+            rows(&whole)[5]
+        );
         assert!((lr(&rows(&whole)[2]) - 0.01).abs() < 1e-6);
         let scores = dir.path().join("scores.json");
         run_ok(&[
