@@ -730,39 +730,61 @@ pub(crate) mod cli_training {
         )
     }
 
+    /// `train-detector`'s arguments for a run of `config` on `coco` over `images` into `out`.
+    pub(crate) fn train_args(
+        config: &std::path::Path,
+        coco: &std::path::Path,
+        images: &std::path::Path,
+        out: &std::path::Path,
+    ) -> Vec<String> {
+        let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+        vec![
+            "train-detector".into(),
+            "--config".into(),
+            s(config),
+            "--coco".into(),
+            s(coco),
+            "--images".into(),
+            s(images),
+            "--out".into(),
+            s(out),
+        ]
+    }
+
+    /// Runs `train-detector` as [`train_args`] with `extra` arguments after them.
+    fn train(
+        config: &std::path::Path,
+        coco: &std::path::Path,
+        images: &std::path::Path,
+        out: &std::path::Path,
+        extra: &[&str],
+    ) -> String {
+        let mut a = train_args(config, coco, images, out);
+        a.extend(extra.iter().map(|x| x.to_string()));
+        let args: Vec<&str> = a.iter().map(String::as_str).collect();
+        run_ok(&args)
+    }
+
+    /// A run's `metrics.csv`, header included, each row without its wall-clock seconds.
+    fn rows(run: &std::path::Path) -> Vec<String> {
+        std::fs::read_to_string(run.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    }
+
     #[test]
     fn train_detector_resumes_to_the_same_losses_and_evaluates() {
         let dir = tempfile::tempdir().unwrap();
         let (cfg, coco, images) = setup(dir.path(), 4);
         let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
-        let train = |out: &std::path::Path, extra: &[&str]| {
-            let mut a = vec![
-                "train-detector".to_string(),
-                "--config".into(),
-                s(&cfg),
-                "--coco".into(),
-                s(&coco),
-                "--images".into(),
-                s(&images),
-                "--out".into(),
-                s(out),
-            ];
-            a.extend(extra.iter().map(|x| x.to_string()));
-            let args: Vec<&str> = a.iter().map(String::as_str).collect();
-            run_ok(&args)
-        };
+        let train = |out: &std::path::Path, extra: &[&str]| train(&cfg, &coco, &images, out, extra);
         let whole = dir.path().join("whole");
         let parts = dir.path().join("parts");
         train(&whole, &[]);
         train(&parts, &["--stop-after", "2"]);
         train(&parts, &["--resume"]);
-        let rows = |p: &std::path::Path| -> Vec<String> {
-            std::fs::read_to_string(p.join("metrics.csv"))
-                .unwrap()
-                .lines()
-                .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-                .collect()
-        };
         assert_eq!(rows(&whole).len(), 5, "header and four steps");
         assert_eq!(
             rows(&whole),
@@ -834,29 +856,10 @@ pub(crate) mod cli_training {
         std::fs::write(&augmented, serde_json::to_vec(&run).unwrap()).unwrap();
         let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
         let train = |config: &std::path::Path, out: &std::path::Path, extra: &[&str]| {
-            let mut a = vec![
-                "train-detector".to_string(),
-                "--config".into(),
-                s(config),
-                "--coco".into(),
-                s(&coco),
-                "--images".into(),
-                s(&images),
-                "--out".into(),
-                s(out),
-            ];
-            a.extend(extra.iter().map(|x| x.to_string()));
-            let args: Vec<&str> = a.iter().map(String::as_str).collect();
-            run_ok(&args)
+            train(config, &coco, &images, out, extra)
         };
-        let rows = |p: &std::path::Path| -> Vec<String> {
-            std::fs::read_to_string(p.join("metrics.csv"))
-                .unwrap()
-                .lines()
-                .skip(1)
-                .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-                .collect()
-        };
+        // The logged steps, without the header.
+        let rows = |p: &std::path::Path| -> Vec<String> { rows(p).split_off(1) };
         let (plain, whole, parts) = (
             dir.path().join("plain"),
             dir.path().join("whole"),
@@ -917,21 +920,11 @@ pub(crate) mod cli_training {
         let (cfg, coco, images) = setup(dir.path(), 1);
         let mut data: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&coco).unwrap()).unwrap();
-        let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
         let fail = |data: &serde_json::Value, needle: &str| {
             let bad = dir.path().join("bad_coco.json");
             std::fs::write(&bad, serde_json::to_vec(data).unwrap()).unwrap();
-            let o = wayfinder(&[
-                "train-detector",
-                "--config",
-                &s(&cfg),
-                "--coco",
-                &s(&bad),
-                "--images",
-                &s(&images),
-                "--out",
-                &s(&dir.path().join("run_bad")),
-            ]);
+            let a = train_args(&cfg, &bad, &images, &dir.path().join("run_bad"));
+            let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
             assert!(!o.status.success(), "{needle}");
             let err = String::from_utf8_lossy(&o.stderr);
             assert!(err.contains(needle), "{needle}: {err}");
@@ -948,17 +941,8 @@ pub(crate) mod cli_training {
         data["annotations"][0]["bbox"][2] = serde_json::json!(0.0);
         let bad = dir.path().join("degenerate.json");
         std::fs::write(&bad, serde_json::to_vec(&data).unwrap()).unwrap();
-        let o = wayfinder(&[
-            "train-detector",
-            "--config",
-            &s(&cfg),
-            "--coco",
-            &s(&bad),
-            "--images",
-            &s(&images),
-            "--out",
-            &s(&dir.path().join("run_ok")),
-        ]);
+        let a = train_args(&cfg, &bad, &images, &dir.path().join("run_ok"));
+        let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert!(String::from_utf8_lossy(&o.stderr).contains("degenerate box"));
     }

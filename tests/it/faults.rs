@@ -163,21 +163,7 @@ fn train_detector_killed_anywhere_resumes_to_the_run_left_alone() {
         serde_json::from_str(&std::fs::read_to_string(&cfg).unwrap()).unwrap();
     run["train"]["log_every"] = 3.into();
     std::fs::write(&cfg, serde_json::to_vec(&run).unwrap()).unwrap();
-    let args = |out: &Path| -> Vec<String> {
-        [
-            "train-detector",
-            "--config",
-            &s(&cfg),
-            "--coco",
-            &s(&coco),
-            "--images",
-            &s(&images),
-            "--out",
-            &s(out),
-        ]
-        .map(String::from)
-        .to_vec()
-    };
+    let args = |out: &Path| crate::detector::cli_training::train_args(&cfg, &coco, &images, out);
     let whole = dir.path().join("whole");
     run_ok(&as_strs(&args(&whole)));
     let killed = dir.path().join("killed");

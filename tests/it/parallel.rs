@@ -416,20 +416,8 @@ mod data_parallel {
     fn data_parallel_train_detector_logs_one_process_losses_with_batch_statistics() {
         let dir = tempfile::tempdir().unwrap();
         let (cfg, coco, images) = crate::detector::cli_training::setup(dir.path(), 4);
-        let s = |p: &Path| p.to_str().unwrap().to_string();
-        let args = |out: &Path| -> Vec<String> {
-            vec![
-                "train-detector".into(),
-                "--config".into(),
-                s(&cfg),
-                "--coco".into(),
-                s(&coco),
-                "--images".into(),
-                s(&images),
-                "--out".into(),
-                s(out),
-            ]
-        };
+        let args =
+            |out: &Path| crate::detector::cli_training::train_args(&cfg, &coco, &images, out);
         let one = dir.path().join("one");
         let mut single = vec!["--threads".to_string(), "1".into()];
         single.extend(args(&one));
