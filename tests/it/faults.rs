@@ -13,7 +13,7 @@ use wayfinder::detector::training::load_bpk;
 use wayfinder::run_dir::{KILL_AT, KILL_POINTS, save_weights};
 
 use crate::common::wayfinder;
-use crate::seq2seq::{run_ok, tagger, tiny_r2r};
+use crate::seq2seq::{run_ok, tiny_r2r};
 
 /// Every file under `dir` (hidden ones too) by its path inside `dir`, with its bytes.
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -222,22 +222,7 @@ fn train_detector_killed_anywhere_resumes_to_the_run_left_alone() {
 fn train_nmt_killed_anywhere_resumes_to_the_run_left_alone() {
     let dir = tempfile::tempdir().unwrap();
     let (r2r, config) = tiny_r2r(dir.path(), 5);
-    let tagger = tagger();
-    let args = |out: &Path| -> Vec<String> {
-        [
-            "train-nmt",
-            "--config",
-            &s(&config),
-            "--r2r",
-            &s(&r2r),
-            "--tagger",
-            &tagger,
-            "--out",
-            &s(out),
-        ]
-        .map(String::from)
-        .to_vec()
-    };
+    let args = |out: &Path| crate::seq2seq::train_nmt_args(&config, &r2r, out);
     let whole = dir.path().join("whole");
     run_ok(&as_strs(&args(&whole)));
     let killed = dir.path().join("killed");

@@ -10,7 +10,7 @@ use wayfinder::nmt::translate::Translator;
 use wayfinder::progress::Silent;
 
 use crate::common::wayfinder;
-use crate::seq2seq::{run_ok, tagger, tiny_r2r};
+use crate::seq2seq::{run_ok, tiny_r2r};
 
 /// A tiny house (annotations, views) and a one-epoch instruction model trained on the R2R excerpt.
 fn setup(dir: &Path) -> (String, String) {
@@ -35,17 +35,7 @@ fn setup(dir: &Path) -> (String, String) {
         .to_string();
     let (r2r, config) = tiny_r2r(dir, 1);
     let model = dir.join("nmt");
-    run_ok(&[
-        "train-nmt",
-        "--config",
-        config.to_str().unwrap(),
-        "--r2r",
-        r2r.to_str().unwrap(),
-        "--tagger",
-        &tagger(),
-        "--out",
-        model.to_str().unwrap(),
-    ]);
+    crate::seq2seq::train_nmt(&config, &r2r, &model, &[]);
     (scan, model.to_str().unwrap().to_string())
 }
 

@@ -164,19 +164,9 @@ fn a_job_array_of_map_all_writes_what_one_process_writes() {
 fn tiny_model_and_eval(dir: &Path) -> Vec<String> {
     let (r2r, config) = crate::seq2seq::tiny_r2r(dir, 1);
     let model = dir.join("nmt");
+    crate::seq2seq::train_nmt(&config, &r2r, &model, &[]);
     let tagger = crate::seq2seq::tagger();
     let (r2r, model) = (r2r.to_str().unwrap(), model.to_str().unwrap());
-    crate::seq2seq::run_ok(&[
-        "train-nmt",
-        "--config",
-        config.to_str().unwrap(),
-        "--r2r",
-        r2r,
-        "--tagger",
-        &tagger,
-        "--out",
-        model,
-    ]);
     [
         "eval-nmt", "--model", model, "--r2r", r2r, "--tagger", &tagger, "--split", "val_seen",
         "--json",
@@ -248,7 +238,7 @@ fn a_job_array_of_eval_nmt_and_eval_detector_merges_to_one_process_scores() {
 mod data_parallel {
     use std::path::Path;
 
-    use crate::seq2seq::{run_ok, tagger, tiny_r2r};
+    use crate::seq2seq::{run_ok, tiny_r2r};
 
     /// `mpirun -np <ranks> wayfinder --threads 1 <args>` over loopback TCP.
     fn mpirun(ranks: usize, args: &[&str]) -> String {
@@ -348,22 +338,7 @@ mod data_parallel {
     fn data_parallel_train_nmt_logs_one_process_losses_and_resumes_under_mpirun() {
         let dir = tempfile::tempdir().unwrap();
         let (r2r, config) = tiny_r2r(dir.path(), 3);
-        let tagger = tagger();
-        let args = |out: &Path| -> Vec<String> {
-            [
-                "train-nmt",
-                "--config",
-                config.to_str().unwrap(),
-                "--r2r",
-                r2r.to_str().unwrap(),
-                "--tagger",
-                &tagger,
-                "--out",
-                out.to_str().unwrap(),
-            ]
-            .map(String::from)
-            .to_vec()
-        };
+        let args = |out: &Path| crate::seq2seq::train_nmt_args(&config, &r2r, out);
         let with = |out: &Path, extra: &[&str]| {
             let mut a = args(out);
             a.extend(extra.iter().map(|s| s.to_string()));

@@ -455,6 +455,39 @@ pub fn tiny_r2r(dir: &std::path::Path, epochs: usize) -> (std::path::PathBuf, st
     (r2r, path)
 }
 
+/// `train-nmt`'s arguments: `config` on the R2R folder `r2r` with the shipped tagger, into `out`.
+pub fn train_nmt_args(
+    config: &std::path::Path,
+    r2r: &std::path::Path,
+    out: &std::path::Path,
+) -> Vec<String> {
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    [
+        "train-nmt".to_string(),
+        "--config".into(),
+        s(config),
+        "--r2r".into(),
+        s(r2r),
+        "--tagger".into(),
+        tagger(),
+        "--out".into(),
+        s(out),
+    ]
+    .to_vec()
+}
+
+/// Trains with [`train_nmt_args`] and `extra`, asserting success; returns stdout.
+pub fn train_nmt(
+    config: &std::path::Path,
+    r2r: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> String {
+    let mut a = train_nmt_args(config, r2r, out);
+    a.extend(extra.iter().map(|x| x.to_string()));
+    run_ok(&a.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
 pub fn tagger() -> String {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("models/tagger.json")
@@ -476,24 +509,9 @@ pub fn run_ok(args: &[&str]) -> String {
 fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     let dir = tempfile::tempdir().unwrap();
     let (r2r, config) = tiny_r2r(dir.path(), 3);
-    let (r2r, config) = (r2r.to_str().unwrap(), config.to_str().unwrap());
-    let tagger = tagger();
     let whole = dir.path().join("whole");
     let parts = dir.path().join("parts");
-    let train = |out: &std::path::Path, extra: &[&str]| {
-        let mut args = vec![
-            "train-nmt",
-            "--config",
-            config,
-            "--r2r",
-            r2r,
-            "--tagger",
-            &tagger,
-        ];
-        args.extend(["--out", out.to_str().unwrap()]);
-        args.extend(extra);
-        run_ok(&args)
-    };
+    let train = |out: &std::path::Path, extra: &[&str]| train_nmt(&config, &r2r, out, extra);
     train(&whole, &[]);
     // The same run in two invocations: two epochs, then the rest after a resume.
     train(&parts, &["--stop-after", "2"]);
@@ -504,17 +522,8 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
             .count(),
         3
     );
-    let again = wayfinder(&[
-        "train-nmt",
-        "--config",
-        config,
-        "--r2r",
-        r2r,
-        "--tagger",
-        &tagger,
-        "--out",
-        parts.to_str().unwrap(),
-    ]);
+    let again = train_nmt_args(&config, &r2r, &parts);
+    let again = wayfinder(&again.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(
         !again.status.success(),
         "a second run into a used folder needs --resume"
@@ -550,7 +559,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         "training lowers the loss: {losses:?}"
     );
 
-    let model = whole.to_str().unwrap();
+    let (model, r2r, tagger) = (whole.to_str().unwrap(), r2r.to_str().unwrap(), tagger());
     let sentence = run_ok(&[
         "translate",
         "--model",
@@ -611,17 +620,7 @@ fn bad_nmt_inputs_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let (r2r, config) = tiny_r2r(dir.path(), 1);
     let run = dir.path().join("run");
-    run_ok(&[
-        "train-nmt",
-        "--config",
-        config.to_str().unwrap(),
-        "--r2r",
-        r2r.to_str().unwrap(),
-        "--tagger",
-        &tagger(),
-        "--out",
-        run.to_str().unwrap(),
-    ]);
+    train_nmt(&config, &r2r, &run, &[]);
     let model = run.to_str().unwrap();
     // A phrase of unknown words only.
     let out = wayfinder(&["translate", "--model", model, "zzzz qqqq"]);
