@@ -77,21 +77,43 @@ pub struct EvalRecord {
     pub seconds: f64,
 }
 
-/// The class ids whose spoken names (all their words, in order) a tokenised sentence contains.
+/// The class ids whose spoken names (all their words, in order) a tokenised sentence contains. A
+/// name's words are one mention: "the dining table" names a dining table, not also a table (longer
+/// names are matched first and their words taken).
 pub fn named_classes(sentence: &[String]) -> Vec<u32> {
+    let mut names: Vec<(u32, Vec<&str>)> = (1..=crate::classes::CLASSES.len() as u32)
+        .filter_map(|id| {
+            Some((
+                id,
+                crate::classes::spoken_name(id)?
+                    .split_whitespace()
+                    .collect(),
+            ))
+        })
+        .collect();
+    // Longest first; a stable sort keeps the class order among names of one length.
+    names.sort_by_key(|(_, words)| std::cmp::Reverse(words.len()));
+    let mut taken = vec![false; sentence.len()];
     let mut found = Vec::new();
-    for id in 1..=crate::classes::CLASSES.len() as u32 {
-        let Some(name) = crate::classes::spoken_name(id) else {
-            continue;
-        };
-        let words: Vec<&str> = name.split_whitespace().collect();
-        if sentence
-            .windows(words.len())
-            .any(|w| w.iter().zip(&words).all(|(a, b)| a == b))
-        {
-            found.push(id);
+    for (id, words) in &names {
+        let mut named = false;
+        for start in 0..(sentence.len() + 1).saturating_sub(words.len()) {
+            let span = start..start + words.len();
+            if !taken[span.clone()].iter().any(|&t| t)
+                && sentence[span.clone()]
+                    .iter()
+                    .zip(words)
+                    .all(|(a, b)| a == b)
+            {
+                taken[span].iter_mut().for_each(|t| *t = true);
+                named = true;
+            }
+        }
+        if named {
+            found.push(*id);
         }
     }
+    found.sort_unstable();
     found
 }
 
@@ -233,5 +255,13 @@ mod tests {
         assert!(found.contains(&id("chair")), "{found:?}");
         assert!(found.contains(&id("dining table")), "{found:?}");
         assert!(!named_classes(&words("stop at the dining")).contains(&id("dining table")));
+        // "dining table" is one mention, not also a table; a table of its own is.
+        assert!(!found.contains(&id("table")), "{found:?}");
+        let both = named_classes(&words("pass the table and stop at the dining table"));
+        assert!(both.contains(&id("table")) && both.contains(&id("dining table")));
+        assert_eq!(
+            named_classes(&words("the dining table then the table")),
+            named_classes(&words("the table then the dining table"))
+        );
     }
 }
