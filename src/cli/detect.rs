@@ -34,6 +34,10 @@ pub struct DetectArgs {
     /// Draw the first image's detections (boxes, masks, names) into this PNG.
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Keep (write and draw) only detections scoring at least this, e.g. 0.5 as `map` does
+    /// (default: every detection the model returns, down to its `box_score_thresh`).
+    #[arg(long)]
+    pub score: Option<f32>,
 }
 
 #[derive(Debug, Args)]
@@ -142,7 +146,10 @@ pub fn detect(args: &DetectArgs, device: DeviceChoice) -> Result<()> {
     let mut out = Vec::with_capacity(args.image.len());
     for (k, path) in args.image.iter().enumerate() {
         let img = crate::io::read_rgb(path)?;
-        let dets = model.detect(&cfg, &Chw::from_rgb(&img));
+        let mut dets = model.detect(&cfg, &Chw::from_rgb(&img));
+        if let Some(min) = args.score {
+            dets.retain(|d| d.score >= min);
+        }
         let (w, h) = (img.width(), img.height());
         if k == 0
             && let Some(o) = &args.overlay

@@ -318,22 +318,25 @@ fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
     let weights = fixture("detector_tiny.safetensors");
     let out = dir.path().join("det.json");
     let overlay = dir.path().join("overlay.png");
-    let o = wayfinder(&[
-        "detect",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--weights",
-        weights.to_str().unwrap(),
-        "--image",
-        img.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--overlay",
-        overlay.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let det: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    // `detect`'s arguments: `config`, the tiny weights, `image`, into `out`.
+    let args = |config: &std::path::Path, image: &std::path::Path, out: &std::path::Path| {
+        ["detect", "--config", config.to_str().unwrap(), "--weights"]
+            .map(String::from)
+            .into_iter()
+            .chain([weights.to_str().unwrap().to_string()])
+            .chain(["--image".to_string(), image.to_str().unwrap().to_string()])
+            .chain(["--out".to_string(), out.to_str().unwrap().to_string()])
+            .collect::<Vec<String>>()
+    };
+    // `detect` on the picture into `out` with `extra`, asserting success; the JSON written.
+    let detect = |out: &std::path::Path, extra: &[&str]| -> serde_json::Value {
+        let mut a = args(&cfg, &img, out);
+        a.extend(extra.iter().map(|x| x.to_string()));
+        let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+    };
+    let det = detect(&out, &["--overlay", overlay.to_str().unwrap()]);
     let d = &det[0]["detections"];
     assert_eq!(
         d.as_array().unwrap().len(),
@@ -346,74 +349,46 @@ fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
     assert_eq!(d[0]["mask"]["size"], serde_json::json!([60, 90]));
     assert!(d[0]["mask"]["counts"].is_string(), "compressed RLE");
     assert_eq!(image::open(&overlay).unwrap().width(), 90);
+    // --score keeps the detections scoring at least it: here the upper half of the ten.
+    // Scores as the f32 they are (their JSON is the shortest decimal of one).
+    let score = |x: &serde_json::Value| x["score"].as_f64().unwrap() as f32;
+    let mut scores: Vec<f32> = d.as_array().unwrap().iter().map(score).collect();
+    scores.sort_by(f32::total_cmp);
+    let min = scores[5];
+    let kept = detect(
+        &dir.path().join("kept.json"),
+        &["--score", &format!("{min}")],
+    );
+    let kept: Vec<f32> = kept[0]["detections"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(score)
+        .collect();
+    let expected = scores.iter().filter(|&&s| s >= min).count();
+    assert_eq!(kept.len(), expected, "{kept:?} of {scores:?} at {min}");
+    assert!(expected < scores.len() && kept.iter().all(|&s| s >= min));
 
-    let fail = |args: &[&str], needle: &str| {
-        let o = wayfinder(args);
+    let fail = |a: Vec<String>, needle: &str| {
+        let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
         assert!(!o.status.success());
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle), "{needle}: {err}");
     };
     let bad_cfg = dir.path().join("bad.json");
     std::fs::write(&bad_cfg, "{\"class_names\": [}").unwrap();
-    fail(
-        &[
-            "detect",
-            "--config",
-            bad_cfg.to_str().unwrap(),
-            "--weights",
-            weights.to_str().unwrap(),
-            "--image",
-            img.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        "bad.json",
-    );
+    fail(args(&bad_cfg, &img, &out), "bad.json");
     // A ResNet-101 configuration cannot take the tiny model's weights.
     let r101 =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maskrcnn_r101_fpn.json");
-    fail(
-        &[
-            "detect",
-            "--config",
-            r101.to_str().unwrap(),
-            "--weights",
-            weights.to_str().unwrap(),
-            "--image",
-            img.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        "detector_tiny.safetensors",
-    );
+    fail(args(&r101, &img, &out), "detector_tiny.safetensors");
     let corrupt = dir.path().join("corrupt.png");
     std::fs::write(&corrupt, b"not a png").unwrap();
-    fail(
-        &[
-            "detect",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--weights",
-            weights.to_str().unwrap(),
-            "--image",
-            corrupt.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        "corrupt.png",
-    );
-    fail(
-        &[
-            "detect",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--weights",
-            weights.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        "--image",
-    );
+    fail(args(&cfg, &corrupt, &out), "corrupt.png");
+    // Without --image.
+    let mut no_image = args(&cfg, &img, &out);
+    no_image.drain(5..7);
+    fail(no_image, "--image");
 }
 
 #[test]
