@@ -1,40 +1,63 @@
 #!/usr/bin/env bash
-# Trains the demo detector (configs/detector_demo.json: a small ResNet-FPN Mask R-CNN at 240x320) on
-# the views of generated houses (seeds 1000.., 320x240 views), evaluates it on houses it never saw
-# (seeds 2000..), and copies it to models/detector/. A killed run continues from its last checkpoint
-# when the script runs again. The last checkpoint (model, optimizer and state) ships in
-# models/detector/checkpoint-*/, so a later session can train on: raise `steps` and the milestones in
-# configs/detector_demo.json, then
-#   CONTINUE=1 scripts/train/train_demo_detector.sh
-#   HOUSES=12 scripts/train/train_demo_detector.sh
-# The shipped model is one run from scratch with the config as it is now (6,000 steps, warm-up 200,
-# drops at 5,500 and 5,850); its time and AP are in docs/RESULTS.md (Detector).
+# Trains the demo detector from nothing (configs/detector_demo_real.json: a small ResNet-FPN Mask
+# R-CNN at 360x480, a cosine schedule, photometric, scale and crop augmentation, repeat-factor
+# sampling) on the views of 48 one-storey and 12 two-storey houses rendered as the world renders
+# them by default (`real` capture, 512-pixel faces, 640x480 views; seeds 1000.. and 1100..), copies
+# it to models/detector/, and scores it on 3 houses it never saw (seeds 2000..) as they are and
+# degraded further (`eval-detector --degrade`).
+#   scripts/train/train_demo_detector.sh                                   # one process
+#   NP=2 BIN=target/release/wayfinder scripts/train/train_demo_detector.sh # 2 MPI ranks
+# Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
+# minutes for the views, then 12,000 steps at 0.7-0.9 s a step on 2 MPI ranks of one thread (about
+# 2.7 hours when nothing else runs). NP > 1 needs a build with `--features mpi`; on 2 cores two
+# ranks of one thread step 1.4-1.5x faster than one process of two threads (README, "On a
+# cluster"). A killed run continues from its last checkpoint when the script runs again; the last
+# checkpoint also ships (models/detector/checkpoint-*), and CONTINUE=1 starts from it.
+# Writes $RUN (checkpoints, metrics.csv, curves.png, model.bpk) and $RUN/scores{,-degraded}.json.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
-# THREADS=1 leaves the other core to a second training run.
-threads=(); [ -n "${THREADS:-}" ] && threads=(--threads "$THREADS")
-houses="${HOUSES:-12}"
-data="${DATA:-runs/detector_data}"
-run="${RUN:-runs/detector_demo}"
+config="${CONFIG:-configs/detector_demo_real.json}"
+data="${DATA:-runs/detector_real_data}"
+run="${RUN:-runs/detector_real}"
+np="${NP:-1}"
 [ -x "$bin" ] || cargo build --release --quiet
-for split in train test; do
-  seed=$([ "$split" = train ] && echo 1000 || echo 2000)
-  n=$([ "$split" = train ] && echo "$houses" || echo 3)
-  [ -f "$data/$split/scans.txt" ] || "$bin" world --out "$data/$split" --seed "$seed" --houses "$n" --face-size 256 --view-size 320x240
-  # One COCO file over every house of the split (image ids made unique per house).
-  python3 scripts/train/merge_coco.py "$data/$split"
-done
-resume=()
+world() { # folder seed houses storeys
+  [ -f "$1/scans.txt" ] || "$bin" world --out "$1" --seed "$2" --houses "$3" --storeys "$4"
+}
+world "$data/train/one" 1000 "${HOUSES:-48}" 1
+world "$data/train/two" 1100 "${TWO_STOREY:-12}" 2
+world "$data/test" 2000 3 1
+# One COCO file per split (image ids made unique, file names relative to the split's folder).
+[ -f "$data/train/coco.json" ] || python3 scripts/train/merge_coco.py "$data/train" one two
+[ -f "$data/test/coco.json" ] || python3 scripts/train/merge_coco.py "$data/test"
 if [ -n "${CONTINUE:-}" ] && ! ls "$run"/checkpoint-* >/dev/null 2>&1; then
   mkdir -p "$run"
   cp -r models/detector/checkpoint-* "$run"/
 fi
+resume=()
 ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
-"$bin" "${threads[@]}" train-detector --config configs/detector_demo.json --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
+launch=()
+threads=()
+if [ "$np" -gt 1 ]; then
+  # One machine's ranks over loopback TCP (a cluster's launcher: README, "On a cluster").
+  [ "$(id -u)" = 0 ] && export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+  launch=(mpirun --oversubscribe --mca btl self,tcp --mca btl_tcp_if_include lo -np "$np")
+  threads=(--threads 1)
+fi
+"${launch[@]}" "$bin" "${threads[@]}" train-detector --config "$config" \
+  --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
 mkdir -p models/detector
 cp "$run/config.json" models/detector/config.json
 cp "$run/model.bpk" "$run/metrics.csv" "$run/curves.png" models/detector/
 rm -rf models/detector/checkpoint-*
-cp -r "$(ls -d "$run"/checkpoint-* | tail -1)" models/detector/
-"$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk --coco "$data/test/coco.json" --images "$data/test"
+last=$(ls -d "$run"/checkpoint-* | tail -1)
+mkdir -p "models/detector/$(basename "$last")"
+# The model and the optimiser's state (momentum) with the step: enough to train on.
+cp "$last"/* "models/detector/$(basename "$last")/"
+for kind in plain degraded; do
+  flag=(); [ "$kind" = degraded ] && flag=(--degrade)
+  out="$run/scores.json"; [ "$kind" = degraded ] && out="$run/scores-degraded.json"
+  "$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk \
+    --coco "$data/test/coco.json" --images "$data/test" "${flag[@]}" --out "$out"
+done
