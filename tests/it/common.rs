@@ -24,6 +24,11 @@ pub fn tiny_world() -> WorldConfig {
     }
 }
 
+/// Owned arguments as the `&str`s [`wayfinder`] takes.
+pub fn strs(args: &[String]) -> Vec<&str> {
+    args.iter().map(String::as_str).collect()
+}
+
 /// Runs the `wayfinder` binary with `args`.
 pub fn wayfinder(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_wayfinder"))

@@ -332,7 +332,7 @@ fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
     let detect = |out: &std::path::Path, extra: &[&str]| -> serde_json::Value {
         let mut a = args(&cfg, &img, out);
         a.extend(extra.iter().map(|x| x.to_string()));
-        let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = wayfinder(&crate::common::strs(&a));
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
     };
@@ -370,7 +370,7 @@ fn detect_writes_rle_masks_and_an_overlay_and_names_bad_inputs() {
     assert!(expected < scores.len() && kept.iter().all(|&s| s >= min));
 
     let fail = |a: Vec<String>, needle: &str| {
-        let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = wayfinder(&crate::common::strs(&a));
         assert!(!o.status.success());
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle), "{needle}: {err}");
@@ -736,8 +736,7 @@ pub(crate) mod cli_training {
     ) -> String {
         let mut a = train_args(config, coco, images, out);
         a.extend(extra.iter().map(|x| x.to_string()));
-        let args: Vec<&str> = a.iter().map(String::as_str).collect();
-        run_ok(&args)
+        run_ok(&crate::common::strs(&a))
     }
 
     /// A run's `metrics.csv`, header included, each row without its wall-clock seconds.
@@ -899,7 +898,7 @@ pub(crate) mod cli_training {
             let bad = dir.path().join("bad_coco.json");
             std::fs::write(&bad, serde_json::to_vec(data).unwrap()).unwrap();
             let a = train_args(&cfg, &bad, &images, &dir.path().join("run_bad"));
-            let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
+            let o = wayfinder(&crate::common::strs(&a));
             assert!(!o.status.success(), "{needle}");
             let err = String::from_utf8_lossy(&o.stderr);
             assert!(err.contains(needle), "{needle}: {err}");
@@ -917,7 +916,7 @@ pub(crate) mod cli_training {
         let bad = dir.path().join("degenerate.json");
         std::fs::write(&bad, serde_json::to_vec(&data).unwrap()).unwrap();
         let a = train_args(&cfg, &bad, &images, &dir.path().join("run_ok"));
-        let o = wayfinder(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = wayfinder(&crate::common::strs(&a));
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert!(String::from_utf8_lossy(&o.stderr).contains("degenerate box"));
     }

@@ -12,7 +12,7 @@ use wayfinder::detector::MaskRcnnConfig;
 use wayfinder::detector::training::load_bpk;
 use wayfinder::run_dir::{KILL_AT, KILL_POINTS, save_weights};
 
-use crate::common::wayfinder;
+use crate::common::{strs, wayfinder};
 use crate::seq2seq::{run_ok, tiny_r2r};
 
 /// Every file under `dir` (hidden ones too) by its path inside `dir`, with its bytes.
@@ -116,8 +116,7 @@ fn kill_again_and_again(args: &[String], kills: &[(&str, usize)], delays_ms: &[u
 fn resume_to_the_end(args: &[String], out: &Path) {
     let mut all = args.to_vec();
     all.push("--resume".into());
-    let all: Vec<&str> = all.iter().map(String::as_str).collect();
-    run_ok(&all);
+    run_ok(&strs(&all));
     assert_eq!(hidden(out), Vec::<String>::new(), "leftovers in {out:?}");
 }
 
@@ -132,10 +131,6 @@ fn full_disk_changes_nothing(args: &[String], out: &Path, names: &str) {
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.contains(names) && err.contains("too large"), "{err}");
     assert!(snapshot(out) == before, "a failed run changed {out:?}");
-}
-
-fn as_strs(args: &[String]) -> Vec<&str> {
-    args.iter().map(String::as_str).collect()
 }
 
 fn s(p: &Path) -> String {
@@ -165,7 +160,7 @@ fn train_detector_killed_anywhere_resumes_to_the_run_left_alone() {
     std::fs::write(&cfg, serde_json::to_vec(&run).unwrap()).unwrap();
     let args = |out: &Path| crate::detector::cli_training::train_args(&cfg, &coco, &images, out);
     let whole = dir.path().join("whole");
-    run_ok(&as_strs(&args(&whole)));
+    run_ok(&strs(&args(&whole)));
     let killed = dir.path().join("killed");
     let a = args(&killed);
     // Checkpoints at steps 2, 4, 6, 8; each point in order, the run resuming after each.
@@ -224,7 +219,7 @@ fn train_nmt_killed_anywhere_resumes_to_the_run_left_alone() {
     let (r2r, config) = tiny_r2r(dir.path(), 5);
     let args = |out: &Path| crate::seq2seq::train_nmt_args(&config, &r2r, out);
     let whole = dir.path().join("whole");
-    run_ok(&as_strs(&args(&whole)));
+    run_ok(&strs(&args(&whole)));
     let killed = dir.path().join("killed");
     let a = args(&killed);
     // A checkpoint per epoch, 3 steps an epoch (9 pairs, batch 4).
@@ -302,7 +297,7 @@ fn map_on_a_full_disk_or_into_a_file_is_an_error_that_changes_nothing() {
     ]
     .map(String::from)
     .to_vec();
-    run_ok(&as_strs(&args));
+    run_ok(&strs(&args));
     let (outputs, world) = (snapshot(&out), snapshot(&scans));
     let o = with_file_limit(&args, 1);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -318,7 +313,7 @@ fn map_on_a_full_disk_or_into_a_file_is_an_error_that_changes_nothing() {
     if std::fs::write(&probe, "x").is_ok() {
         std::fs::remove_file(&probe).unwrap();
     } else {
-        let o = wayfinder(&as_strs(&args));
+        let o = wayfinder(&strs(&args));
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{err}");
         assert!(
@@ -355,7 +350,7 @@ fn map_on_a_full_disk_or_into_a_file_is_an_error_that_changes_nothing() {
     let file = out.join("graph.json");
     let pos = into_file.iter().position(|a| a == "--out").unwrap();
     into_file[pos + 1] = s(&file.join("graph.json"));
-    let o = wayfinder(&as_strs(&into_file));
+    let o = wayfinder(&strs(&into_file));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains(&s(&file)), "{err}");

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::common::wayfinder;
+use crate::common::{strs, wayfinder};
 
 /// A launcher's variables without the `mpi` feature: a clear error, not N copies of the job.
 #[cfg(not(feature = "mpi"))]
@@ -110,9 +110,7 @@ fn ok(out: std::process::Output) -> String {
 }
 
 fn run(args: &[String]) -> String {
-    ok(wayfinder(
-        &args.iter().map(String::as_str).collect::<Vec<_>>(),
-    ))
+    ok(wayfinder(&strs(args)))
 }
 
 fn with(args: &[String], extra: &[&str]) -> Vec<String> {
@@ -238,6 +236,7 @@ fn a_job_array_of_eval_nmt_and_eval_detector_merges_to_one_process_scores() {
 mod data_parallel {
     use std::path::Path;
 
+    use crate::common::strs;
     use crate::seq2seq::{run_ok, tiny_r2r};
 
     /// `mpirun -np <ranks> wayfinder --threads 1 <args>` over loopback TCP.
@@ -264,10 +263,6 @@ mod data_parallel {
             String::from_utf8_lossy(&out.stderr)
         );
         String::from_utf8(out.stdout).unwrap()
-    }
-
-    fn strs(a: &[String]) -> Vec<&str> {
-        a.iter().map(String::as_str).collect()
     }
 
     /// metrics.csv's numbers, row by row, without the wall-clock seconds (the last column).

@@ -485,7 +485,7 @@ pub fn train_nmt(
 ) -> String {
     let mut a = train_nmt_args(config, r2r, out);
     a.extend(extra.iter().map(|x| x.to_string()));
-    run_ok(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    run_ok(&crate::common::strs(&a))
 }
 
 pub fn tagger() -> String {
@@ -523,7 +523,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         3
     );
     let again = train_nmt_args(&config, &r2r, &parts);
-    let again = wayfinder(&again.iter().map(String::as_str).collect::<Vec<_>>());
+    let again = wayfinder(&crate::common::strs(&again));
     assert!(
         !again.status.success(),
         "a second run into a used folder needs --resume"
