@@ -2,9 +2,9 @@
 # Trains the demo detector from nothing (configs/detector_demo_real.json: a small ResNet-FPN Mask
 # R-CNN at 360x480, a cosine schedule, photometric, scale and crop augmentation, repeat-factor
 # sampling) on the views of 48 one-storey and 12 two-storey houses rendered as the world renders
-# them by default (`real` capture, 512-pixel faces, 640x480 views; seeds 1000.. and 1100..), copies
-# it to models/detector/, and scores it on 3 houses it never saw (seeds 2000..) as they are and
-# degraded further (`eval-detector --degrade`).
+# them by default (`real` capture, 512-pixel faces, 640x480 views; seeds 1000.. and 1100..) and
+# copies it to models/detector/. It also renders the 3 houses it never sees (seeds 2000..) that
+# scripts/reproduce/detector.sh scores it on (`TRAIN=1 scripts/reproduce/detector.sh` does both).
 #   scripts/train/train_demo_detector.sh                                   # one process
 #   NP=2 BIN=target/release/wayfinder scripts/train/train_demo_detector.sh # 2 MPI ranks
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
@@ -13,7 +13,7 @@
 # ranks of one thread step 1.4-1.5x faster than one process of two threads (README, "On a
 # cluster"). A killed run continues from its last checkpoint when the script runs again; the last
 # checkpoint also ships (models/detector/checkpoint-*), and CONTINUE=1 starts from it.
-# Writes $RUN (checkpoints, metrics.csv, curves.png, model.bpk) and $RUN/scores{,-degraded}.json.
+# Writes $RUN (checkpoints, metrics.csv, curves.png, model.bpk) and models/detector/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
@@ -51,13 +51,6 @@ mkdir -p models/detector
 cp "$run/config.json" models/detector/config.json
 cp "$run/model.bpk" "$run/metrics.csv" "$run/curves.png" models/detector/
 rm -rf models/detector/checkpoint-*
-last=$(ls -d "$run"/checkpoint-* | tail -1)
-mkdir -p "models/detector/$(basename "$last")"
-# The model and the optimiser's state (momentum) with the step: enough to train on.
-cp "$last"/* "models/detector/$(basename "$last")/"
-for kind in plain degraded; do
-  flag=(); [ "$kind" = degraded ] && flag=(--degrade)
-  out="$run/scores.json"; [ "$kind" = degraded ] && out="$run/scores-degraded.json"
-  "$bin" eval-detector --config models/detector/config.json --weights models/detector/model.bpk \
-    --coco "$data/test/coco.json" --images "$data/test" "${flag[@]}" --out "$out"
-done
+# The last checkpoint (model, the optimiser's momentum, the step): enough to train on.
+cp -r "$(ls -d "$run"/checkpoint-* | tail -1)" models/detector/
+echo "shipped to models/detector/; scripts/reproduce/detector.sh scores it"
