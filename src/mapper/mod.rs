@@ -132,6 +132,13 @@ pub struct MapperConfig {
     /// with something standing across the walk (a rail or a wall that both cameras see at every
     /// height above the point, `floor::WalkTest::standing`).
     pub stairs_max_standing: usize,
+    /// Ours: a flight is entered from a floor below it at its foot, so of the climbs the stairs
+    /// test keeps from a viewpoint down to one floor (partners within `floor_max_step` of each
+    /// other), only the one of least mismatch (then least distance) stays navigable; the others
+    /// stay joinable (`connect_components` takes one where nothing else joins the pieces). On
+    /// the 90 real Matterport3D graphs, 72% of the viewpoints with a climb down have one partner
+    /// below, and the rule would drop 1.8% of their edges (`docs/RESULTS.md`).
+    pub stairs_one_foot: bool,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -175,6 +182,7 @@ impl Default for MapperConfig {
             stairs_max_run: 0,
             stairs_min_judged: 0.0,
             stairs_max_standing: 0,
+            stairs_one_foot: false,
             connect_components: false,
             view_width: 640,
             view_height: 480,
@@ -189,7 +197,8 @@ impl MapperConfig {
     /// each end; no three differing points in a row on a lane), without the object and SIFT conditions,
     /// which add nothing to it; a graph left in pieces is joined (`connect_components`). Pairs
     /// whose floors differ by up to 1.2 m get the stairs test (its limits chosen on seed-100
-    /// two-storey houses, `scripts/reproduce/storeys.sh`). Tuned on
+    /// two-storey houses, `scripts/reproduce/storeys.sh`), a stop keeping one climb to each floor
+    /// below (`stairs_one_foot`). Tuned on
     /// the seed-100 `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
@@ -211,6 +220,7 @@ impl MapperConfig {
             stairs_max_run: 5,
             stairs_min_judged: 0.5,
             stairs_max_standing: 8,
+            stairs_one_foot: true,
             connect_components: true,
             ..Self::default()
         }
@@ -526,6 +536,10 @@ pub fn decide(
             }
         })
         .collect::<Vec<_>>();
+    if config.stairs_one_foot {
+        let floors: Vec<f64> = viewpoints.iter().map(floor_height).collect();
+        one_foot(&floors, &mut decisions, config.floor_max_step);
+    }
     if config.connect_components {
         connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
     }
@@ -535,6 +549,43 @@ pub fn decide(
 /// The height of the floor under a viewpoint: the camera's height less its height above the floor.
 pub fn floor_height(v: &Viewpoint) -> f64 {
     v.position()[2] - v.height
+}
+
+/// `stairs_one_foot`: for each viewpoint, its navigable climbs down (partners' `floors` more than
+/// `max_step` below its own), grouped by the floor they reach (partners within `max_step` of the
+/// lowest ungrouped one), keep only the least mismatched (then shortest) of each group navigable.
+pub fn one_foot(floors: &[f64], decisions: &mut [PairDecision], max_step: f64) {
+    let mut below: Vec<Vec<usize>> = vec![Vec::new(); floors.len()];
+    for (k, d) in decisions.iter().enumerate() {
+        if d.navigable && d.climb > max_step {
+            let high = if floors[d.a] > floors[d.b] { d.a } else { d.b };
+            below[high].push(k);
+        }
+    }
+    let low = |d: &PairDecision| floors[d.a].min(floors[d.b]);
+    for mut group in below {
+        group.sort_by(|&x, &y| low(&decisions[x]).total_cmp(&low(&decisions[y])));
+        while let Some(&first) = group.first() {
+            let floor = low(&decisions[first]);
+            let (same, rest): (Vec<usize>, Vec<usize>) = group
+                .iter()
+                .partition(|&&k| low(&decisions[k]) - floor <= max_step);
+            let mismatch = |k: usize| decisions[k].floor.unwrap_or(0.0);
+            let keep = same
+                .iter()
+                .copied()
+                .min_by(|&x, &y| {
+                    mismatch(x)
+                        .total_cmp(&mismatch(y))
+                        .then(decisions[x].distance.total_cmp(&decisions[y].distance))
+                })
+                .expect("a group holds its first decision");
+            for k in same.into_iter().filter(|&k| k != keep) {
+                decisions[k].navigable = false;
+            }
+            group = rest;
+        }
+    }
 }
 
 /// Joins the pieces of the graph of navigable decisions: the other `joinable` candidate pairs,
@@ -741,6 +792,50 @@ mod tests {
         let joined: Vec<(usize, usize)> =
             ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
         assert_eq!(joined, vec![(0, 2), (2, 3)]);
+    }
+
+    #[test]
+    fn a_stop_keeps_one_climb_to_each_floor_below() {
+        // Floors: 0 and 1 on the ground (0 m), 2 a stop on the treads (0.93 m), 3 a landing
+        // (0.5 m), 4 the upper floor (2.6 m).
+        let floors: [f64; 5] = [0.0, 0.0, 0.93, 0.5, 2.6];
+        let d = |a: usize, b: usize, floor: f64, distance: f64, navigable| PairDecision {
+            a,
+            b,
+            distance,
+            objects: [0.0; 2],
+            sift: [0; 2],
+            floor: Some(floor),
+            floor_run: Some(0),
+            standing_run: None,
+            climb: (floors[a] - floors[b]).abs(),
+            navigable,
+            joinable: true,
+            joined: false,
+        };
+        let mut ds = vec![
+            d(0, 1, 0.0, 1.0, true),
+            d(0, 2, 0.10, 1.6, true),
+            d(1, 2, 0.05, 2.9, true),
+            d(2, 3, 0.20, 1.5, true),
+            d(2, 4, 0.0, 1.5, true),
+        ];
+        one_foot(&floors, &mut ds, 0.25);
+        let kept: Vec<(usize, usize)> = ds
+            .iter()
+            .filter(|d| d.navigable)
+            .map(|d| (d.a, d.b))
+            .collect();
+        // Of the stop's two climbs to the ground the less mismatched stays; the landing is
+        // another floor; the level pair and the climb to the stop from above are untouched.
+        assert_eq!(kept, vec![(0, 1), (1, 2), (2, 3), (2, 4)]);
+        // Equal mismatches: the shorter walk stays. A climb not kept does not count.
+        let mut ds = vec![d(0, 2, 0.1, 1.6, true), d(1, 2, 0.1, 2.9, true)];
+        one_foot(&floors, &mut ds, 0.25);
+        assert_eq!((ds[0].navigable, ds[1].navigable), (true, false));
+        let mut ds = vec![d(0, 2, 0.1, 1.6, false), d(1, 2, 0.2, 2.9, true)];
+        one_foot(&floors, &mut ds, 0.25);
+        assert_eq!((ds[0].navigable, ds[1].navigable), (false, true));
     }
 
     #[test]
