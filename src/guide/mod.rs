@@ -296,6 +296,41 @@ pub fn phrase_with_stairs(keywords: &[Option<Keyword>], climbs: &[f64]) -> Vec<S
     words
 }
 
+/// The most viewpoints one instruction covers: R2R's paths have 5 to 7 (4 to 6 steps), so the
+/// instruction model writes instructions for routes of that length; a longer route is told leg by
+/// leg ([`legs`]).
+pub const MAX_LEG: usize = 7;
+
+/// A route of `n` viewpoints cut into legs of at most `max` viewpoints (`max` >= 2), as even as the
+/// steps allow; each leg as the range of the keyword positions it speaks for: the viewpoints it
+/// walks from, and the goal for the last leg. Consecutive legs share a viewpoint: one ends where
+/// the next starts. One leg for a route of up to `max` viewpoints.
+pub fn legs(n: usize, max: usize) -> Vec<std::ops::Range<usize>> {
+    let steps = n.saturating_sub(1);
+    let per = max.max(2) - 1;
+    let count = steps.div_ceil(per).max(1);
+    let mut start = 0;
+    (0..count)
+        .map(|k| {
+            let end = (k + 1) * steps / count;
+            let range = start..if k + 1 == count { n } else { end };
+            start = end;
+            range
+        })
+        .collect()
+}
+
+/// The phrase of each leg of a route ([`legs`] of [`MAX_LEG`] viewpoints) with `keywords` and
+/// `climbs` ([`phrase_with_stairs`]), a leg with nothing to name left out (its steps are told by
+/// the legs around it); none when nothing is named at all.
+pub fn leg_phrases(keywords: &[Option<Keyword>], climbs: &[f64]) -> Vec<String> {
+    legs(keywords.len(), MAX_LEG)
+        .into_iter()
+        .map(|r| phrase_with_stairs(&keywords[r.clone()], &climbs[r]).join(" "))
+        .filter(|p| !p.is_empty())
+        .collect()
+}
+
 /// The change of floor height (m) of each step of `path`, from each viewpoint to the next (0 at
 /// the goal).
 pub fn path_climbs(viewpoints: &[Viewpoint], path: &[usize]) -> Vec<f64> {
@@ -318,6 +353,9 @@ pub struct Guidance {
     pub path: Vec<String>,
     pub keywords: Vec<Option<Keyword>>,
     pub phrase: String,
+    /// The phrase of each leg of the route ([`leg_phrases`]; one for a route of up to
+    /// [`MAX_LEG`] viewpoints); the instruction is the legs' instructions one after the other.
+    pub leg_phrases: Vec<String>,
     pub instruction: String,
     /// An R2R-format record of the route, so an R2R follower can be run on our instruction.
     pub r2r: R2rRecord,
@@ -367,7 +405,9 @@ pub fn plan(q: &Query) -> Result<Guidance> {
     })?;
     let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
     let keywords = keywords(q.viewpoints, &path, q.objects, &q.spec, &mut rng);
-    let phrase = phrase_with_stairs(&keywords, &path_climbs(q.viewpoints, &path)).join(" ");
+    let climbs = path_climbs(q.viewpoints, &path);
+    let phrase = phrase_with_stairs(&keywords, &climbs).join(" ");
+    let leg_phrases = leg_phrases(&keywords, &climbs);
     let distance = path
         .windows(2)
         .map(|w| {
@@ -395,6 +435,7 @@ pub fn plan(q: &Query) -> Result<Guidance> {
         path: path_ids,
         keywords,
         phrase,
+        leg_phrases,
         instruction: String::new(),
     })
 }
@@ -471,6 +512,55 @@ mod tests {
             phrase_with_stairs(&ks, &[0.1; 5]).join(" "),
             phrase(&ks).join(" ")
         );
+    }
+
+    #[test]
+    fn long_routes_are_cut_into_even_legs_that_share_their_ends() {
+        let ranges = |n| legs(n, 7);
+        assert_eq!(ranges(1), vec![0..1]);
+        assert_eq!(ranges(7), vec![0..7]);
+        // 7 steps in two legs: 3 and 4; the first speaks for viewpoints 0-2, the second for 3-7.
+        assert_eq!(ranges(8), vec![0..3, 3..8]);
+        assert_eq!(ranges(11), vec![0..5, 5..11]);
+        assert_eq!(ranges(13), vec![0..6, 6..13]);
+        assert_eq!(ranges(14), vec![0..4, 4..8, 8..14]);
+        // Every leg walks at most 6 steps.
+        for n in 2..40 {
+            let r = ranges(n);
+            assert_eq!((r[0].start, r.last().unwrap().end), (0, n));
+            assert!(r.windows(2).all(|w| w[0].end == w[1].start));
+            assert!(r.iter().all(|l| l.end - l.start <= 7));
+        }
+    }
+
+    #[test]
+    fn a_leg_with_nothing_to_name_is_left_out() {
+        let at = |k: usize| keyword(["door", "bed", "sink"][k % 3], 1 + k as u32, 0.0);
+        // 11 viewpoints: legs 0..5 and 5..11.
+        let mut kws: Vec<Option<Keyword>> = (0..11).map(at).collect();
+        let flat = vec![0.0; 11];
+        let two = leg_phrases(&kws, &flat);
+        assert_eq!(two.len(), 2);
+        assert_eq!(
+            two[0],
+            "door ahead bed ahead sink ahead door ahead bed ahead"
+        );
+        assert_eq!(
+            two[1],
+            "sink ahead door ahead bed ahead sink ahead door ahead bed ahead"
+        );
+        // Nothing seen on the first leg: the second's phrase alone.
+        for k in kws.iter_mut().take(5) {
+            *k = None;
+        }
+        assert_eq!(leg_phrases(&kws, &flat), vec![phrase(&kws).join(" ")]);
+        // Nothing seen on the last: the first's alone.
+        let mut kws: Vec<Option<Keyword>> = (0..11).map(at).collect();
+        for k in kws.iter_mut().skip(5) {
+            *k = None;
+        }
+        assert_eq!(leg_phrases(&kws, &flat), vec![phrase(&kws).join(" ")]);
+        assert!(leg_phrases(&vec![None; 11], &flat).is_empty());
     }
 
     #[test]

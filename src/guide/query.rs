@@ -128,16 +128,24 @@ pub fn hops_from(viewpoints: &[Viewpoint], from: usize) -> Vec<Option<usize>> {
 /// object is seen is an error (there is nothing to name).
 pub fn answer(q: &Query, translator: &Translator) -> Result<Guidance> {
     let mut g = plan(q)?;
-    let words: Vec<String> = g.phrase.split_whitespace().map(String::from).collect();
-    if words.is_empty() {
+    if g.leg_phrases.is_empty() {
         return Err(Error::Invalid(format!(
             "no object is seen along the path from `{}` to `{}`: nothing to name",
             g.from, g.to
         )));
     }
-    let ids = translator.phrase_ids(&words)?;
-    let sentence = translator.translate(&[ids]).remove(0);
-    g.instruction = crate::nmt::detokenize(&sentence);
+    // One instruction per leg, the legs decoded together.
+    let ids = g
+        .leg_phrases
+        .iter()
+        .map(|p| translator.phrase_ids(&p.split_whitespace().map(String::from).collect::<Vec<_>>()))
+        .collect::<Result<Vec<_>>>()?;
+    let sentences: Vec<String> = translator
+        .translate(&ids)
+        .iter()
+        .map(|s| crate::nmt::detokenize(s))
+        .collect();
+    g.instruction = sentences.join(" ");
     g.r2r.instructions = vec![g.instruction.clone()];
     Ok(g)
 }
