@@ -320,11 +320,55 @@ pub fn legs(n: usize, max: usize) -> Vec<std::ops::Range<usize>> {
         .collect()
 }
 
-/// The phrase of each leg of a route ([`legs`] of [`MAX_LEG`] viewpoints) with `keywords` and
-/// `climbs` ([`phrase_with_stairs`]), a leg with nothing to name left out (its steps are told by
-/// the legs around it); none when nothing is named at all.
+/// [`legs`] of a route of `n` viewpoints with each cut between two legs moved to the nearest
+/// viewpoint (earlier first, between its neighbouring cuts) where `opens_on_stairs` is false, so
+/// that no leg opens on stairs; a cut with no such viewpoint stays.
+pub fn legs_off_stairs(
+    n: usize,
+    max: usize,
+    opens_on_stairs: impl Fn(usize) -> bool,
+) -> Vec<std::ops::Range<usize>> {
+    let mut cuts: Vec<usize> = legs(n, max).iter().skip(1).map(|l| l.start).collect();
+    for i in 0..cuts.len() {
+        let low = if i == 0 { 1 } else { cuts[i - 1] + 1 };
+        let high = cuts.get(i + 1).copied().unwrap_or(n);
+        let c = cuts[i];
+        if !opens_on_stairs(c) {
+            continue;
+        }
+        let found = (1..n)
+            .flat_map(|d| [c.checked_sub(d), Some(c + d)])
+            .flatten()
+            .filter(|&k| k >= low && k < high)
+            .find(|&k| !opens_on_stairs(k));
+        if let Some(k) = found {
+            cuts[i] = k;
+        }
+    }
+    let mut start = 0;
+    cuts.iter()
+        .copied()
+        .chain([n])
+        .map(|end| {
+            let r = start..end;
+            start = end;
+            r
+        })
+        .collect()
+}
+
+/// The phrase of each leg of a route ([`legs_off_stairs`] of [`MAX_LEG`] viewpoints) with
+/// `keywords` and `climbs` ([`phrase_with_stairs`]), a leg with nothing to name left out (its steps
+/// are told by the legs around it); none when nothing is named at all. No leg's phrase opens with
+/// `stairs` where a cut can avoid it: the instruction model reads a phrase that begins with
+/// `stairs up` or `stairs right` as a way down ("Descend the stairs and ...").
 pub fn leg_phrases(keywords: &[Option<Keyword>], climbs: &[f64]) -> Vec<String> {
-    legs(keywords.len(), MAX_LEG)
+    let opens_on_stairs = |c: usize| {
+        phrase_with_stairs(&keywords[c..], &climbs[c..])
+            .first()
+            .is_some_and(|w| w == "stairs")
+    };
+    legs_off_stairs(keywords.len(), MAX_LEG, opens_on_stairs)
         .into_iter()
         .map(|r| phrase_with_stairs(&keywords[r.clone()], &climbs[r]).join(" "))
         .filter(|p| !p.is_empty())
@@ -531,6 +575,32 @@ mod tests {
             assert!(r.windows(2).all(|w| w[0].end == w[1].start));
             assert!(r.iter().all(|l| l.end - l.start <= 7));
         }
+    }
+
+    #[test]
+    fn no_leg_opens_on_stairs() {
+        // 11 viewpoints, cut at 5 by count.
+        let cuts = |stairs: &[usize]| legs_off_stairs(11, 7, |k| stairs.contains(&k));
+        // Stairs open the phrase from 5 and 6: the cut moves back to 4.
+        assert_eq!(cuts(&[5, 6]), vec![0..4, 4..11]);
+        assert_eq!(cuts(&[]), vec![0..5, 5..11]);
+        // From 1 to 5: the nearest is later, 6.
+        assert_eq!(cuts(&[1, 2, 3, 4, 5]), vec![0..6, 6..11]);
+        // Everywhere: the cut stays.
+        assert_eq!(cuts(&(0..11).collect::<Vec<_>>()), vec![0..5, 5..11]);
+        // Through the phrases: a flight climbed from 5 (`stairs up`), or a `stairs` object seen
+        // at 5, moves the cut to 4.
+        let at = |k: usize| keyword(["door", "bed", "sink"][k % 3], 1 + k as u32, 0.0);
+        let kws: Vec<Option<Keyword>> = (0..11).map(at).collect();
+        let mut climbs = vec![0.0; 11];
+        climbs[5] = 0.9;
+        climbs[6] = 0.9;
+        let legs = leg_phrases(&kws, &climbs);
+        assert_eq!(legs[0], "door ahead bed ahead sink ahead door ahead");
+        assert!(legs[1].starts_with("bed ahead stairs up"), "{legs:?}");
+        let mut kws = kws;
+        kws[5] = keyword("stairs", 40, 0.0);
+        assert!(leg_phrases(&kws, &[0.0; 11])[1].starts_with("bed ahead stairs ahead"));
     }
 
     #[test]
