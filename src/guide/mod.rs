@@ -306,17 +306,22 @@ pub const MAX_LEG: usize = 7;
 /// walks from, and the goal for the last leg. Consecutive legs share a viewpoint: one ends where
 /// the next starts. One leg for a route of up to `max` viewpoints.
 pub fn legs(n: usize, max: usize) -> Vec<std::ops::Range<usize>> {
+    ranges_between(&leg_cuts(n, max), n)
+}
+
+/// Where [`legs`] cuts a route of `n` viewpoints: the first viewpoint of every leg but the first.
+fn leg_cuts(n: usize, max: usize) -> Vec<usize> {
     let steps = n.saturating_sub(1);
-    let per = max.max(2) - 1;
-    let count = steps.div_ceil(per).max(1);
-    let mut start = 0;
-    (0..count)
-        .map(|k| {
-            let end = (k + 1) * steps / count;
-            let range = start..if k + 1 == count { n } else { end };
-            start = end;
-            range
-        })
+    let count = steps.div_ceil(max.max(2) - 1).max(1);
+    (1..count).map(|k| k * steps / count).collect()
+}
+
+/// The ranges `0..n` falls into when cut at `cuts` (increasing, inside `1..n`).
+fn ranges_between(cuts: &[usize], n: usize) -> Vec<std::ops::Range<usize>> {
+    std::iter::once(0)
+        .chain(cuts.iter().copied())
+        .zip(cuts.iter().copied().chain([n]))
+        .map(|(start, end)| start..end)
         .collect()
 }
 
@@ -328,7 +333,7 @@ pub fn legs_off_stairs(
     max: usize,
     opens_on_stairs: impl Fn(usize) -> bool,
 ) -> Vec<std::ops::Range<usize>> {
-    let mut cuts: Vec<usize> = legs(n, max).iter().skip(1).map(|l| l.start).collect();
+    let mut cuts = leg_cuts(n, max);
     for i in 0..cuts.len() {
         let low = if i == 0 { 1 } else { cuts[i - 1] + 1 };
         let high = cuts.get(i + 1).copied().unwrap_or(n);
@@ -345,16 +350,7 @@ pub fn legs_off_stairs(
             cuts[i] = k;
         }
     }
-    let mut start = 0;
-    cuts.iter()
-        .copied()
-        .chain([n])
-        .map(|end| {
-            let r = start..end;
-            start = end;
-            r
-        })
-        .collect()
+    ranges_between(&cuts, n)
 }
 
 /// The phrase of each leg of a route ([`legs_off_stairs`] of [`MAX_LEG`] viewpoints) with

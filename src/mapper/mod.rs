@@ -410,6 +410,13 @@ pub struct PairDecision {
     pub joined: bool,
 }
 
+impl PairDecision {
+    /// The free-floor test's share of differing points, 0 for a pair it did not judge.
+    fn mismatch(&self) -> f64 {
+        self.floor.unwrap_or(0.0)
+    }
+}
+
 /// Candidate pairs (index pairs within `max_distance`) found through a uniform grid, so the cost
 /// grows with the number of viewpoints rather than its square.
 pub fn candidate_pairs(positions: &[[f64; 2]], max_distance: f64) -> Vec<(usize, usize)> {
@@ -565,25 +572,27 @@ pub fn one_foot(floors: &[f64], decisions: &mut [PairDecision], max_step: f64) {
     let low = |d: &PairDecision| floors[d.a].min(floors[d.b]);
     for mut group in below {
         group.sort_by(|&x, &y| low(&decisions[x]).total_cmp(&low(&decisions[y])));
-        while let Some(&first) = group.first() {
+        let mut rest = &group[..];
+        while let Some(&first) = rest.first() {
             let floor = low(&decisions[first]);
-            let (same, rest): (Vec<usize>, Vec<usize>) = group
+            let same = rest
                 .iter()
-                .partition(|&&k| low(&decisions[k]) - floor <= max_step);
-            let mismatch = |k: usize| decisions[k].floor.unwrap_or(0.0);
-            let keep = same
+                .take_while(|&&k| low(&decisions[k]) - floor <= max_step)
+                .count();
+            let keep = rest[..same]
                 .iter()
                 .copied()
                 .min_by(|&x, &y| {
-                    mismatch(x)
-                        .total_cmp(&mismatch(y))
-                        .then(decisions[x].distance.total_cmp(&decisions[y].distance))
+                    let (p, q) = (&decisions[x], &decisions[y]);
+                    p.mismatch()
+                        .total_cmp(&q.mismatch())
+                        .then(p.distance.total_cmp(&q.distance))
                 })
-                .expect("a group holds its first decision");
-            for k in same.into_iter().filter(|&k| k != keep) {
+                .unwrap_or(first);
+            for &k in rest[..same].iter().filter(|&&k| k != keep) {
                 decisions[k].navigable = false;
             }
-            group = rest;
+            rest = &rest[same..];
         }
     }
 }
@@ -594,19 +603,18 @@ pub fn one_foot(floors: &[f64], decisions: &mut [PairDecision], max_step: f64) {
 /// grows a spanning forest; climbs too short to judge (untested, on different floors) come after
 /// every other pair. Pairs where every point differs (walled off) are never joined.
 pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f64) {
-    let mismatch = |d: &PairDecision| d.floor.unwrap_or(0.0);
     let untested_climb = |d: &PairDecision| d.climb > max_step && d.floor.is_none();
     let mut order: Vec<usize> = (0..decisions.len())
         .filter(|&k| {
             let d = &decisions[k];
-            !d.navigable && mismatch(d) < 1.0 && d.joinable
+            !d.navigable && d.mismatch() < 1.0 && d.joinable
         })
         .collect();
     order.sort_by(|&x, &y| {
         let (p, q) = (&decisions[x], &decisions[y]);
         untested_climb(p)
             .cmp(&untested_climb(q))
-            .then(mismatch(p).total_cmp(&mismatch(q)))
+            .then(p.mismatch().total_cmp(&q.mismatch()))
             .then(p.distance.total_cmp(&q.distance))
     });
     let taken = crate::graph::join_pieces(
