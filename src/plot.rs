@@ -45,7 +45,11 @@ fn label(v: f64) -> String {
     }
     let a = v.abs();
     if !(0.01..1000.0).contains(&a) {
-        format!("{v:.0E}")
+        // The fewest digits that still name the tick (1.5E4, not 2E4).
+        (0..6)
+            .map(|p| format!("{v:.p$E}"))
+            .find(|s| s.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 1e-9 * a))
+            .unwrap_or_else(|| format!("{v:E}"))
     } else if a >= 10.0 || v.fract() == 0.0 {
         format!("{v:.0}")
     } else if a >= 1.0 {
@@ -222,5 +226,15 @@ mod tests {
         );
         assert_eq!(ticks(3.2, 17.9, 3), [5.0, 10.0, 15.0]);
         assert_eq!(ticks(1.0, 1.0, 5), [1.0]);
+    }
+
+    #[test]
+    fn labels_keep_the_digits_a_tick_needs() {
+        assert_eq!(label(5000.0), "5E3");
+        assert_eq!(label(15000.0), "1.5E4");
+        assert_eq!(label(0.0025), "2.5E-3");
+        assert_eq!(label(2.5), "2.5");
+        assert_eq!(label(0.25), "0.25");
+        assert_eq!(label(0.0), "0");
     }
 }

@@ -1,23 +1,29 @@
 #!/usr/bin/env bash
-# Trains the demo detector from nothing (configs/detector_demo_real.json: a small ResNet-FPN Mask
-# R-CNN at 360x480, a cosine schedule, photometric, scale and crop augmentation, repeat-factor
-# sampling) on the views of 48 one-storey and 12 two-storey houses rendered as the world renders
-# them by default (`real` capture, 512-pixel faces, 640x480 views; seeds 1000.. and 1100..) and
-# copies it to models/detector/. It also renders the 3 houses it never sees (seeds 2000..) that
-# scripts/reproduce/detector.sh scores it on (`TRAIN=1 scripts/reproduce/detector.sh` does both).
+# Trains the demo detector from nothing (a small ResNet-FPN Mask R-CNN at 360x480, photometric,
+# scale and crop augmentation, repeat-factor sampling) on the views of 48 one-storey and 12
+# two-storey houses rendered as the world renders them by default (`real` capture, 512-pixel faces,
+# 640x480 views; seeds 1000.. and 1100..) and copies it to models/detector/. It also renders the 3
+# houses it never sees (seeds 2000..) that scripts/reproduce/detector.sh scores it on
+# (`TRAIN=1 scripts/reproduce/detector.sh` does both).
+# Two phases, as the shipped model was trained: 12,000 steps along a cosine from lr 0.005
+# (configs/detector_demo_real.json, in $RUN), then 8,000 more resumed from its last checkpoint
+# along the cosine of a 20,000-step schedule, which restarts at 0.0018
+# (configs/detector_demo_real_20k.json, in $RUN-20k). PHASES="<config> <config> ..." names others;
+# each phase resumes from the one before.
 #   scripts/train/train_demo_detector.sh                                   # one process
 #   NP=2 BIN=target/release/wayfinder scripts/train/train_demo_detector.sh # 2 MPI ranks
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
-# minutes for the views, then 12,000 steps at 0.7-0.9 s a step on 2 MPI ranks of one thread (about
-# 2.7 hours when nothing else runs). NP > 1 needs a build with `--features mpi`; on 2 cores two
-# ranks of one thread step 1.4-1.5x faster than one process of two threads (README, "On a
-# cluster"). A killed run continues from its last checkpoint when the script runs again; the last
-# checkpoint also ships (models/detector/checkpoint-*), and CONTINUE=1 starts from it.
-# Writes $RUN (checkpoints, metrics.csv, curves.png, model.bpk) and models/detector/.
+# minutes for the views, then 20,000 steps at 0.7-0.9 s a step on 2 MPI ranks of one thread (about
+# 4.5 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second). NP > 1 needs a
+# build with `--features mpi`; on 2 cores two ranks of one thread step 1.4-1.5x faster than one
+# process of two threads (README, "On a cluster"). A killed run continues from its last checkpoint
+# when the script runs again; the last checkpoint also ships (models/detector/checkpoint-*), and
+# CONTINUE=1 starts the first phase from it.
+# Writes $RUN, $RUN-20k (checkpoints, metrics.csv, curves.png, model.bpk) and models/detector/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
-config="${CONFIG:-configs/detector_demo_real.json}"
+phases="${PHASES:-configs/detector_demo_real.json configs/detector_demo_real_20k.json}"
 data="${DATA:-runs/detector_real_data}"
 run="${RUN:-runs/detector_real}"
 np="${NP:-1}"
@@ -35,8 +41,6 @@ if [ -n "${CONTINUE:-}" ] && ! ls "$run"/checkpoint-* >/dev/null 2>&1; then
   mkdir -p "$run"
   cp -r models/detector/checkpoint-* "$run"/
 fi
-resume=()
-ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
 launch=()
 threads=()
 if [ "$np" -gt 1 ]; then
@@ -45,8 +49,23 @@ if [ "$np" -gt 1 ]; then
   launch=(mpirun --oversubscribe --mca btl self,tcp --mca btl_tcp_if_include lo -np "$np")
   threads=(--threads 1)
 fi
-"${launch[@]}" "$bin" "${threads[@]}" train-detector --config "$config" \
-  --coco "$data/train/coco.json" --images "$data/train" --out "$run" "${resume[@]}"
+last="" # the run folder of the phase before
+for config in $phases; do
+  dir="$run"
+  if [ -n "$last" ]; then
+    dir="$run-$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["train"]["steps"] // 1000)' "$config")k"
+    if ! ls "$dir"/checkpoint-* >/dev/null 2>&1; then
+      mkdir -p "$dir"
+      cp -r "$(ls -d "$last"/checkpoint-* | tail -1)" "$dir"/
+    fi
+  fi
+  resume=()
+  ls "$dir"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
+  "${launch[@]}" "$bin" "${threads[@]}" train-detector --config "$config" \
+    --coco "$data/train/coco.json" --images "$data/train" --out "$dir" "${resume[@]}"
+  last="$dir"
+done
+run="$last"
 mkdir -p models/detector
 cp "$run/config.json" models/detector/config.json
 cp "$run/model.bpk" "$run/metrics.csv" "$run/curves.png" models/detector/

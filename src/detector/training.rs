@@ -413,6 +413,7 @@ pub fn train(
     let start = std::time::Instant::now();
     let seconds_before = state.seconds;
     let (mut sums, mut n_sum) = (state.window, state.window_steps);
+    let first = state.step;
     for step in state.step..last {
         // The order of an epoch is seeded by (seed, epoch); each image's augmentation and samples
         // by (seed, step, its place in the batch).
@@ -533,6 +534,15 @@ pub fn train(
         }
     }
     progress.finish();
+    // Resumed where the schedule ends (a finished run, or a phase started from the last
+    // checkpoint of one): no step wrote the model and the curves, so write them from the
+    // checkpoint, as its own last step did.
+    if first >= last && ranks.is_root() {
+        let mut outputs = crate::io::StagedFiles::default();
+        run_dir::stage_weights(&mut outputs, &model.valid(), &paths.out.join("model.bpk"))?;
+        run.stage_metrics(&mut outputs, &state.metrics)?;
+        outputs.commit()?;
+    }
     parallel::report_reduce(ranks, progress, "train-detector");
     Ok(state.metrics)
 }

@@ -792,6 +792,35 @@ pub(crate) mod cli_training {
             "the resumed run ends with the same model"
         );
         assert!(image::open(whole.join("curves.png")).is_ok());
+        // A folder holding only the finished run's last checkpoint (a next phase, as
+        // train_demo_detector.sh starts one), resumed where the schedule ends: it runs no step and
+        // still writes the model and the curves, the finished run's own.
+        let last = std::fs::read_dir(&whole)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| {
+                p.file_name()
+                    .unwrap()
+                    .to_str()
+                    .unwrap()
+                    .starts_with("checkpoint-")
+            })
+            .max()
+            .unwrap();
+        let next = dir.path().join("next");
+        let copied = next.join(last.file_name().unwrap());
+        std::fs::create_dir_all(&copied).unwrap();
+        for f in std::fs::read_dir(&last).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, copied.join(f.file_name().unwrap())).unwrap();
+        }
+        train(&next, &["--resume"]);
+        assert!(
+            load(&next) == load(&whole),
+            "the model of the checkpoint, as the run wrote it"
+        );
+        assert_eq!(rows(&next), rows(&whole));
+        assert!(image::open(next.join("curves.png")).is_ok());
         let out = run_ok(&[
             "eval-detector",
             "--config",
