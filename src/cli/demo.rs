@@ -51,6 +51,10 @@ pub struct DemoArgs {
     /// Detections below this score are not objects.
     #[arg(long, default_value_t = 0.5)]
     pub score: f32,
+    /// The least detector score of an object the guide names (annotations score 1); a route with
+    /// nothing scored so high names what the detections hold.
+    #[arg(long, default_value_t = crate::guide::KEYWORD_SCORE)]
+    pub keyword_score: f32,
 }
 
 pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
@@ -182,6 +186,7 @@ fn demo_routes(
             from,
             to,
             weight,
+            keyword_score: args.keyword_score,
             spec,
             seed: args.seed.wrapping_add(r as u64),
         };

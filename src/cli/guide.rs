@@ -39,6 +39,10 @@ pub struct GuideArgs {
     /// Edge weights for Dijkstra.
     #[arg(long, value_enum, default_value_t = EdgeWeight::Hops)]
     pub weight: EdgeWeight,
+    /// The least detector score of an object the guide names (annotations score 1); a route with
+    /// nothing scored so high names what the detections hold.
+    #[arg(long, default_value_t = crate::guide::KEYWORD_SCORE)]
+    pub keyword_score: f32,
     /// Seed of the keyword draws.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -79,6 +83,10 @@ pub struct EvalGuideArgs {
     /// routes are also checked against the scan's own graph.
     #[arg(long)]
     pub map: Option<String>,
+    /// The least detector score of an object the guide names (annotations score 1); a route with
+    /// nothing scored so high names what the detections hold.
+    #[arg(long, default_value_t = crate::guide::KEYWORD_SCORE)]
+    pub keyword_score: f32,
 }
 
 pub fn guide(args: &GuideArgs, device: DeviceChoice) -> Result<()> {
@@ -98,6 +106,7 @@ pub fn guide(args: &GuideArgs, device: DeviceChoice) -> Result<()> {
         from: guide::viewpoint_index(&viewpoints, &args.scan, &args.from)?,
         to: guide::viewpoint_index(&viewpoints, &args.scan, &args.to)?,
         weight: args.weight,
+        keyword_score: args.keyword_score,
         spec,
         seed: args.seed,
     };
@@ -170,19 +179,31 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
         .take(args.pairs)
         .map(|scan| load_eval_scan(args, &scans, scan))
         .collect::<Result<_>>()?;
-    let records = guide::eval::evaluate(&loaded, args.pairs, args.seed, &translator, &Bars::new());
-    if records.is_empty() {
+    let run = guide::eval::evaluate(
+        &loaded,
+        args.pairs,
+        args.seed,
+        args.keyword_score,
+        &translator,
+        &Bars::new(),
+    );
+    if run.records.is_empty() {
         return Err(Error::Invalid("no query could be answered".into()));
     }
-    let s = EvalSummary::of(&records);
+    let s = EvalSummary::of(&run);
     let source = match args.objects {
         ObjectSource::Annotations => "annotations",
         ObjectSource::Detector => "detections",
     };
     println!(
-        "{} queries over {} scan(s), keywords from the {source}: {:.1}% of instructions name only objects visible along the path; {}/{} routes walk only true edges; guide latency median {:.0} ms (max {:.0} ms)",
+        "{} queries over {} scan(s){}, keywords from the {source}: {:.1}% of instructions name only objects visible along the path; {}/{} routes walk only true edges; guide latency median {:.0} ms (max {:.0} ms)",
         s.queries,
         loaded.len(),
+        if s.failed > 0 {
+            format!(" ({} more without an answer)", s.failed)
+        } else {
+            String::new()
+        },
         100.0 * s.all_visible as f64 / s.queries as f64,
         s.traversable,
         s.queries,
@@ -190,7 +211,7 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
         s.max_seconds * 1e3
     );
     if let Some(out) = &args.out {
-        crate::io::write_json(out, &records)?;
+        crate::io::write_json(out, &run.records)?;
     }
     Ok(())
 }

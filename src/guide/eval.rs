@@ -120,18 +120,19 @@ pub fn named_classes(sentence: &[String]) -> Vec<u32> {
 /// Answers `pairs` random queries, pair `k` in scan `k mod scans.len()`: the start an included
 /// viewpoint with an edge, the goal another viewpoint it reaches, both drawn with `seed`, keyword
 /// draws seeded `seed + k`. Pairs without such a start or goal are skipped; a query that fails is
-/// reported through `progress` and skipped.
+/// reported through `progress` and counted. `keyword_score` is [`Query::keyword_score`].
 pub fn evaluate(
     scans: &[EvalScan],
     pairs: usize,
     seed: u64,
+    keyword_score: f32,
     translator: &Translator,
     progress: &dyn Progress,
-) -> Vec<EvalRecord> {
+) -> EvalRun {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut records = Vec::new();
+    let mut run = EvalRun::default();
     if scans.is_empty() {
-        return records;
+        return run;
     }
     progress.start("queries", pairs as u64);
     for k in 0..pairs {
@@ -161,6 +162,7 @@ pub fn evaluate(
             from,
             to,
             weight: EdgeWeight::Hops,
+            keyword_score,
             spec: s.spec,
             seed: seed.wrapping_add(k as u64),
         };
@@ -169,15 +171,23 @@ pub fn evaluate(
             Ok(g) => g,
             Err(e) => {
                 progress.info(&format!("query {k}: {e}"));
+                run.failed += 1;
                 continue;
             }
         };
         let seconds = t.elapsed().as_secs_f64();
-        records.push(judge(s, g, seconds));
+        run.records.push(judge(s, g, seconds));
         progress.advance(1);
     }
     progress.finish();
-    records
+    run
+}
+
+/// What [`evaluate`] gives: the answered queries, and how many drawn queries got no answer.
+#[derive(Clone, Debug, Default)]
+pub struct EvalRun {
+    pub records: Vec<EvalRecord>,
+    pub failed: usize,
 }
 
 /// Checks one answer against the scan's annotations and its own graph.
@@ -188,7 +198,7 @@ fn judge(s: &EvalScan, g: Guidance, seconds: f64) -> EvalRecord {
         .iter()
         .flat_map(|vp| (0..VIEWS_PER_VIEWPOINT).map(move |v| (vp.clone(), v)))
         .flat_map(|key| s.annotated.get(&key).cloned().unwrap_or_default())
-        .map(|(c, _)| c)
+        .map(|o| o.class_id)
         .collect();
     let words = crate::nmt::r2r::tokenize(&g.instruction);
     let named = named_classes(&words);
@@ -212,7 +222,10 @@ fn judge(s: &EvalScan, g: Guidance, seconds: f64) -> EvalRecord {
 /// The counts and latencies of an evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EvalSummary {
+    /// Queries answered.
     pub queries: usize,
+    /// Queries drawn that got no answer (an error, e.g. nothing seen to name).
+    pub failed: usize,
     /// Instructions that name only objects visible along their route.
     pub all_visible: usize,
     /// Routes that walk only edges of the scan's own graph.
@@ -223,10 +236,12 @@ pub struct EvalSummary {
 }
 
 impl EvalSummary {
-    pub fn of(records: &[EvalRecord]) -> Self {
+    pub fn of(run: &EvalRun) -> Self {
+        let records = &run.records;
         let seconds: Vec<f64> = records.iter().map(|r| r.seconds).collect();
         Self {
             queries: records.len(),
+            failed: run.failed,
             all_visible: records.iter().filter(|r| r.all_visible).count(),
             traversable: records.iter().filter(|r| r.traversable).count(),
             median_seconds: crate::stats::median(&seconds),

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::mapper::features::ObjectMap;
+use crate::mapper::features::{ObjectMap, ViewObject};
 use crate::mapper::view_index;
 use crate::matterport::{Viewpoint, heading_between};
 use crate::views::{VIEWS_PER_VIEWPOINT, ViewSpec};
@@ -172,13 +172,22 @@ pub struct Keyword {
     pub direction: Direction,
 }
 
-/// The candidates of one view of a viewpoint, bearings measured from `heading` (radians).
+/// The least detector score of an object the guide names (annotations score 1): chosen on the
+/// five seed-100 houses of the mapping table with the shipped detector (150 routes, eval-guide's
+/// check), where 0.5, the mapper's threshold, names an object that is not there in a quarter of
+/// the instructions (`docs/RESULTS.md`). A route with nothing scored this high names what the
+/// mapper's detections hold.
+pub const KEYWORD_SCORE: f32 = 0.9;
+
+/// The candidates of one view of a viewpoint scored at least `min_score`, bearings measured from
+/// `heading` (radians).
 pub fn view_candidates(
     objects: &ObjectMap,
     viewpoint: &str,
     view: usize,
     heading: f64,
     spec: &ViewSpec,
+    min_score: f32,
 ) -> Vec<Candidate> {
     let focal = spec.height as f64 / 2.0 / (spec.vfov_deg.to_radians() / 2.0).tan();
     let view_heading = view as f64 * 360.0 / VIEWS_PER_VIEWPOINT as f64;
@@ -187,7 +196,8 @@ pub fn view_candidates(
         .map(Vec::as_slice)
         .unwrap_or_default()
         .iter()
-        .map(|&(class_id, bbox)| {
+        .filter(|o| o.score >= min_score)
+        .map(|&ViewObject { class_id, bbox, .. }| {
             let cx = bbox[0] + bbox[2] / 2.0 - spec.width as f64 / 2.0;
             let offset = cx.atan2(focal).to_degrees();
             Candidate {
@@ -229,19 +239,20 @@ pub fn keyword_views(viewpoints: &[Viewpoint], path: &[usize]) -> Vec<(usize, us
 
 /// A keyword per viewpoint of `path` (indices into `viewpoints`): at each viewpoint the view facing
 /// the next one; at the goal the view continuing the last step, naming what is there. Viewpoints
-/// whose view shows nothing get `None`. `rng` draws among each front.
+/// whose view shows nothing scored at least `min_score` get `None`. `rng` draws among each front.
 pub fn keywords(
     viewpoints: &[Viewpoint],
     path: &[usize],
     objects: &ObjectMap,
     spec: &ViewSpec,
+    min_score: f32,
     rng: &mut impl Rng,
 ) -> Vec<Option<Keyword>> {
     let mut out = Vec::with_capacity(path.len());
     for (i, heading) in path_headings(viewpoints, path) {
         let view = view_index(heading);
         let vp = &viewpoints[i].image_id;
-        let candidates = view_candidates(objects, vp, view, heading, spec);
+        let candidates = view_candidates(objects, vp, view, heading, spec, min_score);
         let front = pareto_front(&candidates);
         out.push(choose(&candidates, &front, rng).map(|c| {
             let object = candidates[c].clone();
@@ -418,6 +429,9 @@ pub struct Query<'a> {
     pub scan: &'a str,
     pub viewpoints: &'a [Viewpoint],
     pub objects: &'a ObjectMap,
+    /// The least score of an object named ([`KEYWORD_SCORE`] by default); a route with nothing
+    /// scored so high names the objects of any score.
+    pub keyword_score: f32,
     pub from: usize,
     pub to: usize,
     pub weight: EdgeWeight,
@@ -444,7 +458,18 @@ pub fn plan(q: &Query) -> Result<Guidance> {
         ))
     })?;
     let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
-    let keywords = keywords(q.viewpoints, &path, q.objects, &q.spec, &mut rng);
+    let mut keywords = keywords(
+        q.viewpoints,
+        &path,
+        q.objects,
+        &q.spec,
+        q.keyword_score,
+        &mut rng,
+    );
+    if keywords.iter().all(Option::is_none) {
+        let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
+        keywords = self::keywords(q.viewpoints, &path, q.objects, &q.spec, 0.0, &mut rng);
+    }
     let climbs = path_climbs(q.viewpoints, &path);
     let phrase = phrase_with_stairs(&keywords, &climbs).join(" ");
     let leg_phrases = leg_phrases(&keywords, &climbs);
@@ -516,6 +541,67 @@ mod tests {
         let two = [cand(10.0, 1.0), cand(50.0, 20.0)];
         assert!(choose(&two, &[0, 1], &mut rng).is_some());
         assert_eq!(choose(&two, &[], &mut rng), None);
+    }
+
+    #[test]
+    fn only_confident_objects_are_named_unless_the_route_has_none() {
+        // Two viewpoints 2 m apart along +y (heading 0: view 0 of both faces the walk).
+        let vp = |id: &str, y: f64, other: usize| Viewpoint {
+            image_id: id.into(),
+            pose: Viewpoint::upright_pose([0.0, y, 1.5], 0.0),
+            included: true,
+            visible: vec![true; 2],
+            unobstructed: (0..2).map(|j| j == other).collect(),
+            height: 1.5,
+        };
+        let viewpoints = [vp("a", 0.0, 1), vp("b", 2.0, 0)];
+        let spec = ViewSpec::r2r(0);
+        // Centred boxes (straight ahead); the weak ones larger, so the Pareto front prefers them.
+        let seen = |class_id: u32, side: f64, score: f32| ViewObject {
+            class_id,
+            bbox: [320.0 - side / 2.0, 100.0, side, side],
+            score,
+        };
+        let (door, chair, bed) = (
+            crate::classes::class_id("door-stuff").unwrap(),
+            crate::classes::class_id("chair").unwrap(),
+            crate::classes::class_id("bed").unwrap(),
+        );
+        let mut objects = ObjectMap::new();
+        objects.insert(
+            ("a".into(), 0),
+            vec![seen(chair, 200.0, 0.6), seen(door, 50.0, 0.95)],
+        );
+        objects.insert(("b".into(), 0), vec![seen(bed, 200.0, 0.6)]);
+        let q = Query {
+            scan: "s",
+            viewpoints: &viewpoints,
+            objects: &objects,
+            keyword_score: 0.9,
+            from: 0,
+            to: 1,
+            weight: EdgeWeight::Hops,
+            spec,
+            seed: 0,
+        };
+        let names = |q: &Query| -> Vec<Option<u32>> {
+            plan(q)
+                .unwrap()
+                .keywords
+                .iter()
+                .map(|k| k.as_ref().map(|k| k.object.class_id))
+                .collect()
+        };
+        // The door alone is confident; the goal's view holds nothing confident.
+        assert_eq!(names(&q), [Some(door), None]);
+        // Nothing confident on the whole route: every object may be named.
+        let mut weak = objects.clone();
+        weak.insert(("a".into(), 0), vec![seen(chair, 200.0, 0.6)]);
+        let q = Query {
+            objects: &weak,
+            ..q
+        };
+        assert_eq!(names(&q), [Some(chair), Some(bed)]);
     }
 
     fn keyword(name: &str, class_id: u32, bearing: f64) -> Option<Keyword> {

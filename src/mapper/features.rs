@@ -47,8 +47,8 @@ impl ViewpointFeatures {
                     .map(Vec::as_slice)
                     .unwrap_or_default();
                 ViewFeatures {
-                    classes: objs.iter().map(|o| o.0).collect(),
-                    boxes: objs.iter().map(|o| o.1).collect(),
+                    classes: objs.iter().map(|o| o.class_id).collect(),
+                    boxes: objs.iter().map(|o| o.bbox).collect(),
                     descriptors,
                 }
             })
@@ -61,8 +61,17 @@ impl ViewpointFeatures {
     }
 }
 
-/// Objects per (viewpoint, view index): (category id, box), from a COCO file of the views.
-pub type ObjectMap = HashMap<(String, usize), Vec<(u32, [f64; 4])>>;
+/// One object in a view: its category, its box `[x, y, w, h]` and the detector's score (1 for an
+/// annotation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewObject {
+    pub class_id: u32,
+    pub bbox: [f64; 4],
+    pub score: f32,
+}
+
+/// Objects per (viewpoint, view index), from a COCO file of the views, left to right.
+pub type ObjectMap = HashMap<(String, usize), Vec<ViewObject>>;
 
 /// Reads the objects of a scan's views from its COCO annotations (`views_coco.json`): the oracle
 /// object source. Images name their viewpoint and view index by the `viewpoint`/`heading_index`
@@ -106,14 +115,17 @@ pub fn objects_from_annotations(path: &Path) -> Result<ObjectMap> {
                 format!("annotation {} names unknown image {}", a.id, a.image_id),
             )
         })?;
-        objects
-            .entry(key.clone())
-            .or_default()
-            .push((a.category_id, a.bbox));
+        objects.entry(key.clone()).or_default().push(ViewObject {
+            class_id: a.category_id,
+            bbox: a.bbox,
+            score: a.score.unwrap_or(1.0) as f32,
+        });
     }
     for list in objects.values_mut() {
         // Left to right by the box centre.
-        list.sort_by(|p, q| (p.1[0] + p.1[2] / 2.0).total_cmp(&(q.1[0] + q.1[2] / 2.0)));
+        list.sort_by(|p, q| {
+            (p.bbox[0] + p.bbox[2] / 2.0).total_cmp(&(q.bbox[0] + q.bbox[2] / 2.0))
+        });
     }
     Ok(objects)
 }

@@ -143,6 +143,7 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
         from,
         to,
         weight: EdgeWeight::Hops,
+        keyword_score: guide::KEYWORD_SCORE,
         spec,
         seed: 3,
     };
@@ -237,8 +238,8 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
     // The library's evaluation answers as many of the same pairs.
     let scans_dir = ScansDir::new(dir.path());
     let loaded = [EvalScan::load(&scans_dir, &scan, None, None).unwrap()];
-    let records = evaluate(&loaded, 5, 0, &translator, &Silent);
-    let summary = EvalSummary::of(&records);
+    let run = evaluate(&loaded, 5, 0, guide::KEYWORD_SCORE, &translator, &Silent);
+    let summary = EvalSummary::of(&run);
     assert_eq!(
         report.split(' ').next().unwrap().parse::<usize>().unwrap(),
         summary.queries,
@@ -402,6 +403,7 @@ fn a_route_up_the_stairs_says_stairs_up_and_back_down_says_stairs_down() {
             from,
             to,
             weight: EdgeWeight::Hops,
+            keyword_score: guide::KEYWORD_SCORE,
             spec,
             seed: 0,
         };
