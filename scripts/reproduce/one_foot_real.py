@@ -5,12 +5,15 @@ below each has, and how many edges the rule drops when it keeps, per viewpoint a
 (partners within 0.25 m of each other), one climb. The real graphs carry no floor mismatch, so the
 kept one here is the nearest; the mapper keeps the least mismatched. Also how many scans the drop
 leaves in more pieces (edges between included viewpoints only, as the simulator reads them).
+The same count upwards (`stairs_one_head`), and for `stairs_in_line` how far the partners below a
+stop with a single partner above lie from it (the angle at the stop; 180 degrees: straight on).
 
     python3 scripts/reproduce/one_foot_real.py [CONNECTIVITY_DIR]   # default ../shared/data/connectivity
 """
 import collections
 import glob
 import json
+import math
 import os
 import sys
 
@@ -41,6 +44,8 @@ def main():
     if not files:
         sys.exit(f"no *_connectivity.json under {root}")
     partners = collections.Counter()
+    above = collections.Counter()
+    angles = []
     edges = dropped = split = 0
     for f in files:
         vps = json.load(open(f))
@@ -66,12 +71,31 @@ def main():
                         kept[j].discard(i)
                         dropped += 1
         split += pieces(n, kept) > pieces(n, adj)
+        for i in range(n):
+            up = [j for j in adj[i] if STEP < pos[j][2] - pos[i][2] <= CLIMB]
+            if up:
+                above[len(up)] += 1
+            if len(up) != 1:
+                continue
+            u = up[0]
+            for j in adj[i]:
+                if STEP < pos[i][2] - pos[j][2] <= CLIMB:
+                    a = math.atan2(pos[j][1] - pos[i][1], pos[j][0] - pos[i][0]) - \
+                        math.atan2(pos[u][1] - pos[i][1], pos[u][0] - pos[i][0])
+                    angles.append(abs(math.degrees((a + math.pi) % (2 * math.pi) - math.pi)))
     with_down = sum(partners.values())
     print(f"{len(files)} scans, {edges} edges; {with_down} viewpoints with a climb down")
     print("partners below: " + ", ".join(f"{k}: {partners[k]}" for k in sorted(partners)))
     print(f"a single partner below: {partners[1] / with_down:.1%}")
     print(f"one climb per viewpoint and floor below drops {dropped} edges ({dropped / edges:.1%}); "
           f"scans left in more pieces: {split}")
+    with_up = sum(above.values())
+    print(f"{with_up} viewpoints with a climb up; a single partner above: {above[1] / with_up:.1%}")
+    angles.sort()
+    print(f"partners below a stop with one partner above: {len(angles)}, at a median angle "
+          f"of {angles[len(angles) // 2]:.0f} degrees to it (180: opposite); at least 90: "
+          f"{sum(a >= 90 for a in angles) / len(angles):.1%}, at least 120: "
+          f"{sum(a >= 120 for a in angles) / len(angles):.1%}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Two-storey houses: HOUSES houses of the tuning seed (100) and of the held-out seed (300), each
+# Two-storey houses: HOUSES houses of each seed of SEEDS (tuning 100; held out 300, 700, 900, 1500), each
 # `world --storeys 2` (real capture), mapped by our rule (configs/mapper_ours.json) and the thesis's
 # (configs/mapper.json), objects from the views' annotations, and scored by eval-map (30 random
 # routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
 # are listed against the truth for tuning its limits.
-#   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis"] scripts/reproduce/storeys.sh
+#   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis"] [SEEDS="100 300"] scripts/reproduce/storeys.sh
 # Writes results/mapping/storeys/{table.md, stairs_candidates.csv}, and for the first held-out house
 # map.png (our rule's map) and route_climb.png (the guide from its viewpoint 9 on the ground floor
 # to 35 upstairs, over our map); the worlds stay in world-<seed>/.
@@ -14,10 +14,14 @@ bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/storeys}"
 houses="${HOUSES:-3}"
 rules="${RULES:-ours thesis}"
+# 100: the tuning seed; 300, 700 and 900: held out, then looked into (their false edges led to
+# `stairs_one_head`, the lower `stairs_max_standing` and `stairs_in_line`); 1500: held out from
+# every choice.
+seeds="${SEEDS:-100 300 700 900 1500}"
 mkdir -p "$out"
 cp configs/mapper_ours.json "$out/ours.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
-for seed in 100 300; do
+for seed in $seeds; do
   world="$out/world-$seed"
   [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys 2
   for scan in $(head -n "$houses" "$world/scans.txt"); do
@@ -30,7 +34,7 @@ for seed in 100 300; do
     done
   done
 done
-python3 - "$out" "$houses" $rules <<'PY'
+SEEDS="$seeds" python3 - "$out" "$houses" $rules <<'PY'
 import json, os, sys
 out, houses, rules = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
 keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
@@ -38,7 +42,7 @@ keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traver
 lines = ["| seed | rule | houses | P | R | F1 (worst house) | routes | routes between storeys |",
          "|---|---|---|---|---|---|---|---|"]
 cands = ["seed,scan,climb,distance,mismatch,run,standing,true"]
-for seed in (100, 300):
+for seed in os.environ["SEEDS"].split():
     world = os.path.join(out, f"world-{seed}")
     scans = open(os.path.join(world, "scans.txt")).read().split()[:houses]
     for rule in rules:

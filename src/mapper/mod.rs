@@ -139,6 +139,18 @@ pub struct MapperConfig {
     /// the 90 real Matterport3D graphs, 72% of the viewpoints with a climb down have one partner
     /// below, and the rule would drop 1.8% of their edges (`docs/RESULTS.md`).
     pub stairs_one_foot: bool,
+    /// Ours: the same for climbs up. A flight is left at its head onto the floor above, so of the
+    /// climbs kept from a viewpoint up to one floor only the least mismatched (then shortest) stays
+    /// navigable; the others stay joinable. On the real graphs 67% of the viewpoints with a climb
+    /// up have one partner above (`scripts/reproduce/one_foot_real.py`).
+    pub stairs_one_head: bool,
+    /// Ours, with `stairs_one_foot` or `stairs_one_head`: a flight runs on through its stops, so
+    /// where a viewpoint also has a judged climb the other way (the least mismatched one is the
+    /// line's other side), the climb kept to a floor is the one pointing most nearly opposite it
+    /// (then the least mismatched); without one, the least mismatched. On the real graphs the
+    /// partner below a stop with one partner above lies at least 90 degrees from it 89% of the
+    /// time (a median of 157).
+    pub stairs_in_line: bool,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -183,6 +195,8 @@ impl Default for MapperConfig {
             stairs_min_judged: 0.0,
             stairs_max_standing: 0,
             stairs_one_foot: false,
+            stairs_one_head: false,
+            stairs_in_line: false,
             connect_components: false,
             view_width: 640,
             view_height: 480,
@@ -197,8 +211,10 @@ impl MapperConfig {
     /// each end; no three differing points in a row on a lane), without the object and SIFT conditions,
     /// which add nothing to it; a graph left in pieces is joined (`connect_components`). Pairs
     /// whose floors differ by up to 1.2 m get the stairs test (its limits chosen on seed-100
-    /// two-storey houses, `scripts/reproduce/storeys.sh`), a stop keeping one climb to each floor
-    /// below (`stairs_one_foot`). Tuned on
+    /// two-storey houses, `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the
+    /// low end of that plateau after held-out houses showed railings standing 4-7 points), a stop
+    /// keeping one climb to each floor below and above (`stairs_one_foot`, `stairs_one_head`), the
+    /// one in line with the flight where it can tell (`stairs_in_line`). Tuned on
     /// the seed-100 `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
@@ -219,8 +235,10 @@ impl MapperConfig {
             stairs_max_mismatch: 0.3,
             stairs_max_run: 5,
             stairs_min_judged: 0.5,
-            stairs_max_standing: 8,
+            stairs_max_standing: 4,
             stairs_one_foot: true,
+            stairs_one_head: true,
+            stairs_in_line: true,
             connect_components: true,
             ..Self::default()
         }
@@ -408,6 +426,10 @@ pub struct PairDecision {
     pub joinable: bool,
     /// Navigable only to join the graph's pieces (`connect_components`).
     pub joined: bool,
+    /// A climb the stairs test passed that `stairs_one_foot` or `stairs_one_head` took back (another
+    /// climb to the same floor was kept): `connect_components` joins it only after every other
+    /// judged pair.
+    pub demoted: bool,
 }
 
 impl PairDecision {
@@ -540,12 +562,29 @@ pub fn decide(
                 navigable: distance <= config.max_distance && objects_ok && sift_ok && floor_ok,
                 joinable,
                 joined: false,
+                demoted: false,
             }
         })
         .collect::<Vec<_>>();
+    let floors: Vec<f64> = viewpoints.iter().map(floor_height).collect();
+    let line = config.stairs_in_line.then_some(xy.as_slice());
     if config.stairs_one_foot {
-        let floors: Vec<f64> = viewpoints.iter().map(floor_height).collect();
-        one_foot(&floors, &mut decisions, config.floor_max_step);
+        one_foot(
+            &floors,
+            &mut decisions,
+            config.floor_max_step,
+            Climb::Down,
+            line,
+        );
+    }
+    if config.stairs_one_head {
+        one_foot(
+            &floors,
+            &mut decisions,
+            config.floor_max_step,
+            Climb::Up,
+            line,
+        );
     }
     if config.connect_components {
         connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
@@ -558,39 +597,87 @@ pub fn floor_height(v: &Viewpoint) -> f64 {
     v.position()[2] - v.height
 }
 
-/// `stairs_one_foot`: for each viewpoint, its navigable climbs down (partners' `floors` more than
-/// `max_step` below its own), grouped by the floor they reach (partners within `max_step` of the
-/// lowest ungrouped one), keep only the least mismatched (then shortest) of each group navigable.
-pub fn one_foot(floors: &[f64], decisions: &mut [PairDecision], max_step: f64) {
-    let mut below: Vec<Vec<usize>> = vec![Vec::new(); floors.len()];
+/// Which way [`one_foot`] looks from each viewpoint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Climb {
+    Down,
+    Up,
+}
+
+/// `stairs_one_foot` (`Climb::Down`) and `stairs_one_head` (`Climb::Up`): for each viewpoint, its
+/// navigable climbs that way (partners' `floors` more than `max_step` below, or above, its own),
+/// grouped by the floor they reach (partners within `max_step` of the lowest ungrouped one), keep
+/// only the least mismatched (then shortest) of each group navigable. With `line` (the
+/// viewpoints' positions; `stairs_in_line`), a viewpoint that also has a judged climb the other
+/// way keeps instead the climb of each group pointing most nearly opposite the least mismatched of
+/// those.
+pub fn one_foot(
+    floors: &[f64],
+    decisions: &mut [PairDecision],
+    max_step: f64,
+    way: Climb,
+    line: Option<&[[f64; 2]]>,
+) {
+    let n = floors.len();
+    let mut from: Vec<Vec<usize>> = vec![Vec::new(); n];
+    // Each viewpoint's least mismatched judged climb the other way: (its mismatch, the partner).
+    let mut back: Vec<Option<(f64, usize)>> = vec![None; n];
     for (k, d) in decisions.iter().enumerate() {
-        if d.navigable && d.climb > max_step {
-            let high = if floors[d.a] > floors[d.b] { d.a } else { d.b };
-            below[high].push(k);
+        if d.climb <= max_step {
+            continue;
+        }
+        let higher = floors[d.a] > floors[d.b];
+        let (own, other) = if higher == (way == Climb::Down) {
+            (d.a, d.b)
+        } else {
+            (d.b, d.a)
+        };
+        if d.navigable {
+            from[own].push(k);
+        }
+        if d.floor.is_some() && back[other].is_none_or(|(m, _)| d.mismatch() < m) {
+            back[other] = Some((d.mismatch(), own));
         }
     }
-    let low = |d: &PairDecision| floors[d.a].min(floors[d.b]);
-    for mut group in below {
-        group.sort_by(|&x, &y| low(&decisions[x]).total_cmp(&low(&decisions[y])));
+    let heading = |p: [f64; 2], q: [f64; 2]| (q[1] - p[1]).atan2(q[0] - p[0]).to_degrees();
+    // The floor a climb reaches from its group's viewpoint.
+    let reached = |d: &PairDecision| match way {
+        Climb::Down => floors[d.a].min(floors[d.b]),
+        Climb::Up => floors[d.a].max(floors[d.b]),
+    };
+    for (own, mut group) in from.into_iter().enumerate() {
+        // How far a climb turns from straight on through `own`, in degrees (0: opposite its
+        // partner the other way; without a partner or without `line`, 0 for every climb).
+        let turn = |d: &PairDecision| match (line, back[own]) {
+            (Some(xy), Some((_, partner))) => {
+                let to = if d.a == own { d.b } else { d.a };
+                let a = heading(xy[own], xy[to]) - heading(xy[own], xy[partner]);
+                180.0 - crate::guide::wrap_deg(a).abs()
+            }
+            _ => 0.0,
+        };
+        group.sort_by(|&x, &y| reached(&decisions[x]).total_cmp(&reached(&decisions[y])));
         let mut rest = &group[..];
         while let Some(&first) = rest.first() {
-            let floor = low(&decisions[first]);
+            let floor = reached(&decisions[first]);
             let same = rest
                 .iter()
-                .take_while(|&&k| low(&decisions[k]) - floor <= max_step)
+                .take_while(|&&k| reached(&decisions[k]) - floor <= max_step)
                 .count();
             let keep = rest[..same]
                 .iter()
                 .copied()
                 .min_by(|&x, &y| {
                     let (p, q) = (&decisions[x], &decisions[y]);
-                    p.mismatch()
-                        .total_cmp(&q.mismatch())
+                    turn(p)
+                        .total_cmp(&turn(q))
+                        .then(p.mismatch().total_cmp(&q.mismatch()))
                         .then(p.distance.total_cmp(&q.distance))
                 })
                 .unwrap_or(first);
             for &k in rest[..same].iter().filter(|&&k| k != keep) {
                 decisions[k].navigable = false;
+                decisions[k].demoted = true;
             }
             rest = &rest[same..];
         }
@@ -600,8 +687,9 @@ pub fn one_foot(floors: &[f64], decisions: &mut [PairDecision], max_step: f64) {
 /// Joins the pieces of the graph of navigable decisions: the other `joinable` candidate pairs,
 /// least floor mismatch first (then least distance; without the free-floor test, by distance
 /// alone), become navigable (and `joined`) where they join two pieces, as Kruskal's algorithm
-/// grows a spanning forest; climbs too short to judge (untested, on different floors) come after
-/// every other pair. Pairs where every point differs (walled off) are never joined.
+/// grows a spanning forest; climbs taken back by `stairs_one_foot` or `stairs_one_head` (`demoted`)
+/// come after every other judged pair, and climbs too short to judge (untested, on different
+/// floors) after those. Pairs where every point differs (walled off) are never joined.
 pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f64) {
     let untested_climb = |d: &PairDecision| d.climb > max_step && d.floor.is_none();
     let mut order: Vec<usize> = (0..decisions.len())
@@ -614,6 +702,7 @@ pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f6
         let (p, q) = (&decisions[x], &decisions[y]);
         untested_climb(p)
             .cmp(&untested_climb(q))
+            .then(p.demoted.cmp(&q.demoted))
             .then(p.mismatch().total_cmp(&q.mismatch()))
             .then(p.distance.total_cmp(&q.distance))
     });
@@ -760,6 +849,7 @@ mod tests {
             navigable,
             joinable: true,
             joined: false,
+            demoted: false,
         };
         // Pieces {0, 1} and {2, 3}, and 4 alone; candidates between them.
         let mut ds = vec![
@@ -800,14 +890,27 @@ mod tests {
         let joined: Vec<(usize, usize)> =
             ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
         assert_eq!(joined, vec![(0, 2), (2, 3)]);
+        // A climb taken back by the one-climb rules joins after a worse level pair that joins the
+        // same pieces (0-1 on the ground, 2 the stop that 1 already climbs to).
+        let mut ds = vec![
+            climb(1, 2, Some(0.1), false),
+            PairDecision {
+                demoted: true,
+                ..climb(0, 2, Some(0.01), true)
+            },
+            d(0, 1, 0.2, false),
+        ];
+        ds[0].navigable = true;
+        connect_components(3, &mut ds, 0.25);
+        let joined: Vec<(usize, usize)> =
+            ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
+        assert_eq!(joined, vec![(0, 1)]);
     }
 
-    #[test]
-    fn a_stop_keeps_one_climb_to_each_floor_below() {
-        // Floors: 0 and 1 on the ground (0 m), 2 a stop on the treads (0.93 m), 3 a landing
-        // (0.5 m), 4 the upper floor (2.6 m).
-        let floors: [f64; 5] = [0.0, 0.0, 0.93, 0.5, 2.6];
-        let d = |a: usize, b: usize, floor: f64, distance: f64, navigable| PairDecision {
+    /// A pair judged by the floor or stairs test (`floor` its mismatch) between viewpoints on
+    /// `floors`, `distance` apart.
+    fn judged(floors: &[f64], a: usize, b: usize, floor: f64, distance: f64) -> PairDecision {
+        PairDecision {
             a,
             b,
             distance,
@@ -817,9 +920,94 @@ mod tests {
             floor_run: Some(0),
             standing_run: None,
             climb: (floors[a] - floors[b]).abs(),
-            navigable,
+            navigable: true,
             joinable: true,
             joined: false,
+            demoted: false,
+        }
+    }
+
+    /// The navigable pairs.
+    fn kept(ds: &[PairDecision]) -> Vec<(usize, usize)> {
+        ds.iter()
+            .filter(|d| d.navigable)
+            .map(|d| (d.a, d.b))
+            .collect()
+    }
+
+    #[test]
+    fn in_line_a_stop_keeps_the_climb_that_carries_the_flight_on() {
+        // A flight along +x: 0 its foot (ground), 1 its first stop (0.93 m), 2 the next stop
+        // (1.86 m); 3 stands on the ground beside the first stop (+y), its walk less mismatched.
+        let floors: [f64; 4] = [0.0, 0.93, 1.86, 0.0];
+        let xy: [[f64; 2]; 4] = [[0.0, 0.0], [1.5, 0.0], [3.0, 0.0], [1.5, 1.6]];
+        let d = |a: usize, b: usize, floor: f64| {
+            judged(
+                &floors,
+                a,
+                b,
+                floor,
+                (xy[a][0] - xy[b][0]).hypot(xy[a][1] - xy[b][1]),
+            )
+        };
+        let pairs = || vec![d(0, 1, 0.2), d(3, 1, 0.05), d(1, 2, 0.1)];
+        // By mismatch alone the stop keeps the walk from beside it.
+        let mut ds = pairs();
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, None);
+        assert_eq!(kept(&ds), vec![(3, 1), (1, 2)]);
+        // In line, the one from the foot, opposite the climb on to the next stop.
+        let mut ds = pairs();
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, Some(&xy));
+        assert_eq!(kept(&ds), vec![(0, 1), (1, 2)]);
+        assert_eq!(
+            ds.iter().map(|d| d.demoted).collect::<Vec<_>>(),
+            [false, true, false]
+        );
+        // A judged climb the other way counts even when not kept; without one, mismatch decides.
+        let mut ds = pairs();
+        ds[2].navigable = false;
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, Some(&xy));
+        assert_eq!(kept(&ds), vec![(0, 1)]);
+        let mut ds = pairs();
+        ds.pop();
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, Some(&xy));
+        assert_eq!(kept(&ds), vec![(3, 1)]);
+    }
+
+    #[test]
+    fn a_stop_keeps_one_climb_to_each_floor_above() {
+        // Floors: 0 a flight's top stop (2.2 m), 1 and 2 the upper floor (2.6 m; 1 beside the
+        // stairwell, over its railing), 3 the stop below the top one (1.8 m).
+        let floors: [f64; 4] = [2.2, 2.6, 2.6, 1.8];
+        let d =
+            |a: usize, b: usize, floor: f64, distance: f64| judged(&floors, a, b, floor, distance);
+        let pairs = || {
+            vec![
+                d(0, 1, 0.2, 1.0),
+                d(0, 2, 0.05, 2.0),
+                d(1, 2, 0.0, 1.5),
+                d(3, 0, 0.1, 0.6),
+            ]
+        };
+        // Looking down, every viewpoint has one climb to each floor below: nothing changes.
+        let mut ds = pairs();
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, None);
+        assert_eq!(kept(&ds), kept(&pairs()));
+        // Looking up, the top stop keeps the less mismatched of its two climbs to the upper floor;
+        // the level pair and the climb from the stop below stay.
+        let mut ds = pairs();
+        one_foot(&floors, &mut ds, 0.25, Climb::Up, None);
+        assert_eq!(kept(&ds), vec![(0, 2), (1, 2), (3, 0)]);
+    }
+
+    #[test]
+    fn a_stop_keeps_one_climb_to_each_floor_below() {
+        // Floors: 0 and 1 on the ground (0 m), 2 a stop on the treads (0.93 m), 3 a landing
+        // (0.5 m), 4 the upper floor (2.6 m).
+        let floors: [f64; 5] = [0.0, 0.0, 0.93, 0.5, 2.6];
+        let d = |a: usize, b: usize, floor: f64, distance: f64, navigable| PairDecision {
+            navigable,
+            ..judged(&floors, a, b, floor, distance)
         };
         let mut ds = vec![
             d(0, 1, 0.0, 1.0, true),
@@ -828,21 +1016,17 @@ mod tests {
             d(2, 3, 0.20, 1.5, true),
             d(2, 4, 0.0, 1.5, true),
         ];
-        one_foot(&floors, &mut ds, 0.25);
-        let kept: Vec<(usize, usize)> = ds
-            .iter()
-            .filter(|d| d.navigable)
-            .map(|d| (d.a, d.b))
-            .collect();
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, None);
+        let kept = kept(&ds);
         // Of the stop's two climbs to the ground the less mismatched stays; the landing is
         // another floor; the level pair and the climb to the stop from above are untouched.
         assert_eq!(kept, vec![(0, 1), (1, 2), (2, 3), (2, 4)]);
         // Equal mismatches: the shorter walk stays. A climb not kept does not count.
         let mut ds = vec![d(0, 2, 0.1, 1.6, true), d(1, 2, 0.1, 2.9, true)];
-        one_foot(&floors, &mut ds, 0.25);
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, None);
         assert_eq!((ds[0].navigable, ds[1].navigable), (true, false));
         let mut ds = vec![d(0, 2, 0.1, 1.6, false), d(1, 2, 0.2, 2.9, true)];
-        one_foot(&floors, &mut ds, 0.25);
+        one_foot(&floors, &mut ds, 0.25, Climb::Down, None);
         assert_eq!((ds[0].navigable, ds[1].navigable), (false, true));
     }
 

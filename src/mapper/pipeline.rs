@@ -198,6 +198,7 @@ pub fn distance_rule_graph(truth: &[Viewpoint], d: f64) -> Vec<Viewpoint> {
             navigable: truth[a].included && truth[b].included,
             joinable: true,
             joined: false,
+            demoted: false,
         })
         .collect();
     to_connectivity(truth, &decisions)
