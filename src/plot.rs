@@ -50,12 +50,12 @@ fn label(v: f64) -> String {
             .map(|p| format!("{v:.p$E}"))
             .find(|s| s.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 1e-9 * a))
             .unwrap_or_else(|| format!("{v:E}"))
-    } else if a >= 10.0 || v.fract() == 0.0 {
-        format!("{v:.0}")
-    } else if a >= 1.0 {
-        format!("{v:.1}")
     } else {
-        format!("{v:.2}")
+        // The same between 0.01 and 1000, in decimals (0.012, not 0.01).
+        (0..6)
+            .map(|p| format!("{v:.p$}"))
+            .find(|s| s.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 1e-9 * a))
+            .unwrap_or_else(|| format!("{v}"))
     }
 }
 
@@ -235,6 +235,10 @@ mod tests {
         assert_eq!(label(0.0025), "2.5E-3");
         assert_eq!(label(2.5), "2.5");
         assert_eq!(label(0.25), "0.25");
+        assert_eq!(label(0.5), "0.5");
+        assert_eq!(label(0.012), "0.012");
+        assert_eq!(label(0.1 * 3.0), "0.3");
+        assert_eq!(label(250.0), "250");
         assert_eq!(label(0.0), "0");
     }
 }

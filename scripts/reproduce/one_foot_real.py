@@ -5,8 +5,9 @@ below each has, and how many edges the rule drops when it keeps, per viewpoint a
 (partners within 0.25 m of each other), one climb. The real graphs carry no floor mismatch, so the
 kept one here is the nearest; the mapper keeps the least mismatched. Also how many scans the drop
 leaves in more pieces (edges between included viewpoints only, as the simulator reads them).
-The same count upwards (`stairs_one_head`), and for `stairs_in_line` how far the partners below a
-stop with a single partner above lie from it (the angle at the stop; 180 degrees: straight on).
+For `stairs_one_head`, how many viewpoints with a climb up have a single partner above; for
+`stairs_in_line`, how far the partners below a stop with a single partner above lie from it (the
+angle at the stop; 180 degrees: straight on).
 
     python3 scripts/reproduce/one_foot_real.py [CONNECTIVITY_DIR]   # default ../shared/data/connectivity
 """
@@ -84,12 +85,16 @@ def main():
                         math.atan2(pos[u][1] - pos[i][1], pos[u][0] - pos[i][0])
                     angles.append(abs(math.degrees((a + math.pi) % (2 * math.pi) - math.pi)))
     with_down = sum(partners.values())
+    if not with_down:
+        sys.exit(f"no viewpoint of the {len(files)} graphs under {root} climbs down")
     print(f"{len(files)} scans, {edges} edges; {with_down} viewpoints with a climb down")
     print("partners below: " + ", ".join(f"{k}: {partners[k]}" for k in sorted(partners)))
     print(f"a single partner below: {partners[1] / with_down:.1%}")
     print(f"one climb per viewpoint and floor below drops {dropped} edges ({dropped / edges:.1%}); "
           f"scans left in more pieces: {split}")
     with_up = sum(above.values())
+    if not with_up or not angles:
+        return
     print(f"{with_up} viewpoints with a climb up; a single partner above: {above[1] / with_up:.1%}")
     angles.sort()
     print(f"partners below a stop with one partner above: {len(angles)}, at a median angle "

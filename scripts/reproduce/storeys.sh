@@ -77,8 +77,9 @@ open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
 open(os.path.join(out, "stairs_candidates.csv"), "w").write("\n".join(cands) + "\n")
 print("\n".join(lines))
 PY
-# The first held-out house: our map, and a route up its stairs over it.
+# The first house of seed 300 (when SEEDS has it): our map, and a route up its stairs over it.
 world="$out/world-300"
+case " $seeds " in *" 300 "*) ;; *) exit 0 ;; esac
 scan=$(head -n 1 "$world/scans.txt")
 "$bin" map --scans "$world" --scan "$scan" --config "$out/ours.config.json" --objects annotations \
   --out "$world/$scan.ours.json" --png "$out/map.png" >/dev/null

@@ -8,8 +8,8 @@
 # Two phases, as the shipped model was trained: 12,000 steps along a cosine from lr 0.005
 # (configs/detector_demo_real.json, in $RUN), then 8,000 more resumed from its last checkpoint
 # along the cosine of a 20,000-step schedule, which restarts at 0.0018
-# (configs/detector_demo_real_20k.json, in $RUN-20k). PHASES="<config> <config> ..." names others;
-# each phase resumes from the one before.
+# (configs/detector_demo_real_20k.json, in $RUN-phase2). PHASES="<config> <config> ..." names
+# others; phase k (k > 1) runs in $RUN-phase<k> from the last checkpoint of the phase before.
 #   scripts/train/train_demo_detector.sh                                   # one process
 #   NP=2 BIN=target/release/wayfinder scripts/train/train_demo_detector.sh # 2 MPI ranks
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
@@ -17,9 +17,10 @@
 # 4.5 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second). NP > 1 needs a
 # build with `--features mpi`; on 2 cores two ranks of one thread step 1.4-1.5x faster than one
 # process of two threads (README, "On a cluster"). A killed run continues from its last checkpoint
-# when the script runs again; the last checkpoint also ships (models/detector/checkpoint-*), and
-# CONTINUE=1 starts the first phase from it.
-# Writes $RUN, $RUN-20k (checkpoints, metrics.csv, curves.png, model.bpk) and models/detector/.
+# when the script runs again. The last checkpoint also ships (models/detector/checkpoint-*):
+# CONTINUE=1 PHASES=<a config with more steps> trains on from it, in $RUN.
+# Writes $RUN, $RUN-phase2, ... (checkpoints, metrics.csv, curves.png, model.bpk) and
+# models/detector/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
@@ -50,10 +51,12 @@ if [ "$np" -gt 1 ]; then
   threads=(--threads 1)
 fi
 last="" # the run folder of the phase before
+k=0
 for config in $phases; do
+  k=$((k + 1))
   dir="$run"
   if [ -n "$last" ]; then
-    dir="$run-$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["train"]["steps"] // 1000)' "$config")k"
+    dir="$run-phase$k"
     if ! ls "$dir"/checkpoint-* >/dev/null 2>&1; then
       mkdir -p "$dir"
       cp -r "$(ls -d "$last"/checkpoint-* | tail -1)" "$dir"/

@@ -58,6 +58,7 @@ pub struct DemoArgs {
 }
 
 pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
+    crate::guide::check_keyword_score(args.keyword_score)?;
     let mut config: WorldConfig = match &args.world_config {
         Some(p) => crate::io::read_json(p)?,
         None => WorldConfig::default(),

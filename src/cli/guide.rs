@@ -90,6 +90,7 @@ pub struct EvalGuideArgs {
 }
 
 pub fn guide(args: &GuideArgs, device: DeviceChoice) -> Result<()> {
+    guide::check_keyword_score(args.keyword_score)?;
     let scans = ScansDir::new(&args.scans);
     let map_path = args
         .map
@@ -161,6 +162,7 @@ fn load_eval_scan(args: &EvalGuideArgs, scans: &ScansDir, scan: &str) -> Result<
 }
 
 pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
+    guide::check_keyword_score(args.keyword_score)?;
     let scans = ScansDir::new(&args.scans);
     let ids = if args.scan.is_empty() {
         scans.scans()?

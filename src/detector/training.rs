@@ -405,6 +405,15 @@ pub fn train(
         ));
     }
     parallel::check_replicas(ranks, &model, "the start")?;
+    if state.step > t.steps {
+        return Err(Error::Invalid(format!(
+            "train-detector: the checkpoint in {} is at step {}, past this schedule's {} steps: raise `train.steps` in {} or start another folder",
+            paths.out.display(),
+            state.step,
+            t.steps,
+            paths.config.display()
+        )));
+    }
     let last = run_dir::stop_at(state.step, t.steps, stop_after);
     let repeats = t.repeat_threshold.map(|r| repeat_factors(&entries, r));
     let mut epochs = Epochs::new(entries.len(), repeats.as_deref(), t.seed, t.batch_size);

@@ -172,6 +172,7 @@ pub fn evaluate(
             Err(e) => {
                 progress.info(&format!("query {k}: {e}"));
                 run.failed += 1;
+                progress.advance(1);
                 continue;
             }
         };

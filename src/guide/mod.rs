@@ -175,9 +175,20 @@ pub struct Keyword {
 /// The least detector score of an object the guide names (annotations score 1): chosen on the
 /// five seed-100 houses of the mapping table with the shipped detector (150 routes, eval-guide's
 /// check), where 0.5, the mapper's threshold, names an object that is not there in a quarter of
-/// the instructions (`docs/RESULTS.md`). A route with nothing scored this high names what the
+/// the instructions (`docs/RESULTS.md`). A leg with nothing scored this high names what the
 /// mapper's detections hold.
 pub const KEYWORD_SCORE: f32 = 0.9;
+
+/// Checks a `--keyword-score`: a score between 0 and 1.
+pub fn check_keyword_score(score: f32) -> Result<()> {
+    if (0.0..=1.0).contains(&score) {
+        Ok(())
+    } else {
+        Err(Error::Invalid(format!(
+            "`--keyword-score` must be a score between 0 and 1, not {score}"
+        )))
+    }
+}
 
 /// The candidates of one view of a viewpoint scored at least `min_score`, bearings measured from
 /// `heading` (radians).
@@ -429,7 +440,7 @@ pub struct Query<'a> {
     pub scan: &'a str,
     pub viewpoints: &'a [Viewpoint],
     pub objects: &'a ObjectMap,
-    /// The least score of an object named ([`KEYWORD_SCORE`] by default); a route with nothing
+    /// The least score of an object named ([`KEYWORD_SCORE`] by default); a leg with nothing
     /// scored so high names the objects of any score.
     pub keyword_score: f32,
     pub from: usize,
@@ -457,18 +468,17 @@ pub fn plan(q: &Query) -> Result<Guidance> {
             q.scan
         ))
     })?;
-    let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
-    let mut keywords = keywords(
-        q.viewpoints,
-        &path,
-        q.objects,
-        &q.spec,
-        q.keyword_score,
-        &mut rng,
-    );
-    if keywords.iter().all(Option::is_none) {
+    let draw = |min_score| {
         let mut rng = ChaCha8Rng::seed_from_u64(q.seed);
-        keywords = self::keywords(q.viewpoints, &path, q.objects, &q.spec, 0.0, &mut rng);
+        keywords(q.viewpoints, &path, q.objects, &q.spec, min_score, &mut rng)
+    };
+    // Confident objects; a leg (of the even cut) with none names objects of any score.
+    let mut keywords = draw(q.keyword_score);
+    let loose = draw(0.0);
+    for leg in legs(path.len(), MAX_LEG) {
+        if keywords[leg.clone()].iter().all(Option::is_none) {
+            keywords[leg.clone()].clone_from_slice(&loose[leg]);
+        }
     }
     let climbs = path_climbs(q.viewpoints, &path);
     let phrase = phrase_with_stairs(&keywords, &climbs).join(" ");

@@ -426,9 +426,9 @@ pub struct PairDecision {
     pub joinable: bool,
     /// Navigable only to join the graph's pieces (`connect_components`).
     pub joined: bool,
-    /// A climb the stairs test passed that `stairs_one_foot` or `stairs_one_head` took back (another
-    /// climb to the same floor was kept): `connect_components` joins it only after every other
-    /// judged pair.
+    /// A climb that was navigable until `stairs_one_foot` or `stairs_one_head` took it back
+    /// (another climb to the same floor was kept): `connect_components` joins it only after every
+    /// other judged pair.
     pub demoted: bool,
 }
 
@@ -610,7 +610,8 @@ pub enum Climb {
 /// only the least mismatched (then shortest) of each group navigable. With `line` (the
 /// viewpoints' positions; `stairs_in_line`), a viewpoint that also has a judged climb the other
 /// way keeps instead the climb of each group pointing most nearly opposite the least mismatched of
-/// those.
+/// those. Run down, then up (as `decide` does), the upward pass sees only the climbs the downward
+/// one kept.
 pub fn one_foot(
     floors: &[f64],
     decisions: &mut [PairDecision],
@@ -635,11 +636,15 @@ pub fn one_foot(
         if d.navigable {
             from[own].push(k);
         }
-        if d.floor.is_some() && back[other].is_none_or(|(m, _)| d.mismatch() < m) {
+        // A walk judged and not walled off (every point differing) can anchor the line.
+        let judged = d.floor.is_some() && d.mismatch() < 1.0;
+        if judged && back[other].is_none_or(|(m, _)| d.mismatch() < m) {
             back[other] = Some((d.mismatch(), own));
         }
     }
-    let heading = |p: [f64; 2], q: [f64; 2]| (q[1] - p[1]).atan2(q[0] - p[0]).to_degrees();
+    let heading = |p: [f64; 2], q: [f64; 2]| {
+        matterport::heading_between([p[0], p[1], 0.0], [q[0], q[1], 0.0]).to_degrees()
+    };
     // The floor a climb reaches from its group's viewpoint.
     let reached = |d: &PairDecision| match way {
         Climb::Down => floors[d.a].min(floors[d.b]),

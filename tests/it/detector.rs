@@ -821,6 +821,21 @@ pub(crate) mod cli_training {
         );
         assert_eq!(rows(&next), rows(&whole));
         assert!(image::open(next.join("curves.png")).is_ok());
+        // A schedule shorter than the checkpoint is an error that names the folder and the key.
+        let mut short: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&cfg).unwrap()).unwrap();
+        short["train"]["steps"] = serde_json::json!(2);
+        let short_cfg = dir.path().join("short.json");
+        std::fs::write(&short_cfg, serde_json::to_vec(&short).unwrap()).unwrap();
+        let mut a = train_args(&short_cfg, &coco, &images, &next);
+        a.push("--resume".into());
+        let o = wayfinder(&crate::common::strs(&a));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{err}");
+        assert!(
+            err.contains("past this schedule's 2 steps") && err.contains("train.steps"),
+            "{err}"
+        );
         let out = run_ok(&[
             "eval-detector",
             "--config",

@@ -230,6 +230,10 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
 
     // eval-guide measures the instructions and the latency.
     let eval_guide: &[&str] = &["eval-guide", "--scans", scans, "--nmt", &model];
+    fail(
+        &[eval_guide, &["--keyword-score", "1.5"]].concat(),
+        "`--keyword-score` must be a score between 0 and 1, not 1.5",
+    );
     let report = run_ok(&[eval_guide, &["--pairs", "5"]].concat());
     assert!(
         report.contains("name only objects visible") && report.contains("latency"),
