@@ -191,6 +191,12 @@ pub fn direction(heading: f64, elevation: f64) -> [f64; 3] {
     [sh * ce, ch * ce, se]
 }
 
+/// An angle in degrees wrapped into `(-180, 180]`.
+pub fn wrap_deg(a: f64) -> f64 {
+    let w = a.rem_euclid(360.0);
+    if w > 180.0 { w - 360.0 } else { w }
+}
+
 /// The heading (radians, in `[0, 2pi)`) from `a` towards `b`, in the world's xy plane.
 pub fn heading_between(a: [f64; 3], b: [f64; 3]) -> f64 {
     (b[0] - a[0])

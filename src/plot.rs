@@ -44,19 +44,20 @@ fn label(v: f64) -> String {
         return "0".into();
     }
     let a = v.abs();
-    if !(0.01..1000.0).contains(&a) {
-        // The fewest digits that still name the tick (1.5E4, not 2E4).
-        (0..6)
-            .map(|p| format!("{v:.p$E}"))
-            .find(|s| s.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 1e-9 * a))
-            .unwrap_or_else(|| format!("{v:E}"))
-    } else {
-        // The same between 0.01 and 1000, in decimals (0.012, not 0.01).
-        (0..6)
-            .map(|p| format!("{v:.p$}"))
-            .find(|s| s.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 1e-9 * a))
-            .unwrap_or_else(|| format!("{v}"))
-    }
+    // The fewest digits that still name the tick (1.5E4, not 2E4; 0.012, not 0.01): in exponent
+    // form outside 0.01 to 1000, in decimals inside.
+    let exponent = !(0.01..1000.0).contains(&a);
+    let digits = |p: usize| {
+        if exponent {
+            format!("{v:.p$E}")
+        } else {
+            format!("{v:.p$}")
+        }
+    };
+    (0..6)
+        .map(digits)
+        .find(|s| s.parse::<f64>().is_ok_and(|x| (x - v).abs() <= 1e-9 * a))
+        .unwrap_or_else(|| digits(6))
 }
 
 impl Chart {

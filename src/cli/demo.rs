@@ -51,14 +51,13 @@ pub struct DemoArgs {
     /// Detections below this score are not objects.
     #[arg(long, default_value_t = 0.5)]
     pub score: f32,
-    /// The least detector score of an object the guide names (annotations score 1); a route with
-    /// nothing scored so high names what the detections hold.
-    #[arg(long, default_value_t = crate::guide::KEYWORD_SCORE)]
-    pub keyword_score: f32,
+    #[command(flatten)]
+    pub keywords: super::guide::KeywordScoreArg,
 }
 
 pub fn demo(args: &DemoArgs, device: DeviceChoice) -> Result<()> {
-    crate::guide::check_keyword_score(args.keyword_score)?;
+    // Checked before the house is drawn; `demo_routes` reads it.
+    args.keywords.get()?;
     let mut config: WorldConfig = match &args.world_config {
         Some(p) => crate::io::read_json(p)?,
         None => WorldConfig::default(),
@@ -187,7 +186,7 @@ fn demo_routes(
             from,
             to,
             weight,
-            keyword_score: args.keyword_score,
+            keyword_score: args.keywords.keyword_score,
             spec,
             seed: args.seed.wrapping_add(r as u64),
         };

@@ -13,6 +13,29 @@ use crate::guide::{self, EdgeWeight, Query};
 use crate::matterport::{self, ScansDir};
 use crate::nmt::translate::Translator;
 
+/// `--keyword-score`, shared by `guide`, `eval-guide` and `demo`.
+#[derive(Debug, Args)]
+pub struct KeywordScoreArg {
+    /// The least detector score of an object the guide names (annotations score 1); a leg of the
+    /// route with nothing scored so high names what the detections hold.
+    #[arg(long = "keyword-score", default_value_t = guide::KEYWORD_SCORE)]
+    pub keyword_score: f32,
+}
+
+impl KeywordScoreArg {
+    /// The score, checked to lie between 0 and 1.
+    pub fn get(&self) -> Result<f32> {
+        let score = self.keyword_score;
+        if (0.0..=1.0).contains(&score) {
+            Ok(score)
+        } else {
+            Err(Error::Invalid(format!(
+                "`--keyword-score` must be a score between 0 and 1, not {score}"
+            )))
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct GuideArgs {
     /// Scans folder (Matterport layout).
@@ -39,10 +62,8 @@ pub struct GuideArgs {
     /// Edge weights for Dijkstra.
     #[arg(long, value_enum, default_value_t = EdgeWeight::Hops)]
     pub weight: EdgeWeight,
-    /// The least detector score of an object the guide names (annotations score 1); a route with
-    /// nothing scored so high names what the detections hold.
-    #[arg(long, default_value_t = crate::guide::KEYWORD_SCORE)]
-    pub keyword_score: f32,
+    #[command(flatten)]
+    pub keywords: KeywordScoreArg,
     /// Seed of the keyword draws.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -83,14 +104,12 @@ pub struct EvalGuideArgs {
     /// routes are also checked against the scan's own graph.
     #[arg(long)]
     pub map: Option<String>,
-    /// The least detector score of an object the guide names (annotations score 1); a route with
-    /// nothing scored so high names what the detections hold.
-    #[arg(long, default_value_t = crate::guide::KEYWORD_SCORE)]
-    pub keyword_score: f32,
+    #[command(flatten)]
+    pub keywords: KeywordScoreArg,
 }
 
 pub fn guide(args: &GuideArgs, device: DeviceChoice) -> Result<()> {
-    guide::check_keyword_score(args.keyword_score)?;
+    let keyword_score = args.keywords.get()?;
     let scans = ScansDir::new(&args.scans);
     let map_path = args
         .map
@@ -107,7 +126,7 @@ pub fn guide(args: &GuideArgs, device: DeviceChoice) -> Result<()> {
         from: guide::viewpoint_index(&viewpoints, &args.scan, &args.from)?,
         to: guide::viewpoint_index(&viewpoints, &args.scan, &args.to)?,
         weight: args.weight,
-        keyword_score: args.keyword_score,
+        keyword_score,
         spec,
         seed: args.seed,
     };
@@ -162,7 +181,7 @@ fn load_eval_scan(args: &EvalGuideArgs, scans: &ScansDir, scan: &str) -> Result<
 }
 
 pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
-    guide::check_keyword_score(args.keyword_score)?;
+    let keyword_score = args.keywords.get()?;
     let scans = ScansDir::new(&args.scans);
     let ids = if args.scan.is_empty() {
         scans.scans()?
@@ -185,7 +204,7 @@ pub fn eval_guide(args: &EvalGuideArgs, device: DeviceChoice) -> Result<()> {
         &loaded,
         args.pairs,
         args.seed,
-        args.keyword_score,
+        keyword_score,
         &translator,
         &Bars::new(),
     );

@@ -19,7 +19,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::mapper::features::{ObjectMap, ViewObject};
 use crate::mapper::view_index;
-use crate::matterport::{Viewpoint, heading_between};
+use crate::matterport::{Viewpoint, heading_between, wrap_deg};
 use crate::views::{VIEWS_PER_VIEWPOINT, ViewSpec};
 
 /// How an edge of the graph is weighed.
@@ -97,12 +97,6 @@ impl Direction {
     }
 }
 
-/// An angle in degrees wrapped into `(-180, 180]`.
-pub fn wrap_deg(a: f64) -> f64 {
-    let w = a.rem_euclid(360.0);
-    if w > 180.0 { w - 360.0 } else { w }
-}
-
 /// One object seen from a viewpoint: its class, its box in the view, and the two criteria.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Candidate {
@@ -178,17 +172,6 @@ pub struct Keyword {
 /// the instructions (`docs/RESULTS.md`). A leg with nothing scored this high names what the
 /// mapper's detections hold.
 pub const KEYWORD_SCORE: f32 = 0.9;
-
-/// Checks a `--keyword-score`: a score between 0 and 1.
-pub fn check_keyword_score(score: f32) -> Result<()> {
-    if (0.0..=1.0).contains(&score) {
-        Ok(())
-    } else {
-        Err(Error::Invalid(format!(
-            "`--keyword-score` must be a score between 0 and 1, not {score}"
-        )))
-    }
-}
 
 /// The candidates of one view of a viewpoint scored at least `min_score`, bearings measured from
 /// `heading` (radians).
@@ -474,9 +457,13 @@ pub fn plan(q: &Query) -> Result<Guidance> {
     };
     // Confident objects; a leg (of the even cut) with none names objects of any score.
     let mut keywords = draw(q.keyword_score);
-    let loose = draw(0.0);
-    for leg in legs(path.len(), MAX_LEG) {
-        if keywords[leg.clone()].iter().all(Option::is_none) {
+    let bare: Vec<_> = legs(path.len(), MAX_LEG)
+        .into_iter()
+        .filter(|leg| keywords[leg.clone()].iter().all(Option::is_none))
+        .collect();
+    if !bare.is_empty() {
+        let loose = draw(0.0);
+        for leg in bare {
             keywords[leg.clone()].clone_from_slice(&loose[leg]);
         }
     }

@@ -568,23 +568,13 @@ pub fn decide(
         .collect::<Vec<_>>();
     let floors: Vec<f64> = viewpoints.iter().map(floor_height).collect();
     let line = config.stairs_in_line.then_some(xy.as_slice());
-    if config.stairs_one_foot {
-        one_foot(
-            &floors,
-            &mut decisions,
-            config.floor_max_step,
-            Climb::Down,
-            line,
-        );
-    }
-    if config.stairs_one_head {
-        one_foot(
-            &floors,
-            &mut decisions,
-            config.floor_max_step,
-            Climb::Up,
-            line,
-        );
+    for (on, way) in [
+        (config.stairs_one_foot, Climb::Down),
+        (config.stairs_one_head, Climb::Up),
+    ] {
+        if on {
+            one_foot(&floors, &mut decisions, config.floor_max_step, way, line);
+        }
     }
     if config.connect_components {
         connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
@@ -657,7 +647,7 @@ pub fn one_foot(
             (Some(xy), Some((_, partner))) => {
                 let to = if d.a == own { d.b } else { d.a };
                 let a = heading(xy[own], xy[to]) - heading(xy[own], xy[partner]);
-                180.0 - crate::guide::wrap_deg(a).abs()
+                180.0 - matterport::wrap_deg(a).abs()
             }
             _ => 0.0,
         };
@@ -866,9 +856,7 @@ mod tests {
             d(3, 4, 0.9, false),
         ];
         connect_components(5, &mut ds, 0.25);
-        let joined: Vec<(usize, usize)> =
-            ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
-        assert_eq!(joined, vec![(0, 3), (3, 4)]);
+        assert_eq!(joined(&ds), vec![(0, 3), (3, 4)]);
         assert!(ds.iter().filter(|d| d.joined).all(|d| d.navigable));
         assert_eq!(ds.iter().filter(|d| d.navigable).count(), 4);
         // A connected graph gets nothing.
@@ -892,9 +880,7 @@ mod tests {
             climb(3, 4, None, false),
         ];
         connect_components(5, &mut ds, 0.25);
-        let joined: Vec<(usize, usize)> =
-            ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
-        assert_eq!(joined, vec![(0, 2), (2, 3)]);
+        assert_eq!(joined(&ds), vec![(0, 2), (2, 3)]);
         // A climb taken back by the one-climb rules joins after a worse level pair that joins the
         // same pieces (0-1 on the ground, 2 the stop that 1 already climbs to).
         let mut ds = vec![
@@ -907,9 +893,7 @@ mod tests {
         ];
         ds[0].navigable = true;
         connect_components(3, &mut ds, 0.25);
-        let joined: Vec<(usize, usize)> =
-            ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect();
-        assert_eq!(joined, vec![(0, 1)]);
+        assert_eq!(joined(&ds), vec![(0, 1)]);
     }
 
     /// A pair judged by the floor or stairs test (`floor` its mismatch) between viewpoints on
@@ -938,6 +922,11 @@ mod tests {
             .filter(|d| d.navigable)
             .map(|d| (d.a, d.b))
             .collect()
+    }
+
+    /// The pairs `connect_components` joined.
+    fn joined(ds: &[PairDecision]) -> Vec<(usize, usize)> {
+        ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect()
     }
 
     #[test]
