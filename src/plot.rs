@@ -21,6 +21,44 @@ pub struct Chart {
 const COLORS: [[u8; 3]; 4] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40]];
 const PANEL_W: u32 = 460;
 const PANEL_H: u32 = 340;
+/// Points on the image (x, y in pixels).
+type Pixels = Vec<(f64, f64)>;
+/// A series of more points than this is drawn as faint dots under its moving average ...
+const SMOOTH_ABOVE: usize = 200;
+/// ... over a window of this fraction of its points (1 / 40).
+const SMOOTH_WINDOWS: usize = 40;
+
+/// The centred moving average of `v` over `window` points (fewer at the ends, where the window
+/// is cut to what there is on both sides alike).
+fn moving_average(v: &[f64], window: usize) -> Vec<f64> {
+    let half = window / 2;
+    (0..v.len())
+        .map(|i| {
+            let r = half.min(i).min(v.len() - 1 - i);
+            let s = &v[i - r..=i + r];
+            s.iter().sum::<f64>() / s.len() as f64
+        })
+        .collect()
+}
+
+/// Where a legend of `w` x `h` pixels goes: the corner of `area` ([x0, y0, x1, y1]) whose box
+/// covers the fewest of the `drawn` pixels; top right, then top left, bottom right and bottom
+/// left on a tie.
+fn legend_corner(drawn: &[(f64, f64)], area: [i64; 4], w: i64, h: i64) -> (i64, i64) {
+    let [x0, y0, x1, y1] = area;
+    let corners = [(x1 - w, y0), (x0, y0), (x1 - w, y1 - h), (x0, y1 - h)];
+    let covered = |&(cx, cy): &(i64, i64)| {
+        drawn
+            .iter()
+            .filter(|&&(x, y)| {
+                let (x, y) = (x.round() as i64, y.round() as i64);
+                (cx..cx + w).contains(&x) && (cy..cy + h).contains(&y)
+            })
+            .count()
+    };
+    // `min_by_key` keeps the first of equal keys: the order above breaks ties.
+    *corners.iter().min_by_key(|c| covered(c)).unwrap()
+}
 
 /// "Nice" tick values covering `[lo, hi]` (steps of 1, 2 or 5 times a power of ten).
 pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
@@ -146,24 +184,62 @@ impl Chart {
             1,
         );
         draw_text(img, ox as i64 + 6, oy as i64 + 4, &p.y_label, black, 1);
-        for (k, (name, sx, sy)) in p.series.iter().enumerate() {
-            let c = COLORS[k % COLORS.len()];
-            let pts: Vec<(f64, f64)> = sx
+        // Each series' points on the panel; a dense one (a loss logged every few steps) is drawn
+        // as faint dots under its moving average, so the trend shows through the noise.
+        let series: Vec<(&str, [u8; 3], Pixels)> = p
+            .series
+            .iter()
+            .enumerate()
+            .map(|(k, (name, sx, sy))| {
+                let pts = sx
+                    .iter()
+                    .zip(sy)
+                    .filter(|(a, b)| a.is_finite() && b.is_finite())
+                    .map(|(&a, &b)| (px(a), py(b)))
+                    .collect();
+                (name.as_str(), COLORS[k % COLORS.len()], pts)
+            })
+            .collect();
+        let mut drawn = Vec::new(); // every plotted pixel, for the legend's place
+        for (_, c, pts) in &series {
+            let line = if pts.len() > SMOOTH_ABOVE {
+                let faint = c.map(|v| (v as u16 + 2 * 255).div_ceil(3) as u8);
+                for &(x, y) in pts {
+                    dot1(img, x, y, faint);
+                }
+                drawn.extend(pts.iter().copied());
+                let ys: Vec<f64> = pts.iter().map(|q| q.1).collect();
+                let mean = moving_average(&ys, pts.len().div_ceil(SMOOTH_WINDOWS));
+                pts.iter().zip(mean).map(|(q, y)| (q.0, y)).collect()
+            } else {
+                for &(x, y) in pts {
+                    dot(img, x, y, *c);
+                }
+                pts.clone()
+            };
+            for seg in line.windows(2) {
+                drawn.extend(segment(img, seg[0], seg[1], *c));
+            }
+            drawn.extend(line.iter().copied());
+        }
+        let legend_w = 18
+            + series
                 .iter()
-                .zip(sy)
-                .filter(|(a, b)| a.is_finite() && b.is_finite())
-                .map(|(&a, &b)| (px(a), py(b)))
-                .collect();
-            for seg in pts.windows(2) {
-                segment(img, seg[0], seg[1], c);
-            }
-            for &(x, y) in &pts {
-                dot(img, x, y, c);
-            }
-            let ly = oy as i64 + top as i64 + 6 + 12 * k as i64;
-            let lx = ox as i64 + PANEL_W as i64 - right as i64 - 90;
+                .map(|(name, ..)| text_width(name, 1) as i64)
+                .max()
+                .unwrap_or(0);
+        let legend_h = 12 * series.len() as i64;
+        let area = [
+            ox as i64 + left as i64 + 8,
+            oy as i64 + top as i64 + 6,
+            ox as i64 + PANEL_W as i64 - right as i64 - 8,
+            oy as i64 + top as i64 + h as i64 - 6,
+        ];
+        let (lx, ly) = legend_corner(&drawn, area, legend_w, legend_h);
+        for (k, (name, c, _)) in series.iter().enumerate() {
+            let ly = ly + 12 * k as i64;
             for d in 0..14 {
-                dot1(img, (lx + d) as f64, (ly + 3) as f64, c);
+                dot1(img, (lx + d) as f64, (ly + 3) as f64, *c);
             }
             draw_text(img, lx + 18, ly, name, black, 1);
         }
@@ -187,16 +263,20 @@ fn dot(img: &mut RgbImage, x: f64, y: f64, c: [u8; 3]) {
     }
 }
 
-fn segment(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
+/// Draws a two-pixel line from `a` to `b` and returns the points it drew along.
+fn segment(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) -> Pixels {
     let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
         .ceil()
         .max(1.0) as usize;
-    for i in 0..=n {
-        let t = i as f64 / n as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        dot1(img, x, y, c);
-        dot1(img, x, y + 1.0, c);
-    }
+    (0..=n)
+        .map(|i| {
+            let t = i as f64 / n as f64;
+            let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+            dot1(img, x, y, c);
+            dot1(img, x, y + 1.0, c);
+            (x, y)
+        })
+        .collect()
 }
 
 fn hline(img: &mut RgbImage, x0: f64, x1: f64, y: f64, c: [u8; 3]) {
@@ -241,5 +321,27 @@ mod tests {
         assert_eq!(label(0.1 * 3.0), "0.3");
         assert_eq!(label(250.0), "250");
         assert_eq!(label(0.0), "0");
+    }
+
+    #[test]
+    fn moving_average_is_centred_and_cut_alike_at_the_ends() {
+        let m = moving_average(&[1.0, 2.0, 6.0, 3.0, 8.0], 3);
+        assert_eq!(m, [1.0, 3.0, 11.0 / 3.0, 17.0 / 3.0, 8.0]);
+        let m = moving_average(&[1.0, 2.0, 6.0, 3.0, 8.0], 5);
+        assert_eq!(m, [1.0, 3.0, 4.0, 17.0 / 3.0, 8.0]);
+        assert_eq!(moving_average(&[4.0, 5.0], 1), [4.0, 5.0]);
+    }
+
+    #[test]
+    fn the_legend_goes_to_the_emptiest_corner() {
+        let area = [0, 0, 100, 100];
+        // Nothing drawn: top right.
+        assert_eq!(legend_corner(&[], area, 20, 10), (80, 0));
+        // A curve through the top right and the top left: bottom right.
+        let drawn = [(90.0, 5.0), (5.0, 5.0), (50.0, 50.0)];
+        assert_eq!(legend_corner(&drawn, area, 20, 10), (80, 90));
+        // Every corner but the bottom left taken.
+        let drawn = [(90.0, 5.0), (5.0, 5.0), (90.0, 95.0), (50.0, 50.0)];
+        assert_eq!(legend_corner(&drawn, area, 20, 10), (0, 90));
     }
 }

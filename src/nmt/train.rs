@@ -452,6 +452,7 @@ pub fn train(
     parallel::check_replicas(ranks, &model, "the start")?;
 
     let lengths: Vec<usize> = train_data.targets.iter().map(|s| s.len()).collect();
+    let first = state.epoch;
     let last = run_dir::stop_at(state.epoch, t.epochs, stop_after);
     for epoch in state.epoch + 1..=last {
         let start = std::time::Instant::now();
@@ -550,6 +551,14 @@ pub fn train(
         run.stage_metrics(&mut outputs, &state.metrics)?;
         run.save_checkpoint(epoch, &model, &optim, &state, outputs)?;
         run.prune()?;
+    }
+    // Resumed where the schedule ends: no epoch wrote metrics.csv and curves.png, so write them
+    // again from the checkpoint's epochs (a finished run's curves redrawn by this build). The
+    // model stays the best epoch's.
+    if first >= last && ranks.is_root() {
+        let mut outputs = crate::io::StagedFiles::default();
+        run.stage_metrics(&mut outputs, &state.metrics)?;
+        outputs.commit()?;
     }
     parallel::report_reduce(ranks, progress, "train-nmt");
     Ok(state.metrics)

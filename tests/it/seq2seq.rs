@@ -542,6 +542,12 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     assert_eq!(a.len(), 4, "header and three epochs");
     assert_eq!(a, b, "same seed, same curve, resumed or not");
     assert!(image::open(whole.join("curves.png")).is_ok());
+    // Resumed when finished, a run trains no more and draws its curves again.
+    std::fs::remove_file(parts.join("curves.png")).unwrap();
+    std::fs::remove_file(parts.join("metrics.csv")).unwrap();
+    train(&parts, &["--resume"]);
+    assert_eq!(columns(&parts), a, "the finished run's epochs, no more");
+    assert!(image::open(parts.join("curves.png")).is_ok());
     for f in [
         "config.json",
         "vocab.json",
