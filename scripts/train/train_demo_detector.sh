@@ -15,7 +15,7 @@
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
 # minutes for the views, then 20,000 steps at 0.7-0.9 s a step on 2 MPI ranks of one thread (about
 # 4.5 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second). NP > 1 needs a
-# build with `--features mpi`; on 2 cores two ranks of one thread step 1.4-1.5x faster than one
+# build with `--features mpi`; on 2 cores two ranks of one thread step 1.2-1.3x faster than one
 # process of two threads (README, "On a cluster"). A killed run continues from its last checkpoint
 # when the script runs again. The last checkpoint also ships (models/detector/checkpoint-*):
 # CONTINUE=1 PHASES=<a config with more steps> trains on from it, in $RUN.

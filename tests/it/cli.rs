@@ -145,6 +145,13 @@ fn info_checks_the_flex_device_and_rejects_missing_ndarray_and_cuda() {
     let o = wayfinder(&["info"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("device flex: ok (2x2 matmul sum 134)"));
+    // The main thread computes as one of the pool's threads (no hand-off to a lone worker).
+    let o = wayfinder(&["--threads", "1", "info"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("threads: 1, the main thread one of them"),
+        "{out}"
+    );
     if !cfg!(feature = "ndarray") {
         let o = wayfinder(&["--device", "ndarray", "info"]);
         assert!(!o.status.success());
