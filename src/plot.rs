@@ -25,17 +25,15 @@ const PANEL_H: u32 = 340;
 type Pixels = Vec<(f64, f64)>;
 /// A series of more points than this is drawn as faint dots under its moving average ...
 const SMOOTH_ABOVE: usize = 200;
-/// ... over a window of this fraction of its points (1 / 40).
-const SMOOTH_WINDOWS: usize = 40;
+/// ... over the points within this fraction of the series' length of each (1 / 80 either side).
+const SMOOTH_REACH: usize = 80;
 
-/// The centred moving average of `v` over `window` points (fewer at the ends, where the window
-/// is cut to what there is on both sides alike).
-fn moving_average(v: &[f64], window: usize) -> Vec<f64> {
-    let half = window / 2;
+/// The moving average of `v` over the points within `half` places of each (fewer at the ends,
+/// where it takes what there is).
+fn moving_average(v: &[f64], half: usize) -> Vec<f64> {
     (0..v.len())
         .map(|i| {
-            let r = half.min(i).min(v.len() - 1 - i);
-            let s = &v[i - r..=i + r];
+            let s = &v[i.saturating_sub(half)..(i + half + 1).min(v.len())];
             s.iter().sum::<f64>() / s.len() as f64
         })
         .collect()
@@ -46,7 +44,9 @@ fn moving_average(v: &[f64], window: usize) -> Vec<f64> {
 /// left on a tie.
 fn legend_corner(drawn: &[(f64, f64)], area: [i64; 4], w: i64, h: i64) -> (i64, i64) {
     let [x0, y0, x1, y1] = area;
-    let corners = [(x1 - w, y0), (x0, y0), (x1 - w, y1 - h), (x0, y1 - h)];
+    // A legend larger than the area starts at its top left and runs over.
+    let (right, bottom) = ((x1 - w).max(x0), (y1 - h).max(y0));
+    let corners = [(right, y0), (x0, y0), (right, bottom), (x0, bottom)];
     let covered = |&(cx, cy): &(i64, i64)| {
         drawn
             .iter()
@@ -201,15 +201,19 @@ impl Chart {
             })
             .collect();
         let mut drawn = Vec::new(); // every plotted pixel, for the legend's place
+        // The dense series' faint dots first, every one, so that no cloud covers a line.
+        let dense = |pts: &Pixels| pts.len() > SMOOTH_ABOVE;
+        for (_, c, pts) in series.iter().filter(|s| dense(&s.2)) {
+            let faint = c.map(|v| (v as u16 + 2 * 255).div_ceil(3) as u8);
+            for &(x, y) in pts {
+                dot1(img, x, y, faint);
+            }
+            drawn.extend(pts.iter().copied());
+        }
         for (_, c, pts) in &series {
-            let line = if pts.len() > SMOOTH_ABOVE {
-                let faint = c.map(|v| (v as u16 + 2 * 255).div_ceil(3) as u8);
-                for &(x, y) in pts {
-                    dot1(img, x, y, faint);
-                }
-                drawn.extend(pts.iter().copied());
+            let line = if dense(pts) {
                 let ys: Vec<f64> = pts.iter().map(|q| q.1).collect();
-                let mean = moving_average(&ys, pts.len().div_ceil(SMOOTH_WINDOWS));
+                let mean = moving_average(&ys, pts.len().div_ceil(SMOOTH_REACH));
                 pts.iter().zip(mean).map(|(q, y)| (q.0, y)).collect()
             } else {
                 for &(x, y) in pts {
@@ -324,12 +328,18 @@ mod tests {
     }
 
     #[test]
-    fn moving_average_is_centred_and_cut_alike_at_the_ends() {
-        let m = moving_average(&[1.0, 2.0, 6.0, 3.0, 8.0], 3);
-        assert_eq!(m, [1.0, 3.0, 11.0 / 3.0, 17.0 / 3.0, 8.0]);
-        let m = moving_average(&[1.0, 2.0, 6.0, 3.0, 8.0], 5);
-        assert_eq!(m, [1.0, 3.0, 4.0, 17.0 / 3.0, 8.0]);
-        assert_eq!(moving_average(&[4.0, 5.0], 1), [4.0, 5.0]);
+    fn moving_average_takes_what_there_is_at_the_ends() {
+        let v = [1.0, 2.0, 6.0, 3.0, 8.0];
+        assert_eq!(
+            moving_average(&v, 1),
+            [1.5, 3.0, 11.0 / 3.0, 17.0 / 3.0, 5.5]
+        );
+        assert_eq!(
+            moving_average(&v, 2),
+            [3.0, 3.0, 4.0, 19.0 / 4.0, 17.0 / 3.0]
+        );
+        assert_eq!(moving_average(&[4.0, 5.0], 0), [4.0, 5.0]);
+        assert!(moving_average(&[], 3).is_empty());
     }
 
     #[test]
@@ -343,5 +353,7 @@ mod tests {
         // Every corner but the bottom left taken.
         let drawn = [(90.0, 5.0), (5.0, 5.0), (90.0, 95.0), (50.0, 50.0)];
         assert_eq!(legend_corner(&drawn, area, 20, 10), (0, 90));
+        // Larger than the area: from its top left, never left of or above it.
+        assert_eq!(legend_corner(&[], area, 150, 120), (0, 0));
     }
 }

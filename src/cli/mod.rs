@@ -180,6 +180,9 @@ pub fn run(cli: Cli) -> Result<()> {
     // instead of being handed to a worker that the main thread waits for (a wake-up per
     // operation; `bench detector --train --threads 1` steps 1.4x faster inline), and with n
     // threads n of them work. The default size is rayon's (RAYON_NUM_THREADS, else the cores).
+    // So nothing may hand the pool work from another thread, or with `rayon::spawn`, and then
+    // wait for it outside rayon: with one thread that work would run only when the main thread
+    // next calls into rayon (nothing does today; Burn and gemm use par_iter from the caller).
     let mut pool = rayon::ThreadPoolBuilder::new().use_current_thread();
     if let Some(n) = cli.threads {
         pool = pool.num_threads(n.max(1));
