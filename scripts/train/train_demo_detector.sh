@@ -4,18 +4,22 @@
 # two-storey houses rendered as the world renders them by default (`real` capture, 512-pixel faces,
 # 640x480 views; seeds 1000.. and 1100..) and copies it to models/detector/. It also renders the 3
 # houses it never sees (seeds 2000..) that scripts/reproduce/detector.sh scores it on
-# (`TRAIN=1 scripts/reproduce/detector.sh` does both).
-# Two phases, as the shipped model was trained: 12,000 steps along a cosine from lr 0.005
+# (`TRAIN=1 scripts/reproduce/detector.sh` does both), and 3 more (seeds 3000..) that each phase
+# and inference setting was chosen on before the test houses saw it.
+# Three phases, as the shipped model was trained: 12,000 steps along a cosine from lr 0.005
 # (configs/detector_demo_real.json, in $RUN), then 8,000 more resumed from its last checkpoint
 # along the cosine of a 20,000-step schedule, which restarts at 0.0018
-# (configs/detector_demo_real_20k.json, in $RUN-phase2). PHASES="<config> <config> ..." names
-# others; phase k (k > 1) runs in $RUN-phase<k> from the last checkpoint of the phase before.
+# (configs/detector_demo_real_20k.json, in $RUN-phase2), then 16,000 more along the cosine of a
+# 36,000-step schedule, restarting at 0.0021 (configs/detector_demo_real_36k.json, in
+# $RUN-phase3; its configuration turns on the flip at test time). PHASES="<config> <config> ..."
+# names others; phase k (k > 1) runs in $RUN-phase<k> from the last checkpoint of the phase before.
 #   scripts/train/train_demo_detector.sh                                   # one process
 #   NP=2 BIN=target/release/wayfinder scripts/train/train_demo_detector.sh # 2 MPI ranks
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
-# minutes for the views, then 20,000 steps at 0.7-0.9 s a step on 2 MPI ranks of one thread (about
-# 4.5 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second). NP > 1 needs a
-# build with `--features mpi`; on 2 cores two ranks of one thread step 1.2-1.3x faster than one
+# minutes for the views, then 36,000 steps at 0.7-0.95 s a step on 2 MPI ranks of one thread
+# (about 8.5 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second, 4 for the
+# third). NP > 1 needs a build with `--features mpi`; on 2 cores two ranks of one thread step
+# 1.2-1.3x faster than one
 # process of two threads (README, "On a cluster"). A killed run continues from its last checkpoint
 # when the script runs again. The last checkpoint also ships (models/detector/checkpoint-*):
 # CONTINUE=1 PHASES=<a config with more steps> trains on from it, in $RUN.
@@ -24,7 +28,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
-phases="${PHASES:-configs/detector_demo_real.json configs/detector_demo_real_20k.json}"
+phases="${PHASES:-configs/detector_demo_real.json configs/detector_demo_real_20k.json configs/detector_demo_real_36k.json}"
 data="${DATA:-runs/detector_real_data}"
 run="${RUN:-runs/detector_real}"
 np="${NP:-1}"
@@ -35,9 +39,11 @@ world() { # folder seed houses storeys
 world "$data/train/one" 1000 "${HOUSES:-48}" 1
 world "$data/train/two" 1100 "${TWO_STOREY:-12}" 2
 world "$data/test" 2000 3 1
+world "$data/val" 3000 3 1
 # One COCO file per split (image ids made unique, file names relative to the split's folder).
 [ -f "$data/train/coco.json" ] || python3 scripts/train/merge_coco.py "$data/train" one two
 [ -f "$data/test/coco.json" ] || python3 scripts/train/merge_coco.py "$data/test"
+[ -f "$data/val/coco.json" ] || python3 scripts/train/merge_coco.py "$data/val"
 if [ -n "${CONTINUE:-}" ] && ! ls "$run"/checkpoint-* >/dev/null 2>&1; then
   mkdir -p "$run"
   cp -r models/detector/checkpoint-* "$run"/

@@ -82,6 +82,10 @@ pub struct MaskRcnnConfig {
     pub mask_sampling_ratio: usize,
     pub mask_layers: Vec<usize>,
     pub mask_predictor_channels: usize,
+    /// Test-time augmentation: detect on the image and on its mirror image and merge the two
+    /// (twice the inference time). Off unless set.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub test_flip: bool,
 }
 
 impl MaskRcnnConfig {
@@ -271,6 +275,37 @@ impl MaskRcnn {
             let _ = device.sync();
             mark(name);
         };
+        let b = self.boxes_timed(cfg, data, padded, image_size, &mut stage);
+        let mask_features = self.mask_features(cfg, &b.levels, &b.boxes, image_size);
+        stage("mask RoIAlign");
+        let mask_logits = self.roi_heads.mask_logits(mask_features.clone());
+        stage("mask head");
+        Trace {
+            padded_size: padded,
+            image_size,
+            levels: b.levels,
+            proposals: b.proposals,
+            box_features: b.box_features,
+            class_logits: b.class_logits,
+            box_regression: b.box_regression,
+            boxes: b.boxes,
+            scores: b.scores,
+            labels: b.labels,
+            mask_features,
+            mask_logits,
+        }
+    }
+
+    /// Everything up to the detections' boxes (the stages before the mask head).
+    fn boxes_timed(
+        &self,
+        cfg: &MaskRcnnConfig,
+        data: Vec<f32>,
+        padded: [usize; 2],
+        image_size: [usize; 2],
+        stage: &mut dyn FnMut(&'static str),
+    ) -> Boxes {
+        let device = self.device();
         let x =
             Tensor::<4>::from_data(TensorData::new(data, [1, 3, padded[0], padded[1]]), &device);
         let levels = self.backbone.forward(x);
@@ -293,9 +328,8 @@ impl MaskRcnn {
         let (proposals, _) = rpn::proposals(&objectness, &deltas, &anchors, image_size, &settings);
         stage("RPN");
         // Box head.
-        let pooled = &levels[..levels.len() - 1];
         let box_features = roi_align::multi_scale_roi_align(
-            pooled,
+            &levels[..levels.len() - 1],
             &proposals,
             image_size,
             cfg.box_output_size,
@@ -312,20 +346,7 @@ impl MaskRcnn {
             image_size,
         );
         stage("postprocess");
-        // Mask head.
-        let mask_features = roi_align::multi_scale_roi_align(
-            pooled,
-            &boxes,
-            image_size,
-            cfg.mask_output_size,
-            cfg.mask_sampling_ratio as i32,
-        );
-        stage("mask RoIAlign");
-        let mask_logits = self.roi_heads.mask_logits(mask_features.clone());
-        stage("mask head");
-        Trace {
-            padded_size: padded,
-            image_size,
+        Boxes {
             levels,
             proposals,
             box_features,
@@ -334,50 +355,112 @@ impl MaskRcnn {
             boxes,
             scores,
             labels,
-            mask_features,
-            mask_logits,
         }
     }
 
-    /// Detects the objects of an image: boxes, labels, scores and mask probabilities in the
-    /// original image's pixels.
-    pub fn detect(&self, cfg: &MaskRcnnConfig, img: &transform::Chw) -> Vec<Detection> {
-        let (data, padded, size) = transform::prepare(
-            img,
-            cfg.image_mean,
-            cfg.image_std,
-            cfg.min_size,
-            cfg.max_size,
-            32,
-        );
-        let t = self.trace(cfg, data, padded, size);
-        let n = t.boxes.len();
-        if n == 0 {
-            return Vec::new();
-        }
+    /// The mask head's RoI features of `boxes` (resized-image coordinates) from the pyramid.
+    fn mask_features(
+        &self,
+        cfg: &MaskRcnnConfig,
+        levels: &[Tensor<4>],
+        boxes: &[Box4],
+        image_size: [usize; 2],
+    ) -> Tensor<4> {
+        roi_align::multi_scale_roi_align(
+            &levels[..levels.len() - 1],
+            boxes,
+            image_size,
+            cfg.mask_output_size,
+            cfg.mask_sampling_ratio as i32,
+        )
+    }
+
+    /// The mask probabilities (`m x m` each, row-major, one after another) of `boxes` in the
+    /// channel of each one's own class.
+    fn own_class_masks(
+        &self,
+        cfg: &MaskRcnnConfig,
+        levels: &[Tensor<4>],
+        boxes: &[Box4],
+        labels: &[usize],
+        image_size: [usize; 2],
+    ) -> Vec<f32> {
+        let n = boxes.len();
         let m = 2 * cfg.mask_output_size;
         let k = cfg.num_classes();
-        let device = self.device();
-        // The mask of each detection's own class.
-        let labels: Vec<i64> = t
-            .labels
+        let logits = self
+            .roi_heads
+            .mask_logits(self.mask_features(cfg, levels, boxes, image_size))
+            .reshape([n * k, m * m]);
+        let rows: Vec<i64> = labels
             .iter()
             .enumerate()
             .map(|(i, &l)| (i * k + l) as i64)
             .collect();
-        let logits = t.mask_logits.reshape([n * k, m * m]);
         let chosen = logits.select(
             0,
-            Tensor::<1, Int>::from_data(TensorData::new(labels, [n]), &device),
+            Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), &self.device()),
         );
-        let probs = host(sigmoid(chosen));
+        host(sigmoid(chosen))
+    }
+
+    /// Detects the objects of an image: boxes, labels, scores and mask probabilities in the
+    /// original image's pixels. With `test_flip` the image is also seen mirrored: both passes'
+    /// detections (the mirrored one's boxes mirrored back) go through one class-wise NMS, and each
+    /// kept box's mask is the mean of its masks from the two pyramids (detectron2's
+    /// `GeneralizedRCNNWithTTA` with a flip).
+    pub fn detect(&self, cfg: &MaskRcnnConfig, img: &transform::Chw) -> Vec<Detection> {
+        let prepare = |img: &transform::Chw| {
+            transform::prepare(
+                img,
+                cfg.image_mean,
+                cfg.image_std,
+                cfg.min_size,
+                cfg.max_size,
+                32,
+            )
+        };
+        let (data, padded, size) = prepare(img);
+        let m = 2 * cfg.mask_output_size;
+        let a = self.boxes_timed(cfg, data, padded, size, &mut |_| {});
+        let (boxes, scores, labels, probs) = if cfg.test_flip {
+            let (data, _, _) = prepare(&img.flipped());
+            let b = self.boxes_timed(cfg, data, padded, size, &mut |_| {});
+            let width = size[1] as f32;
+            let mut boxes = a.boxes.clone();
+            boxes.extend(b.boxes.iter().map(|&x| flip_box(x, width)));
+            let mut scores = a.scores.clone();
+            scores.extend(&b.scores);
+            let mut labels = a.labels.clone();
+            labels.extend(&b.labels);
+            let mut keep = boxes::batched_nms(&boxes, &scores, &labels, cfg.box_nms_thresh);
+            keep.truncate(cfg.box_detections_per_img);
+            let boxes: Vec<Box4> = keep.iter().map(|&i| boxes[i]).collect();
+            let scores: Vec<f32> = keep.iter().map(|&i| scores[i]).collect();
+            let labels: Vec<usize> = keep.iter().map(|&i| labels[i]).collect();
+            let mut probs = Vec::new();
+            if !boxes.is_empty() {
+                probs = self.own_class_masks(cfg, &a.levels, &boxes, &labels, size);
+                let mirrored: Vec<Box4> = boxes.iter().map(|&x| flip_box(x, width)).collect();
+                let other = self.own_class_masks(cfg, &b.levels, &mirrored, &labels, size);
+                mean_with_mirrored(&mut probs, &other, m);
+            }
+            (boxes, scores, labels, probs)
+        } else {
+            let probs = if a.boxes.is_empty() {
+                Vec::new()
+            } else {
+                self.own_class_masks(cfg, &a.levels, &a.boxes, &a.labels, size)
+            };
+            (a.boxes, a.scores, a.labels, probs)
+        };
         let original = [img.height, img.width];
-        (0..n)
+        (0..boxes.len())
             .map(|i| {
-                let bbox = transform::resize_box(t.boxes[i], size, original);
+                let bbox = transform::resize_box(boxes[i], size, original);
                 Detection {
-                    label: t.labels[i],
-                    score: t.scores[i],
+                    label: labels[i],
+                    score: scores[i],
                     bbox,
                     mask: transform::paste_mask(
                         &probs[i * m * m..(i + 1) * m * m],
@@ -389,5 +472,61 @@ impl MaskRcnn {
                 }
             })
             .collect()
+    }
+}
+
+/// `masks[i] = (masks[i] + mirror(mirrored[i])) / 2` for `m x m` masks stored one after another,
+/// where `mirrored` holds masks of the mirror image (each row reversed back).
+fn mean_with_mirrored(masks: &mut [f32], mirrored: &[f32], m: usize) {
+    for (row, back) in masks.chunks_mut(m).zip(mirrored.chunks(m)) {
+        for (v, w) in row.iter_mut().zip(back.iter().rev()) {
+            *v = 0.5 * (*v + w);
+        }
+    }
+}
+
+/// A box of an image `width` wide, mirrored left to right.
+fn flip_box(b: Box4, width: f32) -> Box4 {
+    [width - b[2], b[1], width - b[0], b[3]]
+}
+
+/// The stages before the mask head, for one image.
+struct Boxes {
+    levels: Vec<Tensor<4>>,
+    proposals: Vec<Box4>,
+    box_features: Tensor<4>,
+    class_logits: Tensor<2>,
+    box_regression: Tensor<2>,
+    /// Detections in the resized image.
+    boxes: Vec<Box4>,
+    scores: Vec<f32>,
+    labels: Vec<usize>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mirrored_masks_and_boxes_come_back_the_right_way_round() {
+        // Two 2 x 2 masks; the second pass's are mirror images, so each row is reversed back.
+        let mut masks = vec![1.0, 0.0, 0.0, 0.0, 0.2, 0.4, 0.6, 0.8];
+        let mirrored = vec![0.0, 1.0, 0.0, 0.0, 0.4, 0.2, 0.8, 0.6];
+        mean_with_mirrored(&mut masks, &mirrored, 2);
+        assert_eq!(masks, vec![1.0, 0.0, 0.0, 0.0, 0.2, 0.4, 0.6, 0.8]);
+        let mut masks = vec![1.0, 0.0, 0.0, 0.0];
+        mean_with_mirrored(&mut masks, &[1.0, 0.0, 0.0, 0.0], 2);
+        assert_eq!(masks, vec![0.5, 0.5, 0.0, 0.0]);
+        // A box 10..30 of a 100-pixel-wide image is 70..90 in its mirror image.
+        assert_eq!(
+            flip_box([10.0, 5.0, 30.0, 8.0], 100.0),
+            [70.0, 5.0, 90.0, 8.0]
+        );
+        let img = transform::Chw {
+            data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+            height: 2,
+            width: 3,
+        };
+        assert_eq!(img.flipped().data, vec![3.0, 2.0, 1.0, 6.0, 5.0, 4.0]);
     }
 }

@@ -28,6 +28,16 @@ impl Chw {
             width: w,
         }
     }
+
+    /// The image mirrored left to right.
+    pub fn flipped(&self) -> Self {
+        let w = self.width;
+        let mut data = self.data.clone();
+        for row in data.chunks_mut(w) {
+            row.reverse();
+        }
+        Self { data, ..*self }
+    }
 }
 
 /// torchvision's `_resize_image_and_masks` output size: the scale factor in double precision, the

@@ -183,6 +183,7 @@ pub fn tiny_maskrcnn() -> MaskRcnnConfig {
         mask_sampling_ratio: 2,
         mask_layers: vec![16; 4],
         mask_predictor_channels: 16,
+        test_flip: false,
     }
 }
 
@@ -295,6 +296,54 @@ fn maskrcnn_matches_torchvision_stage_by_stage_on_flex() {
 #[ignore = "needs a Vulkan device (CI: lavapipe)"]
 fn maskrcnn_matches_torchvision_stage_by_stage_on_wgpu() {
     maskrcnn_matches_torchvision_on(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice));
+}
+
+/// With `test_flip` the detector also sees the mirror image: detecting on the mirror image gives
+/// the mirror of the detections (the two passes trade places), and the merge keeps the best of
+/// both passes.
+#[test]
+fn flip_test_time_augmentation_mirrors_and_keeps_the_best_of_both_passes() {
+    let fx = Fixture::load();
+    let plain = tiny_maskrcnn();
+    let cfg = MaskRcnnConfig {
+        test_flip: true,
+        ..plain.clone()
+    };
+    let mut model: MaskRcnn = cfg.init(&Device::flex());
+    load_torchvision(&mut model, &fixture("detector_tiny.safetensors"), "").unwrap();
+    let (shape, image) = fx.tensor("image");
+    let img = Chw {
+        data: image,
+        height: shape[1],
+        width: shape[2],
+    };
+    let (h, w) = (img.height, img.width);
+    let a = model.detect(&cfg, &img);
+    let b = model.detect(&cfg, &img.flipped());
+    assert!(a.len() > 1);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.label, y.label);
+        assert!((x.score - y.score).abs() < 1e-5, "{} {}", x.score, y.score);
+        let back = [
+            w as f32 - y.bbox[2],
+            y.bbox[1],
+            w as f32 - y.bbox[0],
+            y.bbox[3],
+        ];
+        assert_close(&x.bbox, &back, 1e-4, "mirrored box");
+        // The masks, mirrored back: the same but where the pasting's whole pixels fall.
+        let far = (0..h * w)
+            .filter(|&i| (x.mask[i] - y.mask[i / w * w + w - 1 - i % w]).abs() > 0.05)
+            .count();
+        let support = x.mask.iter().filter(|&&v| v > 0.05).count();
+        assert!(far * 5 <= support, "{far} of {support} mask pixels differ");
+    }
+    // The best detection is the best of the two passes'.
+    let p = model.detect(&plain, &img);
+    let q = model.detect(&plain, &img.flipped());
+    assert_eq!(a[0].score, p[0].score.max(q[0].score));
+    assert_ne!(p[0].score, q[0].score);
 }
 
 /// The tiny detector's configuration file and a 90x60 picture to detect on, in `dir`.
