@@ -286,7 +286,12 @@ pub fn bench(args: &BenchDetectorArgs, device: DeviceChoice) -> Result<()> {
         .into_iter()
         .map(|(name, times)| format!("{name} {:.0}", median(&times) * 1e3))
         .collect();
-    println!("  stages (ms): {}", parts.join(", "));
+    let passes = if cfg.test_flip {
+        " (one pass; the end to end above has two, test_flip)"
+    } else {
+        ""
+    };
+    println!("  stages (ms){passes}: {}", parts.join(", "));
     let (kept, hits) = wayfinder_ops::conv::prepared::stats();
     println!("  inference weights prepared once: {kept} kept, {hits} uses of kept ones");
     Ok(())

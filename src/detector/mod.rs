@@ -261,7 +261,7 @@ impl MaskRcnn {
 
     /// [`Self::trace`], calling `mark` with each stage's name as it ends (the device synchronised
     /// first, so a timer around the calls measures the stage): backbone + FPN, RPN, box RoIAlign,
-    /// box head, postprocess, mask RoIAlign, mask head.
+    /// box head, postprocess, mask RoIAlign, mask head. One pass: `test_flip` is [`Self::detect`]'s.
     pub fn trace_timed(
         &self,
         cfg: &MaskRcnnConfig,

@@ -300,7 +300,8 @@ fn maskrcnn_matches_torchvision_stage_by_stage_on_wgpu() {
 
 /// With `test_flip` the detector also sees the mirror image: detecting on the mirror image gives
 /// the mirror of the detections (the two passes trade places), and the merge keeps the best of
-/// both passes.
+/// both passes. On the fixture's 90x60 picture (resized to 96 wide, no padding) and on its left 80
+/// columns (resized to 85, padded to 96, so the mirror is of the resized width, not the padded).
 #[test]
 fn flip_test_time_augmentation_mirrors_and_keeps_the_best_of_both_passes() {
     let fx = Fixture::load();
@@ -312,38 +313,69 @@ fn flip_test_time_augmentation_mirrors_and_keeps_the_best_of_both_passes() {
     let mut model: MaskRcnn = cfg.init(&Device::flex());
     load_torchvision(&mut model, &fixture("detector_tiny.safetensors"), "").unwrap();
     let (shape, image) = fx.tensor("image");
-    let img = Chw {
+    let full = Chw {
         data: image,
         height: shape[1],
         width: shape[2],
     };
-    let (h, w) = (img.height, img.width);
-    let a = model.detect(&cfg, &img);
-    let b = model.detect(&cfg, &img.flipped());
-    assert!(a.len() > 1);
-    assert_eq!(a.len(), b.len());
-    for (x, y) in a.iter().zip(&b) {
-        assert_eq!(x.label, y.label);
-        assert!((x.score - y.score).abs() < 1e-5, "{} {}", x.score, y.score);
-        let back = [
-            w as f32 - y.bbox[2],
-            y.bbox[1],
-            w as f32 - y.bbox[0],
-            y.bbox[3],
-        ];
-        assert_close(&x.bbox, &back, 1e-4, "mirrored box");
-        // The masks, mirrored back: the same but where the pasting's whole pixels fall.
-        let far = (0..h * w)
-            .filter(|&i| (x.mask[i] - y.mask[i / w * w + w - 1 - i % w]).abs() > 0.05)
-            .count();
-        let support = x.mask.iter().filter(|&&v| v > 0.05).count();
-        assert!(far * 5 <= support, "{far} of {support} mask pixels differ");
+    let cw = 80;
+    let crop = Chw {
+        data: full
+            .data
+            .chunks(full.width)
+            .flat_map(|row| row[..cw].iter().copied())
+            .collect(),
+        height: full.height,
+        width: cw,
+    };
+    for img in [full, crop] {
+        let (h, w) = (img.height, img.width);
+        let a = model.detect(&cfg, &img);
+        let b = model.detect(&cfg, &img.flipped());
+        assert!(a.len() > 1);
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.label, y.label);
+            assert!((x.score - y.score).abs() < 1e-5, "{} {}", x.score, y.score);
+            let back = [
+                w as f32 - y.bbox[2],
+                y.bbox[1],
+                w as f32 - y.bbox[0],
+                y.bbox[3],
+            ];
+            assert_close(&x.bbox, &back, 1e-4, "mirrored box");
+            // The masks, mirrored back: the same but where the pasting's whole pixels fall (a
+            // box grown past the left or right edge is truncated toward zero on one side only).
+            if x.bbox[0] < 2.0 || x.bbox[2] > w as f32 - 2.0 {
+                continue;
+            }
+            let far = (0..h * w)
+                .filter(|&i| (x.mask[i] - y.mask[i / w * w + w - 1 - i % w]).abs() > 0.02)
+                .count();
+            let support = x.mask.iter().filter(|&&v| v > 0.02).count();
+            assert!(far * 20 <= support, "{far} of {support} mask pixels differ");
+        }
+        // Every detection comes from one of the passes, and the best of each pass is kept.
+        let p = model.detect(&plain, &img);
+        let q: Vec<_> = model
+            .detect(&plain, &img.flipped())
+            .into_iter()
+            .map(|d| (d.label, d.score))
+            .collect();
+        assert_ne!(p[0].score, q[0].1);
+        assert_eq!(a[0].score, p[0].score.max(q[0].1));
+        for d in &a {
+            assert!(
+                p.iter().any(|o| (o.label, o.score) == (d.label, d.score))
+                    || q.contains(&(d.label, d.score)),
+                "a detection of neither pass: {} {}",
+                d.label,
+                d.score
+            );
+        }
+        let has = |label: usize, score: f32| a.iter().any(|d| (d.label, d.score) == (label, score));
+        assert!(has(p[0].label, p[0].score) && has(q[0].0, q[0].1));
     }
-    // The best detection is the best of the two passes'.
-    let p = model.detect(&plain, &img);
-    let q = model.detect(&plain, &img.flipped());
-    assert_eq!(a[0].score, p[0].score.max(q[0].score));
-    assert_ne!(p[0].score, q[0].score);
 }
 
 /// The tiny detector's configuration file and a 90x60 picture to detect on, in `dir`.
