@@ -376,7 +376,7 @@ impl MaskRcnn {
     }
 
     /// The mask probabilities (`m x m` each, row-major, one after another) of `boxes` in the
-    /// channel of each one's own class.
+    /// channel of each one's own class (none for no boxes).
     fn own_class_masks(
         &self,
         cfg: &MaskRcnnConfig,
@@ -386,6 +386,9 @@ impl MaskRcnn {
         image_size: [usize; 2],
     ) -> Vec<f32> {
         let n = boxes.len();
+        if n == 0 {
+            return Vec::new();
+        }
         let m = 2 * cfg.mask_output_size;
         let k = cfg.num_classes();
         let logits = self
@@ -427,31 +430,22 @@ impl MaskRcnn {
             let (data, _, _) = prepare(&img.flipped());
             let b = self.boxes_timed(cfg, data, padded, size, &mut |_| {});
             let width = size[1] as f32;
-            let mut boxes = a.boxes.clone();
-            boxes.extend(b.boxes.iter().map(|&x| flip_box(x, width)));
-            let mut scores = a.scores.clone();
-            scores.extend(&b.scores);
-            let mut labels = a.labels.clone();
-            labels.extend(&b.labels);
-            let mut keep = boxes::batched_nms(&boxes, &scores, &labels, cfg.box_nms_thresh);
-            keep.truncate(cfg.box_detections_per_img);
-            let boxes: Vec<Box4> = keep.iter().map(|&i| boxes[i]).collect();
-            let scores: Vec<f32> = keep.iter().map(|&i| scores[i]).collect();
-            let labels: Vec<usize> = keep.iter().map(|&i| labels[i]).collect();
-            let mut probs = Vec::new();
-            if !boxes.is_empty() {
-                probs = self.own_class_masks(cfg, &a.levels, &boxes, &labels, size);
-                let mirrored: Vec<Box4> = boxes.iter().map(|&x| flip_box(x, width)).collect();
-                let other = self.own_class_masks(cfg, &b.levels, &mirrored, &labels, size);
-                mean_with_mirrored(&mut probs, &other, m);
-            }
+            let both: Vec<Box4> = (a.boxes.iter().copied())
+                .chain(b.boxes.iter().map(|&x| flip_box(x, width)))
+                .collect();
+            let (boxes, scores, labels) = roi_heads::final_nms(
+                cfg,
+                &both,
+                &[a.scores, b.scores].concat(),
+                &[a.labels, b.labels].concat(),
+            );
+            let mut probs = self.own_class_masks(cfg, &a.levels, &boxes, &labels, size);
+            let mirrored: Vec<Box4> = boxes.iter().map(|&x| flip_box(x, width)).collect();
+            let other = self.own_class_masks(cfg, &b.levels, &mirrored, &labels, size);
+            mean_with_mirrored(&mut probs, &other, m);
             (boxes, scores, labels, probs)
         } else {
-            let probs = if a.boxes.is_empty() {
-                Vec::new()
-            } else {
-                self.own_class_masks(cfg, &a.levels, &a.boxes, &a.labels, size)
-            };
+            let probs = self.own_class_masks(cfg, &a.levels, &a.boxes, &a.labels, size);
             (a.boxes, a.scores, a.labels, probs)
         };
         let original = [img.height, img.width];

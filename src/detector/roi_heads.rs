@@ -118,12 +118,23 @@ impl RoiHeads {
                 labels.push(c);
             }
         }
-        let mut keep = batched_nms(&boxes, &s, &labels, cfg.box_nms_thresh);
-        keep.truncate(cfg.box_detections_per_img);
-        (
-            keep.iter().map(|&i| boxes[i]).collect(),
-            keep.iter().map(|&i| s[i]).collect(),
-            keep.iter().map(|&i| labels[i]).collect(),
-        )
+        final_nms(cfg, &boxes, &s, &labels)
     }
+}
+
+/// The detections kept of candidate `boxes` with their `scores` and `labels`: class-wise NMS at
+/// `box_nms_thresh`, the best `box_detections_per_img`, by score.
+pub fn final_nms(
+    cfg: &MaskRcnnConfig,
+    boxes: &[Box4],
+    scores: &[f32],
+    labels: &[usize],
+) -> (Vec<Box4>, Vec<f32>, Vec<usize>) {
+    let mut keep = batched_nms(boxes, scores, labels, cfg.box_nms_thresh);
+    keep.truncate(cfg.box_detections_per_img);
+    (
+        keep.iter().map(|&i| boxes[i]).collect(),
+        keep.iter().map(|&i| scores[i]).collect(),
+        keep.iter().map(|&i| labels[i]).collect(),
+    )
 }

@@ -210,18 +210,24 @@ fn int_tensor(fx: &Fixture, name: &str) -> Vec<i64> {
         .collect()
 }
 
-fn maskrcnn_matches_torchvision_on(device: Device) {
-    let fx = Fixture::load();
-    let cfg = tiny_maskrcnn();
-    let mut model: MaskRcnn = cfg.init(&device);
+/// The fixture's tiny model with torchvision's weights, as `cfg` configures it, and its picture.
+fn tiny_model_and_image(fx: &Fixture, cfg: &MaskRcnnConfig, device: &Device) -> (MaskRcnn, Chw) {
+    let mut model: MaskRcnn = cfg.init(device);
     load_torchvision(&mut model, &fixture("detector_tiny.safetensors"), "").unwrap();
-    // The transform: normalise, resize 60x90 -> 64x96, pad.
     let (shape, image) = fx.tensor("image");
     let img = Chw {
         data: image,
         height: shape[1],
         width: shape[2],
     };
+    (model, img)
+}
+
+fn maskrcnn_matches_torchvision_on(device: Device) {
+    let fx = Fixture::load();
+    let cfg = tiny_maskrcnn();
+    let (model, img) = tiny_model_and_image(&fx, &cfg, &device);
+    // The transform: normalise, resize 60x90 -> 64x96, pad.
     let (data, padded, size) = prepare(
         &img,
         cfg.image_mean,
@@ -310,14 +316,7 @@ fn flip_test_time_augmentation_mirrors_and_keeps_the_best_of_both_passes() {
         test_flip: true,
         ..plain.clone()
     };
-    let mut model: MaskRcnn = cfg.init(&Device::flex());
-    load_torchvision(&mut model, &fixture("detector_tiny.safetensors"), "").unwrap();
-    let (shape, image) = fx.tensor("image");
-    let full = Chw {
-        data: image,
-        height: shape[1],
-        width: shape[2],
-    };
+    let (model, full) = tiny_model_and_image(&fx, &cfg, &Device::flex());
     let cw = 80;
     let crop = Chw {
         data: full
@@ -356,25 +355,21 @@ fn flip_test_time_augmentation_mirrors_and_keeps_the_best_of_both_passes() {
             assert!(far * 20 <= support, "{far} of {support} mask pixels differ");
         }
         // Every detection comes from one of the passes, and the best of each pass is kept.
-        let p = model.detect(&plain, &img);
-        let q: Vec<_> = model
-            .detect(&plain, &img.flipped())
-            .into_iter()
-            .map(|d| (d.label, d.score))
-            .collect();
-        assert_ne!(p[0].score, q[0].1);
-        assert_eq!(a[0].score, p[0].score.max(q[0].1));
-        for d in &a {
+        let found = |img: &Chw| -> Vec<(usize, f32)> {
+            let d = model.detect(&plain, img);
+            d.into_iter().map(|d| (d.label, d.score)).collect()
+        };
+        let (p, q) = (found(&img), found(&img.flipped()));
+        let merged: Vec<(usize, f32)> = a.iter().map(|d| (d.label, d.score)).collect();
+        assert_ne!(p[0].1, q[0].1);
+        assert_eq!(merged[0].1, p[0].1.max(q[0].1));
+        for d in &merged {
             assert!(
-                p.iter().any(|o| (o.label, o.score) == (d.label, d.score))
-                    || q.contains(&(d.label, d.score)),
-                "a detection of neither pass: {} {}",
-                d.label,
-                d.score
+                p.contains(d) || q.contains(d),
+                "a detection of neither pass: {d:?}"
             );
         }
-        let has = |label: usize, score: f32| a.iter().any(|d| (d.label, d.score) == (label, score));
-        assert!(has(p[0].label, p[0].score) && has(q[0].0, q[0].1));
+        assert!(merged.contains(&p[0]) && merged.contains(&q[0]));
     }
 }
 
