@@ -6,19 +6,21 @@
 # houses it never sees (seeds 2000..) that scripts/reproduce/detector.sh scores it on
 # (`TRAIN=1 scripts/reproduce/detector.sh` does both), and 3 more (seeds 3000..) that each phase
 # and inference setting was chosen on before the test houses saw it.
-# Three phases, as the shipped model was trained: 12,000 steps along a cosine from lr 0.005
+# Four phases, as the shipped model was trained: 12,000 steps along a cosine from lr 0.005
 # (configs/detector_demo_real.json, in $RUN), then 8,000 more resumed from its last checkpoint
 # along the cosine of a 20,000-step schedule, which restarts at 0.0018
 # (configs/detector_demo_real_20k.json, in $RUN-phase2), then 16,000 more along the cosine of a
 # 36,000-step schedule, restarting at 0.0021 (configs/detector_demo_real_36k.json, in
-# $RUN-phase3; its configuration turns on the flip at test time). PHASES="<config> <config> ..."
+# $RUN-phase3), then 12,000 more along the cosine of a 48,000-step schedule, restarting at
+# 0.00074 (configs/detector_demo_real_48k.json, in $RUN-phase4; the last two configurations turn
+# on the flip and 1,000 / 600 proposals at test time). PHASES="<config> <config> ..."
 # names others; phase k (k > 1) runs in $RUN-phase<k> from the last checkpoint of the phase before.
 #   scripts/train/train_demo_detector.sh                                   # one process
 #   NP=2 BIN=target/release/wayfinder scripts/train/train_demo_detector.sh # 2 MPI ranks
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
-# minutes for the views, then 36,000 steps at 0.7-0.95 s a step on 2 MPI ranks of one thread
-# (about 8.5 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second, 4 for the
-# third). NP > 1 needs a build with `--features mpi`; on 2 cores two ranks of one thread step
+# minutes for the views, then 48,000 steps at 0.7-0.95 s a step on 2 MPI ranks of one thread
+# (about 11 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second, 4 for the
+# third, 2.7 for the fourth). NP > 1 needs a build with `--features mpi`; on 2 cores two ranks of one thread step
 # 1.2-1.3x faster than one
 # process of two threads (README, "On a cluster"). A killed run continues from its last checkpoint
 # when the script runs again. The last checkpoint also ships (models/detector/checkpoint-*):
@@ -28,7 +30,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
-phases="${PHASES:-configs/detector_demo_real.json configs/detector_demo_real_20k.json configs/detector_demo_real_36k.json}"
+phases="${PHASES:-configs/detector_demo_real.json configs/detector_demo_real_20k.json configs/detector_demo_real_36k.json configs/detector_demo_real_48k.json}"
 data="${DATA:-runs/detector_real_data}"
 run="${RUN:-runs/detector_real}"
 np="${NP:-1}"
