@@ -3,7 +3,7 @@
 # saw (seeds 2000..) rendered as the world renders them by default (`real` capture, 640x480 views),
 # as they are and degraded further (`eval-detector --degrade`: exposure x0.8-1.2, noise, JPEG 85),
 # and a picture of its detections on one view. TRAIN=1 first retrains it from nothing
-# (scripts/train/train_demo_detector.sh, about 9 hours on 2 cores); otherwise the shipped
+# (scripts/train/train_demo_detector.sh, about 11 hours on 2 cores); otherwise the shipped
 # models/detector is evaluated.
 #   BIN=target/release/wayfinder scripts/reproduce/detector.sh
 # Writes results/detector/{scores.json, scores-degraded.json, table.md, detections.png,

@@ -20,11 +20,11 @@
 # Time on the 2-core machine (docs/RESULTS.md, "The demo detector for real captures"): about 25
 # minutes for the views, then 48,000 steps at 0.7-0.95 s a step on 2 MPI ranks of one thread
 # (about 11 hours when nothing else runs: 2.7 for the first phase, 1.8 for the second, 4 for the
-# third, 2.7 for the fourth). NP > 1 needs a build with `--features mpi`; on 2 cores two ranks of one thread step
-# 1.2-1.3x faster than one
-# process of two threads (README, "On a cluster"). A killed run continues from its last checkpoint
-# when the script runs again. The last checkpoint also ships (models/detector/checkpoint-*):
-# CONTINUE=1 PHASES=<a config with more steps> trains on from it, in $RUN.
+# third, 2.7 for the fourth). NP > 1 needs a build with `--features mpi`; on 2 cores two ranks of
+# one thread step 1.2-1.3x faster than one process of two threads (README, "On a cluster"). A
+# killed run continues from its last checkpoint when the script runs again. The last checkpoint
+# also ships (models/detector/checkpoint-*): CONTINUE=1 PHASES=<a config with more steps> trains
+# on from it, in $RUN.
 # Writes $RUN, $RUN-phase2, ... (checkpoints, metrics.csv, curves.png, model.bpk) and
 # models/detector/.
 set -euo pipefail
