@@ -5,6 +5,8 @@
 # routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
 # are listed against the truth for tuning its limits.
 #   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis"] [SEEDS="100 300"] scripts/reproduce/storeys.sh
+# STOREYS=3 draws houses of three storeys instead (with OUT=results/mapping/storeys3, SEEDS=3300: held
+# out from every choice, the limits as tuned on two storeys).
 # Writes results/mapping/storeys/{table.md, stairs_candidates.csv}, and for the first held-out house
 # map.png (our rule's map) and route_climb.png (the guide from its viewpoint 9 on the ground floor
 # to 35 upstairs, over our map); the worlds stay in world-<seed>/.
@@ -14,6 +16,7 @@ bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/storeys}"
 houses="${HOUSES:-3}"
 rules="${RULES:-ours thesis}"
+storeys="${STOREYS:-2}"
 # 100: the tuning seed; 300, 700 and 900: held out, then looked into (their false edges led to
 # `stairs_one_head`, the lower `stairs_max_standing` and `stairs_in_line`); 1500: held out from
 # every choice.
@@ -23,7 +26,7 @@ cp configs/mapper_ours.json "$out/ours.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
 for seed in $seeds; do
   world="$out/world-$seed"
-  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys 2
+  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys "$storeys"
   for scan in $(head -n "$houses" "$world/scans.txt"); do
     for rule in $rules; do
       [ "$rule" = thesis ] && [ "$seed" = 100 ] && continue

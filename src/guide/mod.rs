@@ -468,6 +468,14 @@ pub fn plan(q: &Query) -> Result<Guidance> {
         }
     }
     let climbs = path_climbs(q.viewpoints, &path);
+    // A step up or down the stairs is told as `stairs up` or `stairs down`, not by what its
+    // viewpoint sees ([`phrase_with_stairs`]), so it keeps no keyword: the route's picture and
+    // the keywords written show what the phrase names.
+    for (keyword, climb) in keywords.iter_mut().zip(&climbs) {
+        if climb.abs() > STAIRS_STEP {
+            *keyword = None;
+        }
+    }
     let phrase = phrase_with_stairs(&keywords, &climbs).join(" ");
     let leg_phrases = leg_phrases(&keywords, &climbs);
     let distance = path

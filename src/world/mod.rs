@@ -162,6 +162,12 @@ fn scan_id(rng: &mut impl Rng) -> String {
         .collect()
 }
 
+/// How many times a house of several storeys is drawn before the best drawn is kept (fewer
+/// storeys walked to than asked, which `world` reports).
+const STOREY_DRAWS: usize = 400;
+/// Draws of a house of several storeys between taking one room off its plan.
+const ROOMS_AFTER: usize = 100;
+
 /// The stream of house `index`'s upper storeys and stairs, apart from its own, so that its ground
 /// floor is the same whatever the number of storeys above it.
 fn upper_rng(seed: u64, index: usize) -> ChaCha8Rng {
@@ -218,10 +224,12 @@ impl House {
             return Self::build(scan, &mut rng, &mut upper, plan, Vec::new(), config);
         }
         // A house of storeys is drawn again (plan, flights, furniture; from the upper storeys'
-        // stream) until every storey is walked to through its flights.
+        // stream) until every storey is walked to through its flights. A plan of many small rooms
+        // may have no room long enough for a second flight: every `ROOMS_AFTER` draws, the plans
+        // drawn have one room fewer (not below `min_rooms`).
         let mut plan = plan;
         let mut best: Option<Self> = None;
-        for _ in 0..30 {
+        for draw in 1..=STOREY_DRAWS {
             let stairs = place_stairs(&mut upper, &plan, config.storeys);
             if stairs.len() + 1 == config.storeys {
                 let house = Self::build(
@@ -239,7 +247,10 @@ impl House {
                 }
                 best.get_or_insert(house);
             }
-            plan = plan::generate(&mut upper, n_rooms);
+            let rooms = n_rooms
+                .saturating_sub(draw / ROOMS_AFTER)
+                .max(config.min_rooms);
+            plan = plan::generate(&mut upper, rooms);
         }
         best.unwrap_or_else(|| Self::build(scan, &mut rng, &mut upper, plan, Vec::new(), config))
     }
@@ -499,12 +510,7 @@ fn place_stairs(rng: &mut impl Rng, plan: &Plan, storeys: usize) -> Vec<Stair> {
     let mut stairs: Vec<Stair> = Vec::new();
     for from in 0..storeys.saturating_sub(1) {
         let z0 = from as f32 * plan::WALL_HEIGHT;
-        // Clear of the flights below: their stairwells (with 0.3 m to spare) and landings.
-        let avoid: Vec<Rect> = stairs
-            .iter()
-            .flat_map(|o| [o.rect.inflate(0.3), o.foot_landing(), o.head_landing()])
-            .collect();
-        match (0..8).find_map(|_| stairs::place(rng, plan, from, z0, &avoid)) {
+        match (0..8).find_map(|_| stairs::place(rng, plan, from, z0, &stairs)) {
             Some(s) => stairs.push(s),
             None => break,
         }

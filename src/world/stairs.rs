@@ -22,6 +22,9 @@ const WIDTH: f32 = 1.0;
 const LANDING: f32 = 1.0;
 /// How far before the foot and beyond the head the scanner is set down (m).
 const EXIT: f32 = 0.55;
+/// The least distance between the head stop of one flight and the foot stop of the next, where
+/// they share a landing (m).
+const MIN_STOPS_APART: f32 = 0.8;
 /// Height of the balustrade and railings above the treads or floor (m).
 const RAIL_HEIGHT: f32 = 0.9;
 /// Thickness of the balustrade and railings (m).
@@ -210,6 +213,24 @@ impl Stair {
         (prims, rects.to_vec())
     }
 
+    /// True when this flight keeps clear of `below`, a flight from a lower storey, on the storey
+    /// they share (this flight's first, `below`'s last): this flight and its foot's landing stay
+    /// 0.3 m off `below`'s stairwell (its railings, and a way past them), and this flight off
+    /// `below`'s head landing; the two landings may be one (a stair core's floor landing), when the
+    /// scanner's stops on it stay `MIN_STOPS_APART` apart. Flights with no storey in common (or
+    /// from the same storey: never) are clear.
+    pub fn clear_of(&self, below: &Stair) -> bool {
+        if below.from + 1 != self.from {
+            return below.from != self.from;
+        }
+        let well = below.rect.inflate(0.3);
+        let (head, foot) = (below.point(below.run() + EXIT), self.point(-EXIT));
+        !well.overlaps(&self.rect)
+            && !well.overlaps(&self.foot_landing())
+            && !below.head_landing().overlaps(&self.rect)
+            && (head[0] - foot[0]).hypot(head[1] - foot[1]) >= MIN_STOPS_APART
+    }
+
     /// The balustrade's footprint on storey `from`.
     pub fn balustrade(&self) -> Rect {
         let (c0, c1) = self.open_rail();
@@ -220,13 +241,14 @@ impl Stair {
 /// Places a flight from storey `from` (floor at `z0`) in a room of `plan` (the same rooms on both
 /// storeys): along one wall of a hallway, living or dining room (any room when none of those
 /// fits), with clear floor at its foot and head, no doorway's clearance touched and clear of
-/// every one of `avoid` (the flights below). `None` when no room fits one.
+/// the flights `below` where they share a storey ([`Stair::clear_of`]). `None` when no room fits
+/// one.
 pub fn place(
     rng: &mut impl Rng,
     plan: &Plan,
     from: usize,
     z0: f32,
-    avoid: &[Rect],
+    below: &[Stair],
 ) -> Option<Stair> {
     let steps = (WALL_HEIGHT / RISER).round() as usize;
     let run = steps as f32 * TREAD;
@@ -284,11 +306,10 @@ pub fn place(
         options.shuffle(rng);
         if let Some(s) = options.into_iter().find(|s| {
             let zones = [s.rect, s.foot_landing(), s.head_landing()];
-            zones.iter().all(|z| {
-                z.inside(&inner)
-                    && !doors.iter().any(|d| d.overlaps(z))
-                    && !avoid.iter().any(|a| a.overlaps(z))
-            })
+            zones
+                .iter()
+                .all(|z| z.inside(&inner) && !doors.iter().any(|d| d.overlaps(z)))
+                && below.iter().all(|b| s.clear_of(b))
         }) {
             return Some(s);
         }
@@ -354,5 +375,39 @@ mod tests {
         for p in &v {
             assert!((p.0[1] - 0.5).abs() < 1e-6, "on the centre line");
         }
+    }
+
+    #[test]
+    fn a_flight_from_the_storey_above_keeps_off_the_stairwell_and_may_share_its_landing() {
+        // The lower flight climbs +x from x = 1 to 4.64 along y 0..1; its head landing is
+        // x 4.64..5.64, on storey 1.
+        let below = flight();
+        let upper = |rect: Rect, dir: f32| Stair {
+            rect,
+            dir,
+            from: 1,
+            z0: 2.6,
+            ..flight()
+        };
+        let run = 14.0 * TREAD;
+        // Beside the well, 0.5 m off it, climbing back (-x): its foot landing (x 4.64..5.64, y
+        // 1.5..2.5) beside the lower one's head landing.
+        assert!(upper(Rect::new(1.0, 1.5, 1.0 + run, 2.5), -1.0).clear_of(&below));
+        // 0.2 m off the well: too near its railing.
+        assert!(!upper(Rect::new(1.0, 1.2, 1.0 + run, 2.2), -1.0).clear_of(&below));
+        // On the same line, starting inside the head landing: its flight would stand on it.
+        assert!(!upper(Rect::new(5.3, 0.0, 5.3 + run, 1.0), 1.0).clear_of(&below));
+        // Starting just past the head landing, climbing on: the landings are one, and the two
+        // stops on it (x 5.19 and 6.05) far enough apart.
+        assert!(upper(Rect::new(6.6, 0.0, 6.6 + run, 1.0), 1.0).clear_of(&below));
+        // Nearer, the stops (5.19 and 5.49) would stand 0.3 m apart.
+        assert!(!upper(Rect::new(6.04, 0.0, 6.04 + run, 1.0), 1.0).clear_of(&below));
+        // No storey in common: clear; from the same storey: never.
+        let far = Stair {
+            from: 2,
+            ..upper(Rect::new(1.0, 0.0, 1.0 + run, 1.0), 1.0)
+        };
+        assert!(far.clear_of(&below));
+        assert!(!flight().clear_of(&below));
     }
 }

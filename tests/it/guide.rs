@@ -411,7 +411,23 @@ fn a_route_up_the_stairs_says_stairs_up_and_back_down_says_stairs_down() {
             spec,
             seed: 0,
         };
-        guide::plan(&q).unwrap().phrase
+        let g = guide::plan(&q).unwrap();
+        // The steps on the stairs name no object: the phrase says `stairs` for them.
+        let path: Vec<usize> = g
+            .path
+            .iter()
+            .map(|id| truth.iter().position(|v| &v.image_id == id).unwrap())
+            .collect();
+        for (k, w) in path.windows(2).enumerate() {
+            if (floor(w[1]) - floor(w[0])).abs() > guide::STAIRS_STEP {
+                assert!(
+                    g.keywords[k].is_none(),
+                    "step {k} climbs and names {:?}",
+                    g.keywords[k]
+                );
+            }
+        }
+        g.phrase
     };
     let (up, down) = (phrase(ground, upstairs), phrase(upstairs, ground));
     assert!(

@@ -264,6 +264,116 @@ fn shipped_config_is_the_default() {
     assert!(config.validate().is_ok());
 }
 
+/// Checks a house of `n` storeys (drawn with `seed`): viewpoints on every storey, on its floor or
+/// on a tread; one component; every edge that changes height along a flight (each end on it or at
+/// its foot or head, never through a ceiling); no sight line through a floor away from its
+/// stairwell; each flight annotated as the thesis's `stairs`.
+fn check_storeys(house: &House, n: usize, seed: u64) {
+    assert_eq!(
+        (house.storeys.len(), house.stairs.len()),
+        (n, n - 1),
+        "seed {seed}"
+    );
+    let vps = &house.viewpoints;
+    let storey = &house.viewpoint_storeys;
+    for k in 0..n {
+        let count = storey.iter().filter(|&&s| s == k).count();
+        assert!(count >= 3, "seed {seed}: {count} viewpoints on storey {k}");
+    }
+    let adjacency: Vec<Vec<bool>> = vps.iter().map(|v| v.unobstructed.clone()).collect();
+    assert!(
+        world::nav::components(&adjacency).iter().all(|&c| c == 0),
+        "seed {seed}: one component"
+    );
+    let floor = |i: usize| vps[i].pose[11] - vps[i].height;
+    let xy = |i: usize| [vps[i].pose[3] as f32, vps[i].pose[7] as f32];
+    // The flight a viewpoint stands on (a stop on the stairs belongs to the storey it starts from).
+    let flight_of = |i: usize| {
+        house
+            .stairs
+            .iter()
+            .find(|s| s.from == storey[i] && s.rect.contains(xy(i)))
+    };
+    let mut climbing = vec![0; n - 1];
+    for i in 0..vps.len() {
+        // The camera stands 1.5 m above the floor or tread under it.
+        assert!((vps[i].height - 1.5).abs() < 1e-9);
+        let f = floor(i) as f32;
+        match flight_of(i) {
+            Some(stair) => {
+                assert!((f - stair.tread_height(xy(i))).abs() < 1e-4, "on its tread");
+                assert!(f > stair.z0 && f < stair.z0 + stair.rise);
+            }
+            None => assert!(
+                (f - house.storeys[storey[i]].z).abs() < 1e-4,
+                "on its storey's floor"
+            ),
+        }
+        for (j, _) in adjacency[i]
+            .iter()
+            .enumerate()
+            .skip(i + 1)
+            .filter(|(_, e)| **e)
+        {
+            let (fi, fj) = (floor(i), floor(j));
+            if (fi - fj).abs() <= 0.01 {
+                continue;
+            }
+            // Every edge that changes height runs along one flight: each end is on it or at its
+            // foot or head, never from a floor through the ceiling.
+            let lo = fi.min(fj) as f32;
+            let stair = house
+                .stairs
+                .iter()
+                .find(|s| lo >= s.z0 - 0.01 && lo < s.z0 + s.rise - 0.01)
+                .unwrap_or_else(|| panic!("seed {seed}: a climb from {lo} on no flight"));
+            climbing[stair.from] += 1;
+            for e in [i, j] {
+                let s = stair.progress(xy(e));
+                let run = stair.rect.width().max(stair.rect.depth());
+                assert!(
+                    stair.rect.contains(xy(e)) || s.abs() < 1.0 || (s - run).abs() < 1.0,
+                    "seed {seed}: an edge climbing from {:?} away from the flight",
+                    xy(e)
+                );
+            }
+            assert!((fi - fj).abs() < stair.rise as f64 + 0.01);
+        }
+    }
+    assert!(
+        climbing.iter().all(|&c| c >= 3),
+        "seed {seed}: {climbing:?} edges climb each flight"
+    );
+    // Line of sight stops at floors: a camera never sees one on another storey through a floor
+    // away from that floor's stairwell (the well of the flight arriving there).
+    for i in 0..vps.len() {
+        for j in 0..vps.len() {
+            if storey[i] == storey[j] || !vps[i].visible[j] {
+                continue;
+            }
+            let (a, b) = (&vps[i].pose, &vps[j].pose);
+            let (za, zb) = (a[11] as f32, b[11] as f32);
+            for stair in &house.stairs {
+                // Where it crosses the floor the flight arrives at.
+                let t = (stair.z0 + stair.rise - za) / (zb - za);
+                let c = [
+                    a[3] as f32 + t * (b[3] - a[3]) as f32,
+                    a[7] as f32 + t * (b[7] - a[7]) as f32,
+                ];
+                assert!(
+                    !(0.0..=1.0).contains(&t) || stair.rect.contains(c),
+                    "seed {seed}: a sight line through the floor at {c:?}"
+                );
+            }
+        }
+    }
+    // Each flight is annotated as the thesis's `stairs`.
+    assert_eq!(
+        house.objects.iter().filter(|o| o.class == "stairs").count(),
+        n - 1
+    );
+}
+
 #[test]
 fn a_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor() {
     let config = WorldConfig {
@@ -271,92 +381,26 @@ fn a_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor(
         ..tiny_world()
     };
     for seed in 0..6 {
-        let house = House::generate(seed, 0, &config);
-        assert_eq!(
-            (house.storeys.len(), house.stairs.len()),
-            (2, 1),
-            "seed {seed}"
-        );
-        let vps = &house.viewpoints;
-        let storey = &house.viewpoint_storeys;
-        for k in 0..2 {
-            let n = storey.iter().filter(|&&s| s == k).count();
-            assert!(n >= 3, "seed {seed}: {n} viewpoints on storey {k}");
-        }
-        let adjacency: Vec<Vec<bool>> = vps.iter().map(|v| v.unobstructed.clone()).collect();
-        assert!(
-            world::nav::components(&adjacency).iter().all(|&c| c == 0),
-            "seed {seed}: one component"
-        );
-        let stair = &house.stairs[0];
-        let floor = |i: usize| vps[i].pose[11] - vps[i].height;
-        let on_flight = |i: usize| {
-            let p = [vps[i].pose[3] as f32, vps[i].pose[7] as f32];
-            stair.rect.contains(p)
-        };
-        let mut climbing = 0;
-        for i in 0..vps.len() {
-            // The camera stands 1.5 m above the floor or tread under it.
-            assert!((vps[i].height - 1.5).abs() < 1e-9);
-            let f = floor(i) as f32;
-            let level = house.storeys[storey[i]].z;
-            if on_flight(i) {
-                let p = [vps[i].pose[3] as f32, vps[i].pose[7] as f32];
-                assert!((f - stair.tread_height(p)).abs() < 1e-4, "on its tread");
-                assert!(f > 0.0 && f < 2.6);
-            } else {
-                assert!((f - level).abs() < 1e-4, "on its storey's floor");
-            }
-            for (j, _) in adjacency[i]
-                .iter()
-                .enumerate()
-                .skip(i + 1)
-                .filter(|(_, e)| **e)
-            {
-                let (fi, fj) = (floor(i), floor(j));
-                if (fi - fj).abs() > 0.01 {
-                    climbing += 1;
-                    // Every edge that changes height runs along the flight: each end is on it
-                    // or at its foot or head, never from a floor through the ceiling.
-                    for e in [i, j] {
-                        let p = [vps[e].pose[3] as f32, vps[e].pose[7] as f32];
-                        let s = stair.progress(p);
-                        assert!(
-                            on_flight(e)
-                                || s.abs() < 1.0
-                                || (s - stair.rect.width().max(stair.rect.depth())).abs() < 1.0,
-                            "seed {seed}: an edge climbing from {p:?} away from the flight"
-                        );
-                    }
-                    assert!((fi - fj).abs() < 2.61);
-                }
-            }
-        }
-        assert!(climbing >= 3, "seed {seed}: {climbing} edges climb");
-        // Line of sight stops at floors: a camera upstairs never sees one downstairs through the
-        // ceiling away from the stairwell.
-        for i in 0..vps.len() {
-            for j in 0..vps.len() {
-                if storey[i] != storey[j] && vps[i].visible[j] {
-                    let (a, b) = (&vps[i].pose, &vps[j].pose);
-                    let (za, zb) = (a[11] as f32, b[11] as f32);
-                    let t = (2.6 - za) / (zb - za);
-                    let c = [
-                        a[3] as f32 + t * (b[3] - a[3]) as f32,
-                        a[7] as f32 + t * (b[7] - a[7]) as f32,
-                    ];
-                    assert!(
-                        !(0.0..=1.0).contains(&t) || stair.rect.contains(c),
-                        "seed {seed}: a sight line through the floor at {c:?}"
-                    );
-                }
-            }
-        }
-        // The flight is annotated as the thesis's `stairs`.
-        assert_eq!(
-            house.objects.iter().filter(|o| o.class == "stairs").count(),
-            1
-        );
+        check_storeys(&House::generate(seed, 0, &config), 2, seed);
+    }
+}
+
+#[test]
+fn a_three_storey_house_reaches_every_storey_through_its_two_flights() {
+    // Plans of up to 8 rooms: the most the world draws, whose rooms are the smallest.
+    let config = WorldConfig {
+        storeys: 3,
+        min_rooms: 5,
+        max_rooms: 8,
+        ..tiny_world()
+    };
+    for seed in 0..4 {
+        let house = House::generate(seed, 1, &config);
+        check_storeys(&house, 3, seed);
+        // The upper flight starts on the middle storey, off the lower one's stairwell.
+        let (lower, upper) = (&house.stairs[0], &house.stairs[1]);
+        assert_eq!((lower.from, upper.from), (0, 1));
+        assert!(!lower.rect.overlaps(&upper.rect), "seed {seed}");
     }
 }
 
