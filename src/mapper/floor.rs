@@ -431,6 +431,23 @@ pub fn test_walk(
     compare(points, &means, a, b, s)
 }
 
+/// Compares the maps of the cameras at `a` and `b` at `points` (ordered as [`walk_points`] orders
+/// a walk's: step by step, `s.lanes` points a step), as [`test_walk`] compares a walk's.
+pub fn test_points(
+    ma: &FloorMap,
+    mb: &FloorMap,
+    a: [f64; 2],
+    b: [f64; 2],
+    points: Vec<[f64; 2]>,
+    s: &FloorSettings,
+) -> WalkTest {
+    let means: Vec<Option<([f32; 3], [f32; 3])>> = points
+        .iter()
+        .map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
+        .collect();
+    compare(points, &means, a, b, s)
+}
+
 /// How far below a camera a sloped walk's point must lie for the camera to judge it (m).
 const SLOPE_MIN_DROP: f64 = 0.3;
 

@@ -155,6 +155,15 @@ pub struct MapperConfig {
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
     pub connect_components: bool,
+    /// Ours, when positive: the floor a kept level walk leaves untested near each end (within
+    /// `floor_margin` of its camera, where the camera's tripod hides it) is judged by a witness,
+    /// against the other end's map: the viewpoint nearest to that end among those it keeps a
+    /// level edge to, at least `floor_margin` from each of those points and at most this far (m).
+    /// A doorway's jamb beside a camera standing next to it shows there.
+    pub floor_witness: f64,
+    /// With `floor_witness`: the walk fails where the witness finds this many differing points in
+    /// a row on one lane (it stays joinable for `connect_components`).
+    pub floor_witness_max_run: usize,
     /// Width and height of the views the features are computed on.
     pub view_width: u32,
     pub view_height: u32,
@@ -198,6 +207,8 @@ impl Default for MapperConfig {
             stairs_one_head: false,
             stairs_in_line: false,
             connect_components: false,
+            floor_witness: 0.0,
+            floor_witness_max_run: 0,
             view_width: 640,
             view_height: 480,
         }
@@ -244,6 +255,18 @@ impl MapperConfig {
         }
     }
 
+    /// Our rule with the floor under each camera's tripod judged by a witness
+    /// (`configs/mapper_witness.json`: `floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on
+    /// the seed-100 two-storey houses; measured on every set `docs/RESULTS.md` names). Not yet
+    /// `ours`: the tables the README shows for `ours` are of the rule without it.
+    pub fn witnessed() -> Self {
+        Self {
+            floor_witness: 2.5,
+            floor_witness_max_run: 4,
+            ..Self::ours()
+        }
+    }
+
     /// Reads and checks a mapper config file.
     pub fn read(path: &std::path::Path) -> Result<Self> {
         let config: Self = crate::io::read_json(path)?;
@@ -275,6 +298,7 @@ impl MapperConfig {
             ("floor_gloss_tolerance", self.floor_gloss_tolerance),
             ("floor_highlight_reach", self.floor_highlight_reach),
             ("floor_highlight_tolerance", self.floor_highlight_tolerance),
+            ("floor_witness", self.floor_witness),
         ];
         for (key, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
@@ -430,6 +454,10 @@ pub struct PairDecision {
     /// (another climb to the same floor was kept): `connect_components` joins it only after every
     /// other judged pair.
     pub demoted: bool,
+    /// `floor_witness`: the largest share of differing points, and the longest run on a lane,
+    /// that a witness found in the untested floor at either end (`None`: not judged).
+    pub witness: Option<f64>,
+    pub witness_run: Option<usize>,
 }
 
 impl PairDecision {
@@ -563,9 +591,39 @@ pub fn decide(
                 joinable,
                 joined: false,
                 demoted: false,
+                witness: None,
+                witness_run: None,
             }
         })
         .collect::<Vec<_>>();
+    if config.floor_witness > 0.0 {
+        // The witnesses of a level walk's ends: viewpoints each end keeps a level edge to.
+        let mut kept: std::collections::HashSet<(usize, usize)> = Default::default();
+        for d in decisions
+            .iter()
+            .filter(|d| d.navigable && d.climb <= config.floor_max_step)
+        {
+            kept.insert((d.a, d.b));
+            kept.insert((d.b, d.a));
+        }
+        let found: Vec<Option<(f64, usize)>> = decisions
+            .par_iter()
+            .map(|d| {
+                (d.navigable && d.climb <= config.floor_max_step)
+                    .then(|| witness(viewpoints, &xy, features, d.a, d.b, config, &kept))
+                    .flatten()
+            })
+            .collect();
+        for (d, w) in decisions.iter_mut().zip(found) {
+            if let Some((m, run)) = w {
+                d.witness = Some(m);
+                d.witness_run = Some(run);
+                if config.floor_witness_max_run > 0 && run >= config.floor_witness_max_run {
+                    d.navigable = false;
+                }
+            }
+        }
+    }
     let floors: Vec<f64> = viewpoints.iter().map(floor_height).collect();
     let line = config.stairs_in_line.then_some(xy.as_slice());
     for (on, way) in [
@@ -580,6 +638,73 @@ pub fn decide(
         connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
     }
     decisions
+}
+
+/// Nearer a camera than this (m), a walk's floor is the camera's own standing place.
+const WITNESS_FROM: f64 = 0.15;
+
+/// `floor_witness`: the floor the level walk from `a` to `b` leaves untested near each end (from
+/// `WITNESS_FROM` to `floor_margin` from it, where the tripod hides it in that end's panorama),
+/// compared between the other end's map and a witness's: of the viewpoints that end keeps a level
+/// edge to (`kept`, both orders), the nearest to it at least `floor_margin` from each of those
+/// points and at most `floor_witness` from them (and inside its floor map). The largest share of
+/// differing points and the longest run on a lane over both ends; `None` where neither end has a
+/// witness.
+fn witness(
+    viewpoints: &[Viewpoint],
+    xy: &[[f64; 2]],
+    features: &[ViewpointFeatures],
+    a: usize,
+    b: usize,
+    config: &MapperConfig,
+    kept: &std::collections::HashSet<(usize, usize)>,
+) -> Option<(f64, usize)> {
+    let s = config.floor();
+    let near = floor::FloorSettings {
+        margin: WITNESS_FROM,
+        ..s
+    };
+    let dist = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    let all = floor::walk_points(xy[a], xy[b], &near);
+    let lanes = s.lanes.max(1);
+    let reach = config
+        .floor_witness
+        .min(config.floor_radius() - 2.0 * s.cell);
+    let mut out: Option<(f64, usize)> = None;
+    for (end, other) in [(a, b), (b, a)] {
+        // Whole steps whose points lie within the margin of `end`.
+        let points: Vec<[f64; 2]> = all
+            .chunks(lanes)
+            .filter(|step| step.iter().all(|&p| dist(p, xy[end]) < s.margin))
+            .flatten()
+            .copied()
+            .collect();
+        if points.is_empty() {
+            continue;
+        }
+        let floor_of = floor_height(&viewpoints[end]);
+        let chosen = (0..viewpoints.len())
+            .filter(|&c| c != a && c != b && viewpoints[c].included && kept.contains(&(end, c)))
+            .filter(|&c| (floor_height(&viewpoints[c]) - floor_of).abs() <= config.floor_max_step)
+            .filter(|&c| features[c].floor.is_some())
+            .filter(|&c| {
+                points.iter().all(|&p| {
+                    let d = dist(p, xy[c]);
+                    d >= s.margin && d <= reach
+                })
+            })
+            .min_by(|&x, &y| dist(xy[x], xy[end]).total_cmp(&dist(xy[y], xy[end])));
+        let (Some(c), Some(mo)) = (chosen, features[other].floor.as_ref()) else {
+            continue;
+        };
+        let Some(mc) = features[c].floor.as_ref() else {
+            continue;
+        };
+        let w = floor::test_points(mo, mc, xy[other], xy[c], points, &s);
+        let (m, run) = (w.mismatch(), w.longest_run());
+        out = Some(out.map_or((m, run), |(m0, r0)| (m0.max(m), r0.max(run))));
+    }
+    out
 }
 
 /// The height of the floor under a viewpoint: the camera's height less its height above the floor.
@@ -767,7 +892,89 @@ mod tests {
         };
         assert_eq!(read("configs/mapper.json"), MapperConfig::default());
         assert_eq!(read("configs/mapper_ours.json"), MapperConfig::ours());
+        assert_eq!(
+            read("configs/mapper_witness.json"),
+            MapperConfig::witnessed()
+        );
         assert_ne!(MapperConfig::ours(), MapperConfig::default());
+    }
+
+    /// Viewpoints A (0, 0), B (2, 0) and C (2.5, 0.6) on one floor, with plain grey floor maps
+    /// (cell 0.04 m) over x -1..4, y -2..2; C's map shows a green strip (a change of colour, not
+    /// only of light, which the gloss rule forgives) across x 1.5..1.9, y -0.2..-0.05, beside B
+    /// on the walk's right lane (y -0.12), where B's own tripod hides the floor.
+    fn witness_scene(strip: bool) -> (Vec<Viewpoint>, Vec<[f64; 2]>, Vec<ViewpointFeatures>) {
+        let cell = 0.04;
+        let grey = floor::FloorMap {
+            i0: -25,
+            j0: -50,
+            cell,
+            rgb: image::RgbImage::from_pixel(125, 100, image::Rgb([150, 140, 130])),
+        };
+        let mut dark = grey.clone();
+        if strip {
+            for (x, y, px) in dark.rgb.enumerate_pixels_mut() {
+                let (wx, wy) = (
+                    (x as i64 - 25) as f64 * cell + cell / 2.0,
+                    (y as i64 - 50) as f64 * cell + cell / 2.0,
+                );
+                if (1.5..1.9).contains(&wx) && (-0.2..-0.05).contains(&wy) {
+                    *px = image::Rgb([60, 150, 70]);
+                }
+            }
+        }
+        let xy = vec![[0.0, 0.0], [2.0, 0.0], [2.5, 0.6]];
+        let viewpoints = xy
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Viewpoint {
+                image_id: format!("v{i}"),
+                pose: Viewpoint::upright_pose([p[0], p[1], 1.5], 0.0),
+                included: true,
+                visible: vec![],
+                unobstructed: vec![],
+                height: 1.5,
+            })
+            .collect();
+        let features = [grey.clone(), grey, dark]
+            .into_iter()
+            .map(|m| ViewpointFeatures {
+                views: Vec::new(),
+                floor: Some(m),
+                skybox: None,
+            })
+            .collect();
+        (viewpoints, xy, features)
+    }
+
+    #[test]
+    fn a_witness_judges_the_floor_under_a_cameras_tripod() {
+        let config = MapperConfig::witnessed();
+        let kept: std::collections::HashSet<(usize, usize)> =
+            [(1, 2), (2, 1)].into_iter().collect();
+        let (vps, xy, features) = witness_scene(true);
+        // Near B the walk's whole steps within 0.45 m of it and 0.15 m or more away run from x 1.6
+        // to 1.85 (6 steps of 3 lanes; at x 1.55 the side lanes are 0.466 m away): the strip
+        // covers the right lane's 6, so 6 in a row and a third of the points.
+        let (m, run) = witness(&vps, &xy, &features, 0, 1, &config, &kept).unwrap();
+        assert_eq!(run, 6);
+        assert!((m - 6.0 / 18.0).abs() < 1e-9, "{m}");
+        assert!(run >= config.floor_witness_max_run);
+        // Without the strip the witness sees the floor as A does.
+        let (vps, xy, plain) = witness_scene(false);
+        assert_eq!(
+            witness(&vps, &xy, &plain, 0, 1, &config, &kept),
+            Some((0.0, 0))
+        );
+        // C is no witness unless B keeps an edge to it (it may see B's floor from another room),
+        // nor beyond `floor_witness`.
+        let none = std::collections::HashSet::new();
+        assert_eq!(witness(&vps, &xy, &features, 0, 1, &config, &none), None);
+        let near = MapperConfig {
+            floor_witness: 0.5,
+            ..MapperConfig::witnessed()
+        };
+        assert_eq!(witness(&vps, &xy, &features, 0, 1, &near, &kept), None);
     }
 
     #[test]
@@ -845,6 +1052,8 @@ mod tests {
             joinable: true,
             joined: false,
             demoted: false,
+            witness: None,
+            witness_run: None,
         };
         // Pieces {0, 1} and {2, 3}, and 4 alone; candidates between them.
         let mut ds = vec![
@@ -887,6 +1096,8 @@ mod tests {
             climb(1, 2, Some(0.1), false),
             PairDecision {
                 demoted: true,
+                witness: None,
+                witness_run: None,
                 ..climb(0, 2, Some(0.01), true)
             },
             d(0, 1, 0.2, false),
@@ -913,6 +1124,8 @@ mod tests {
             joinable: true,
             joined: false,
             demoted: false,
+            witness: None,
+            witness_run: None,
         }
     }
 

@@ -199,6 +199,8 @@ pub fn distance_rule_graph(truth: &[Viewpoint], d: f64) -> Vec<Viewpoint> {
             joinable: true,
             joined: false,
             demoted: false,
+            witness: None,
+            witness_run: None,
         })
         .collect();
     to_connectivity(truth, &decisions)
