@@ -423,12 +423,7 @@ pub fn test_walk(
     b: [f64; 2],
     s: &FloorSettings,
 ) -> WalkTest {
-    let points = walk_points(a, b, s);
-    let means: Vec<Option<([f32; 3], [f32; 3])>> = points
-        .iter()
-        .map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
-        .collect();
-    compare(points, &means, a, b, s)
+    test_points(ma, mb, a, b, walk_points(a, b, s), s)
 }
 
 /// Compares the maps of the cameras at `a` and `b` at `points` (ordered as [`walk_points`] orders

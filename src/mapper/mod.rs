@@ -598,18 +598,16 @@ pub fn decide(
         .collect::<Vec<_>>();
     if config.floor_witness > 0.0 {
         // The witnesses of a level walk's ends: viewpoints each end keeps a level edge to.
-        let mut kept: std::collections::HashSet<(usize, usize)> = Default::default();
-        for d in decisions
-            .iter()
-            .filter(|d| d.navigable && d.climb <= config.floor_max_step)
-        {
-            kept.insert((d.a, d.b));
-            kept.insert((d.b, d.a));
+        let kept_level = |d: &PairDecision| d.navigable && d.climb <= config.floor_max_step;
+        let mut kept: Vec<Vec<usize>> = vec![Vec::new(); viewpoints.len()];
+        for d in decisions.iter().filter(|d| kept_level(d)) {
+            kept[d.a].push(d.b);
+            kept[d.b].push(d.a);
         }
         let found: Vec<Option<(f64, usize)>> = decisions
             .par_iter()
             .map(|d| {
-                (d.navigable && d.climb <= config.floor_max_step)
+                kept_level(d)
                     .then(|| witness(viewpoints, &xy, features, d.a, d.b, config, &kept))
                     .flatten()
             })
@@ -646,7 +644,7 @@ const WITNESS_FROM: f64 = 0.15;
 /// `floor_witness`: the floor the level walk from `a` to `b` leaves untested near each end (from
 /// `WITNESS_FROM` to `floor_margin` from it, where the tripod hides it in that end's panorama),
 /// compared between the other end's map and a witness's: of the viewpoints that end keeps a level
-/// edge to (`kept`, both orders), the nearest to it at least `floor_margin` from each of those
+/// edge to (`kept`, each viewpoint's such partners), the nearest to it at least `floor_margin` from each of those
 /// points and at most `floor_witness` from them (and inside its floor map). The largest share of
 /// differing points and the longest run on a lane over both ends; `None` where neither end has a
 /// witness.
@@ -657,7 +655,7 @@ fn witness(
     a: usize,
     b: usize,
     config: &MapperConfig,
-    kept: &std::collections::HashSet<(usize, usize)>,
+    kept: &[Vec<usize>],
 ) -> Option<(f64, usize)> {
     let s = config.floor();
     let near = floor::FloorSettings {
@@ -682,22 +680,24 @@ fn witness(
         if points.is_empty() {
             continue;
         }
+        let Some(mo) = features[other].floor.as_ref() else {
+            continue;
+        };
         let floor_of = floor_height(&viewpoints[end]);
-        let chosen = (0..viewpoints.len())
-            .filter(|&c| c != a && c != b && viewpoints[c].included && kept.contains(&(end, c)))
+        let chosen = kept[end]
+            .iter()
+            .copied()
+            .filter(|&c| c != other && viewpoints[c].included)
             .filter(|&c| (floor_height(&viewpoints[c]) - floor_of).abs() <= config.floor_max_step)
-            .filter(|&c| features[c].floor.is_some())
             .filter(|&c| {
                 points.iter().all(|&p| {
                     let d = dist(p, xy[c]);
                     d >= s.margin && d <= reach
                 })
             })
-            .min_by(|&x, &y| dist(xy[x], xy[end]).total_cmp(&dist(xy[y], xy[end])));
-        let (Some(c), Some(mo)) = (chosen, features[other].floor.as_ref()) else {
-            continue;
-        };
-        let Some(mc) = features[c].floor.as_ref() else {
+            .filter_map(|c| features[c].floor.as_ref().map(|m| (c, m)))
+            .min_by(|x, y| dist(xy[x.0], xy[end]).total_cmp(&dist(xy[y.0], xy[end])));
+        let Some((c, mc)) = chosen else {
             continue;
         };
         let w = floor::test_points(mo, mc, xy[other], xy[c], points, &s);
@@ -950,8 +950,7 @@ mod tests {
     #[test]
     fn a_witness_judges_the_floor_under_a_cameras_tripod() {
         let config = MapperConfig::witnessed();
-        let kept: std::collections::HashSet<(usize, usize)> =
-            [(1, 2), (2, 1)].into_iter().collect();
+        let kept = vec![vec![], vec![2], vec![1]];
         let (vps, xy, features) = witness_scene(true);
         // Near B the walk's whole steps within 0.45 m of it and 0.15 m or more away run from x 1.6
         // to 1.85 (6 steps of 3 lanes; at x 1.55 the side lanes are 0.466 m away): the strip
@@ -968,7 +967,7 @@ mod tests {
         );
         // C is no witness unless B keeps an edge to it (it may see B's floor from another room),
         // nor beyond `floor_witness`.
-        let none = std::collections::HashSet::new();
+        let none = vec![vec![]; 3];
         assert_eq!(witness(&vps, &xy, &features, 0, 1, &config, &none), None);
         let near = MapperConfig {
             floor_witness: 0.5,
