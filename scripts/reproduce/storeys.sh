@@ -4,7 +4,7 @@
 # (configs/mapper.json), objects from the views' annotations, and scored by eval-map (30 random
 # routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
 # are listed against the truth for tuning its limits.
-#   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis witness"] [SEEDS="100 300"] scripts/reproduce/storeys.sh
+#   BIN=target/release/wayfinder HOUSES=3 [RULES="ours thesis"] [SEEDS="100 300"] scripts/reproduce/storeys.sh
 # STOREYS=3 draws houses of three storeys instead (with OUT=results/mapping/storeys3, SEEDS=3300: held
 # out from every choice, the limits as tuned on two storeys).
 # Writes results/mapping/storeys/{table.md, stairs_candidates.csv}, and for the first held-out house
@@ -24,8 +24,6 @@ seeds="${SEEDS:-100 300 700 900 1500}"
 mkdir -p "$out"
 cp configs/mapper_ours.json "$out/ours.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
-# Our rule with the witness under each camera's tripod (RULES="ours thesis witness").
-cp configs/mapper_witness.json "$out/witness.config.json"
 for seed in $seeds; do
   world="$out/world-$seed"
   [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys "$storeys"

@@ -12,11 +12,13 @@ houses="${HOUSES:-5}"
 mkdir -p "$out"
 # Our rule's free-floor comparison with every pair kept and its pieces not joined, and the
 # thesis's object and SIFT conditions computed too, so every rule of the family reads the same
-# decisions.
+# decisions. The witness under the tripod is off: it reads the kept edges of a rule already chosen
+# (it was chosen after these settings, on the two-storey houses of storeys.sh).
 python3 - "$out/all.config.json" <<'PY'
 import json, sys
 c = json.load(open("configs/mapper_ours.json"))
-c.update(use_objects=True, use_sift=True, floor_max_mismatch=1.0, floor_max_run=0, connect_components=False)
+c.update(use_objects=True, use_sift=True, floor_max_mismatch=1.0, floor_max_run=0, connect_components=False,
+         floor_witness=0.0, floor_witness_max_run=0)
 json.dump(c, open(sys.argv[1], "w"), indent=2)
 PY
 for set in tune:100 test:300; do

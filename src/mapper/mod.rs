@@ -225,8 +225,10 @@ impl MapperConfig {
     /// two-storey houses, `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the
     /// low end of that plateau after held-out houses showed railings standing 4-7 points), a stop
     /// keeping one climb to each floor below and above (`stairs_one_foot`, `stairs_one_head`), the
-    /// one in line with the flight where it can tell (`stairs_in_line`). Tuned on
-    /// the seed-100 `real` houses and scored on five held out (seed 300), `real` and `clean`
+    /// one in line with the flight where it can tell (`stairs_in_line`), and the floor under each
+    /// camera's tripod judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4,
+    /// chosen on the seed-100 two-storey houses). The floor settings were tuned on the seed-100
+    /// `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
         Self {
@@ -251,19 +253,9 @@ impl MapperConfig {
             stairs_one_head: true,
             stairs_in_line: true,
             connect_components: true,
-            ..Self::default()
-        }
-    }
-
-    /// Our rule with the floor under each camera's tripod judged by a witness
-    /// (`configs/mapper_witness.json`: `floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on
-    /// the seed-100 two-storey houses; measured on every set `docs/RESULTS.md` names). Not yet
-    /// `ours`: the tables the README shows for `ours` are of the rule without it.
-    pub fn witnessed() -> Self {
-        Self {
             floor_witness: 2.5,
             floor_witness_max_run: 4,
-            ..Self::ours()
+            ..Self::default()
         }
     }
 
@@ -892,10 +884,6 @@ mod tests {
         };
         assert_eq!(read("configs/mapper.json"), MapperConfig::default());
         assert_eq!(read("configs/mapper_ours.json"), MapperConfig::ours());
-        assert_eq!(
-            read("configs/mapper_witness.json"),
-            MapperConfig::witnessed()
-        );
         assert_ne!(MapperConfig::ours(), MapperConfig::default());
     }
 
@@ -949,7 +937,7 @@ mod tests {
 
     #[test]
     fn a_witness_judges_the_floor_under_a_cameras_tripod() {
-        let config = MapperConfig::witnessed();
+        let config = MapperConfig::ours();
         let kept = vec![vec![], vec![2], vec![1]];
         let (vps, xy, features) = witness_scene(true);
         // Near B the walk's whole steps within 0.45 m of it and 0.15 m or more away run from x 1.6
@@ -971,7 +959,7 @@ mod tests {
         assert_eq!(witness(&vps, &xy, &features, 0, 1, &config, &none), None);
         let near = MapperConfig {
             floor_witness: 0.5,
-            ..MapperConfig::witnessed()
+            ..MapperConfig::ours()
         };
         assert_eq!(witness(&vps, &xy, &features, 0, 1, &near, &kept), None);
     }
