@@ -68,6 +68,11 @@ pub struct FloorSettings {
     /// shoulder turns the added light into a change of colour too).
     pub highlight_reach: f64,
     pub highlight_tolerance: f64,
+    /// The stairs test, when positive: a flight's slope (rise over run). A sloped walk flatter
+    /// than that is judged along three surfaces, the straight ramp between the two floors and a
+    /// flight of this slope at either end with the rest of the walk on the other floor
+    /// ([`test_sloped_walk`]), and the least mismatched counts.
+    pub flight_slope: f64,
 }
 
 /// How far two captures of one floor may differ: the bounds of a fitted [`Transfer`].
@@ -443,6 +448,17 @@ pub fn test_points(
     compare(points, &means, a, b, s)
 }
 
+/// The surfaces a sloped walk is judged along ([`test_sloped_walk`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Profile {
+    /// The straight ramp from A's floor to B's.
+    Ramp,
+    /// A's floor, then a flight up (or down) to B at `flight_slope`.
+    FlightAtB,
+    /// A flight from A at `flight_slope`, then B's floor.
+    FlightAtA,
+}
+
 /// How far below a camera a sloped walk's point must lie for the camera to judge it (m).
 const SLOPE_MIN_DROP: f64 = 0.3;
 
@@ -474,52 +490,78 @@ pub fn test_sloped_walk(
     let (fa, fb) = (pa[2] - va.height, pb[2] - vb.height);
     let points = walk_points(a, b, s);
     let len2 = (b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2);
-    let height = |p: &[f64; 2]| {
+    // The share of the walk a flight of `flight_slope` takes to climb between the floors.
+    let flight = (fb - fa).abs() / (s.flight_slope * len2.sqrt()).max(1e-12);
+    let profiles: &[Profile] = if s.flight_slope > 0.0 && flight < 1.0 {
+        &[Profile::Ramp, Profile::FlightAtB, Profile::FlightAtA]
+    } else {
+        &[Profile::Ramp]
+    };
+    // The walk's surface over a point (its share `t` of the walk from A's floor to B's).
+    let height = |p: &[f64; 2], profile: Profile| {
         let t = ((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / len2.max(1e-12);
-        fa + t.clamp(0.0, 1.0) * (fb - fa)
+        let t = t.clamp(0.0, 1.0);
+        let up = match profile {
+            Profile::Ramp => t,
+            Profile::FlightAtB => ((t - (1.0 - flight)) / flight).max(0.0),
+            Profile::FlightAtA => (t / flight).min(1.0),
+        };
+        fa + up * (fb - fa)
     };
     // The mean colours a camera sees around each point, `above` the walk's surface there.
-    let look = |sky: &Skybox, v: &Viewpoint, above: f64| -> Vec<Option<[f32; 3]>> {
-        let cam = v.position();
-        let r = v.rotation();
-        let n = sky.face_size() as f64;
-        let mut samples = Vec::with_capacity(points.len() * 9);
-        let mut judged = Vec::with_capacity(points.len());
-        for p in &points {
-            let h = height(p) + above;
-            judged.push(above > 0.0 || cam[2] - h >= SLOPE_MIN_DROP);
-            for dy in [-1.0, 0.0, 1.0] {
-                for dx in [-1.0, 0.0, 1.0] {
-                    let d = [
-                        p[0] + dx * s.cell - cam[0],
-                        p[1] + dy * s.cell - cam[1],
-                        h - cam[2],
-                    ];
-                    samples.push(sample_along(&r, d, n));
+    let look =
+        |sky: &Skybox, v: &Viewpoint, above: f64, profile: Profile| -> Vec<Option<[f32; 3]>> {
+            let cam = v.position();
+            let r = v.rotation();
+            let n = sky.face_size() as f64;
+            let mut samples = Vec::with_capacity(points.len() * 9);
+            let mut judged = Vec::with_capacity(points.len());
+            for p in &points {
+                let h = height(p, profile) + above;
+                judged.push(above > 0.0 || cam[2] - h >= SLOPE_MIN_DROP);
+                for dy in [-1.0, 0.0, 1.0] {
+                    for dx in [-1.0, 0.0, 1.0] {
+                        let d = [
+                            p[0] + dx * s.cell - cam[0],
+                            p[1] + dy * s.cell - cam[1],
+                            h - cam[2],
+                        ];
+                        samples.push(sample_along(&r, d, n));
+                    }
                 }
             }
-        }
-        if samples.is_empty() {
-            return Vec::new();
-        }
-        let rgb = sample_bilinear(&sky.faces, &samples, samples.len() as u32, 1);
-        judged
-            .iter()
-            .enumerate()
-            .map(|(i, &ok)| {
-                ok.then(|| mean_colour((0..9).map(|k| rgb.get_pixel((i * 9 + k) as u32, 0).0)))
-            })
-            .collect()
-    };
-    let pairs_at = |above: f64| -> Vec<Option<([f32; 3], [f32; 3])>> {
-        let (ca, cb) = (look(sa, va, above), look(sb, vb, above));
+            if samples.is_empty() {
+                return Vec::new();
+            }
+            let rgb = sample_bilinear(&sky.faces, &samples, samples.len() as u32, 1);
+            judged
+                .iter()
+                .enumerate()
+                .map(|(i, &ok)| {
+                    ok.then(|| mean_colour((0..9).map(|k| rgb.get_pixel((i * 9 + k) as u32, 0).0)))
+                })
+                .collect()
+        };
+    let pairs_at = |above: f64, profile: Profile| -> Vec<Option<([f32; 3], [f32; 3])>> {
+        let (ca, cb) = (look(sa, va, above, profile), look(sb, vb, above, profile));
         ca.into_iter().zip(cb).map(|(x, y)| x.zip(y)).collect()
     };
-    let means = pairs_at(0.0);
-    let mut walk = compare(points.clone(), &means, a, b, s);
+    // The least mismatched surface (then the shortest run of differing points; the ramp first).
+    let (profile, mut walk) = profiles
+        .iter()
+        .map(|&profile| {
+            let walk = compare(points.clone(), &pairs_at(0.0, profile), a, b, s);
+            (profile, walk)
+        })
+        .min_by(|(_, x), (_, y)| {
+            x.mismatch()
+                .total_cmp(&y.mismatch())
+                .then(x.longest_run().cmp(&y.longest_run()))
+        })
+        .expect("the ramp is always judged");
     let mut standing = vec![true; walk.points.len()];
     for above in STANDING_HEIGHTS {
-        for (st, m) in standing.iter_mut().zip(pairs_at(above)) {
+        for (st, m) in standing.iter_mut().zip(pairs_at(above, profile)) {
             *st = *st && m.is_some_and(|(x, y)| !plain_difference(s, &walk.transfer, x, y));
         }
     }
@@ -776,6 +818,7 @@ mod tests {
             gloss_tolerance: 0.0,
             highlight_reach: 0.0,
             highlight_tolerance: 0.2,
+            flight_slope: 0.0,
         }
     }
 

@@ -151,6 +151,11 @@ pub struct MapperConfig {
     /// partner below a stop with one partner above lies at least 90 degrees from it 89% of the
     /// time (a median of 157).
     pub stairs_in_line: bool,
+    /// When positive, the stairs test judges a walk flatter than this slope (rise over run) along
+    /// a flight of this slope at either end, the rest of the walk on the other floor, as well as
+    /// along the straight ramp between the floors, and keeps the least mismatched: a camera a few
+    /// metres from a flight's foot walks on its floor before it climbs.
+    pub stairs_flight_slope: f64,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -206,6 +211,7 @@ impl Default for MapperConfig {
             stairs_one_foot: false,
             stairs_one_head: false,
             stairs_in_line: false,
+            stairs_flight_slope: 0.0,
             connect_components: false,
             floor_witness: 0.0,
             floor_witness_max_run: 0,
@@ -225,7 +231,8 @@ impl MapperConfig {
     /// two-storey houses, `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the
     /// low end of that plateau after held-out houses showed railings standing 4-7 points), a stop
     /// keeping one climb to each floor below and above (`stairs_one_foot`, `stairs_one_head`), the
-    /// one in line with the flight where it can tell (`stairs_in_line`), and the floor under each
+    /// one in line with the flight where it can tell (`stairs_in_line`), a walk flatter than a
+    /// flight judged over a floor and a flight too (`stairs_flight_slope` 0.7), and the floor under each
     /// camera's tripod judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4,
     /// chosen on the seed-100 two-storey houses). The floor settings were tuned on the seed-100
     /// `real` houses and scored on five held out (seed 300), `real` and `clean`
@@ -252,6 +259,7 @@ impl MapperConfig {
             stairs_one_foot: true,
             stairs_one_head: true,
             stairs_in_line: true,
+            stairs_flight_slope: 0.7,
             connect_components: true,
             floor_witness: 2.5,
             floor_witness_max_run: 4,
@@ -282,6 +290,7 @@ impl MapperConfig {
             ("floor_max_step", self.floor_max_step),
             ("stairs_max_climb", self.stairs_max_climb),
             ("stairs_max_slope", self.stairs_max_slope),
+            ("stairs_flight_slope", self.stairs_flight_slope),
             ("stairs_max_mismatch", self.stairs_max_mismatch),
             ("stairs_min_judged", self.stairs_min_judged),
             ("floor_max_gain", self.floor_max_gain),
@@ -351,6 +360,7 @@ impl MapperConfig {
             gloss_tolerance: self.floor_gloss_tolerance,
             highlight_reach: self.floor_highlight_reach,
             highlight_tolerance: self.floor_highlight_tolerance,
+            flight_slope: self.stairs_flight_slope,
         }
     }
 

@@ -488,6 +488,58 @@ fn the_stairs_test_passes_a_walk_up_the_flight_and_fails_one_over_its_balustrade
 }
 
 #[test]
+fn a_walk_from_the_floor_before_a_flight_onto_its_first_stop_is_judged_along_floor_then_flight() {
+    // From the foot viewpoint (0.55 m before the first riser, on the floor) to the first stop on
+    // the flight (0.3 of its run up): the walk goes over the floor and then up the treads. The
+    // straight ramp between the two floors floats above the floor and cuts through the steps;
+    // the floor-then-flight surface (`stairs_flight_slope`) lies on them.
+    let config = WorldConfig {
+        storeys: 2,
+        ..WorldConfig::default()
+    };
+    let ours = MapperConfig::ours();
+    assert!(ours.stairs_flight_slope > 0.0);
+    let ramp = wayfinder::mapper::MapperConfig {
+        stairs_flight_slope: 0.0,
+        ..ours.clone()
+    };
+    let mut lower = 0;
+    for seed in 0..3 {
+        let house = wayfinder::world::House::generate(seed, 0, &config);
+        let stops = house.stairs[0].viewpoints();
+        let face = config.face_size;
+        let foot = camera_at(&house, "foot", stops[0].0, stops[0].1, face);
+        let first = camera_at(&house, "first", stops[1].0, stops[1].1, face);
+        let test = |c: &MapperConfig| {
+            wayfinder::mapper::floor::test_sloped_walk(
+                &foot.0,
+                &foot.1,
+                &first.0,
+                &first.1,
+                &c.floor(),
+            )
+        };
+        let (flight, straight) = (test(&ours), test(&ramp));
+        eprintln!(
+            "seed {seed}: floor then flight {:.3}, ramp {:.3}",
+            flight.mismatch(),
+            straight.mismatch()
+        );
+        assert!(flight.mismatch() <= straight.mismatch());
+        assert!(
+            ours.stairs_clear(&flight),
+            "seed {seed}: {:.3} differ",
+            flight.mismatch()
+        );
+        lower += (flight.mismatch() < straight.mismatch()) as usize;
+    }
+    assert!(
+        lower >= 2,
+        "the flight's surface was less mismatched in {lower} of 3"
+    );
+}
+
+#[test]
 fn a_walk_over_the_stairwell_railing_is_stood_across_and_one_down_the_flight_is_not() {
     // A two-storey house (seed 0) whose stairwell railing has plain faces: from the upper floor
     // 2.4 m out from the flight's centre line and 0.7 m back towards its foot, over the railing,
