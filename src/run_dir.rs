@@ -78,6 +78,9 @@ pub trait MetricsRow: Sized {
 pub struct RunDir {
     root: PathBuf,
     digits: usize,
+    /// This process writes the folder (cleans it, prunes it); false for the other ranks of a
+    /// data-parallel run, which only read it ([`RunDir::reader`]).
+    writer: bool,
 }
 
 /// A checkpoint of a run: its number and its folder.
@@ -97,7 +100,30 @@ impl RunDir {
         Ok(Self {
             root: root.to_path_buf(),
             digits,
+            writer: true,
         })
+    }
+
+    /// The run folder as a rank that does not write it sees it (the other ranks of a
+    /// data-parallel run: the root writes): created when needed, nothing removed, no prune on
+    /// resuming. Another process's files being written are left alone: removing them as stale
+    /// would pull the root's half-written files from under it.
+    pub fn reader(root: &Path, digits: usize) -> Result<Self> {
+        std::fs::create_dir_all(root).at(root)?;
+        Ok(Self {
+            root: root.to_path_buf(),
+            digits,
+            writer: false,
+        })
+    }
+
+    /// [`RunDir::create`] for the root rank, [`RunDir::reader`] for the others.
+    pub fn for_rank(root: &Path, digits: usize, root_rank: bool) -> Result<Self> {
+        if root_rank {
+            Self::create(root, digits)
+        } else {
+            Self::reader(root, digits)
+        }
     }
 
     /// The folder.
@@ -138,10 +164,10 @@ impl RunDir {
     }
 
     /// Where a run starts: with `resume`, its newest checkpoint (none in a fresh folder), after
-    /// finishing the prune a run killed midway left undone; without, none, and a folder that
-    /// already holds a checkpoint is an error.
+    /// finishing the prune a run killed midway left undone (the writer only); without, none, and a
+    /// folder that already holds a checkpoint is an error.
     pub fn resume_point(&self, resume: bool) -> Result<Option<Checkpoint>> {
-        if resume {
+        if resume && self.writer {
             self.prune()?;
         }
         let latest = self.latest()?;
@@ -388,6 +414,29 @@ pub fn misfit(result: &burn::store::ApplyResult) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_the_writer_removes_stale_files_and_prunes() {
+        // Another process's file being written (`.NAME.PID.tmp`, PID not ours) and three complete
+        // checkpoints: a reader (a rank that does not write) leaves both; the writer removes the
+        // file and, resuming, keeps the two newest checkpoints.
+        let dir = tempfile::tempdir().unwrap();
+        let other = dir.path().join(".config.json.4194305.tmp");
+        std::fs::write(&other, "{}").unwrap();
+        let reader = RunDir::reader(dir.path(), 3).unwrap();
+        for n in [1, 2, 3] {
+            let p = reader.checkpoint_path(n);
+            std::fs::create_dir_all(&p).unwrap();
+            std::fs::write(p.join(STATE), "{}").unwrap();
+        }
+        assert_eq!(reader.resume_point(true).unwrap().unwrap().number, 3);
+        assert!(other.exists(), "a reader removed another process's file");
+        assert_eq!(reader.checkpoints().unwrap().len(), 3, "a reader pruned");
+        let writer = RunDir::for_rank(dir.path(), 3, true).unwrap();
+        assert!(!other.exists());
+        assert_eq!(writer.resume_point(true).unwrap().unwrap().number, 3);
+        assert_eq!(writer.checkpoints().unwrap().len(), 2);
+    }
 
     #[test]
     fn checkpoints_are_found_newest_first_and_pruned() {

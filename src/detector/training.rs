@@ -346,7 +346,8 @@ pub fn train(
         .map_err(|e| Error::format(&paths.config, e.to_string()))?;
     let (cfg, t) = (&run_config.model, &run_config.train);
     t.check().map_err(|e| Error::format(&paths.config, e))?;
-    let run = RunDir::create(&paths.out, 6)?;
+    // The root writes the folder; the other ranks only read it.
+    let run = RunDir::for_rank(&paths.out, 6, ranks.is_root())?;
     let previous = run.resume_point(resume)?;
     let loaded = data::load(&paths.coco, &paths.images, &cfg.class_names)?;
     for w in &loaded.warnings {

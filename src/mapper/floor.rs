@@ -450,13 +450,27 @@ pub fn test_points(
 
 /// The surfaces a sloped walk is judged along ([`test_sloped_walk`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Profile {
+pub enum Profile {
     /// The straight ramp from A's floor to B's.
     Ramp,
     /// A's floor, then a flight up (or down) to B at `flight_slope`.
     FlightAtB,
     /// A flight from A at `flight_slope`, then B's floor.
     FlightAtA,
+}
+
+impl Profile {
+    /// How much of the climb from A's floor to B's the surface has made at share `t` of the walk
+    /// from A (0 at A's floor, 1 at B's), where a flight takes share `flight` of the walk (less
+    /// than 1; the ramp ignores it).
+    pub fn climbed(self, t: f64, flight: f64) -> f64 {
+        let t = t.clamp(0.0, 1.0);
+        match self {
+            Profile::Ramp => t,
+            Profile::FlightAtB => ((t - (1.0 - flight)) / flight).clamp(0.0, 1.0),
+            Profile::FlightAtA => (t / flight).clamp(0.0, 1.0),
+        }
+    }
 }
 
 /// How far below a camera a sloped walk's point must lie for the camera to judge it (m).
@@ -466,10 +480,13 @@ const SLOPE_MIN_DROP: f64 = 0.3;
 pub const STANDING_HEIGHTS: [f64; 5] = [0.4, 0.5, 0.6, 0.7, 0.8];
 
 /// The free-floor test of a walk that climbs or descends from A's floor to B's (a flight of
-/// stairs): the test points of [`walk_points`], each at the height the walk has reached there (the
-/// floors' heights interpolated along it), are looked up in the two panoramas themselves, each as
-/// the mean of the 3x3 points a floor-map cell apart around it, and compared as a level walk's
-/// are ([`test_walk`]). On a flight the points lie within half a riser of the treads, which both
+/// stairs): the test points of [`walk_points`], each at the height of the walk's surface there,
+/// are looked up in the two panoramas themselves, each as the mean of the 3x3 points a floor-map
+/// cell apart around it, and compared as a level walk's are ([`test_walk`]). The surface is the
+/// straight ramp between the floors; with `flight_slope`, a walk flatter than that is also judged
+/// along a flight of that slope at either end, the rest of it on the other floor ([`Profile`]),
+/// and the least mismatched surface counts (then the shortest run of differing points; the ramp
+/// on a tie). The standing check below looks above the surface chosen. On a flight the points lie within half a riser of the treads, which both
 /// cameras see alike; a walk through a floor, a ceiling or a wall shows each camera something else.
 /// A point within `SLOPE_MIN_DROP` of either camera's height cannot be judged and differs.
 ///
@@ -492,21 +509,15 @@ pub fn test_sloped_walk(
     let len2 = (b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2);
     // The share of the walk a flight of `flight_slope` takes to climb between the floors.
     let flight = (fb - fa).abs() / (s.flight_slope * len2.sqrt()).max(1e-12);
-    let profiles: &[Profile] = if s.flight_slope > 0.0 && flight < 1.0 {
+    let profiles: &[Profile] = if s.flight_slope > 0.0 && flight > 0.0 && flight < 1.0 {
         &[Profile::Ramp, Profile::FlightAtB, Profile::FlightAtA]
     } else {
         &[Profile::Ramp]
     };
-    // The walk's surface over a point (its share `t` of the walk from A's floor to B's).
+    // The walk's surface over a point (at its share `t` of the walk from A).
     let height = |p: &[f64; 2], profile: Profile| {
         let t = ((p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1])) / len2.max(1e-12);
-        let t = t.clamp(0.0, 1.0);
-        let up = match profile {
-            Profile::Ramp => t,
-            Profile::FlightAtB => ((t - (1.0 - flight)) / flight).max(0.0),
-            Profile::FlightAtA => (t / flight).min(1.0),
-        };
-        fa + up * (fb - fa)
+        fa + profile.climbed(t, flight) * (fb - fa)
     };
     // The mean colours a camera sees around each point, `above` the walk's surface there.
     let look =
@@ -1213,5 +1224,32 @@ mod tests {
             ..forgiving
         };
         assert_eq!(differing(&floor, &lit, &short), 6);
+    }
+
+    #[test]
+    fn a_flights_surface_climbs_over_its_share_of_the_walk_at_either_end() {
+        // A flight taking 0.4 of the walk: at B's end it starts at 0.6, at A's it ends at 0.4.
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
+        let f = 0.4;
+        for (t, ramp, at_b, at_a) in [
+            (-0.1, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, 0.0),
+            (0.2, 0.2, 0.0, 0.5),
+            (0.4, 0.4, 0.0, 1.0),
+            (0.6, 0.6, 0.0, 1.0),
+            (0.8, 0.8, 0.5, 1.0),
+            (1.0, 1.0, 1.0, 1.0),
+            (1.2, 1.0, 1.0, 1.0),
+        ] {
+            assert!(close(Profile::Ramp.climbed(t, f), ramp), "ramp at {t}");
+            assert!(
+                close(Profile::FlightAtB.climbed(t, f), at_b),
+                "flight at B at {t}"
+            );
+            assert!(
+                close(Profile::FlightAtA.climbed(t, f), at_a),
+                "flight at A at {t}"
+            );
+        }
     }
 }

@@ -114,8 +114,9 @@ pub struct MapperConfig {
     /// Ours, with the free-floor test: two viewpoints whose floors differ by more than
     /// `floor_max_step` and at most this (m), climbing at most `stairs_max_slope` (height over
     /// horizontal distance), are judged by the free-floor test along the sloped walk between
-    /// their floors (a flight of stairs): the test points rise from one floor to the other, each
-    /// panorama is sampled where it sees that point, and the walk is clear as a level one is (see
+    /// their floors (a flight of stairs): the test points rise from one floor to the other (along
+    /// the ramp between them, or with `stairs_flight_slope` a flight at either end), each panorama
+    /// is sampled where it sees that point, and the walk is clear as a level one is (see
     /// `mapper::floor::test_sloped_walk`). 0 turns it off.
     pub stairs_max_climb: f64,
     pub stairs_max_slope: f64,

@@ -372,7 +372,8 @@ pub fn train(
 ) -> Result<Vec<EpochMetrics>> {
     let config = NmtConfig::load(&paths.config)?;
     let t = config.train.clone();
-    let run = RunDir::create(&paths.out, 3)?;
+    // The root writes the folder; the other ranks only read it.
+    let run = RunDir::for_rank(&paths.out, 3, ranks.is_root())?;
     let run_config = paths.out.join("config.json");
     if resume && run_config.exists() && NmtConfig::load(&run_config)? != config {
         return Err(Error::format(

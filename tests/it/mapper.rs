@@ -411,6 +411,9 @@ fn a_skybox_face_cut_short_is_an_error_naming_it() {
     assert!(!out.exists());
 }
 
+/// A camera's skybox and viewpoint.
+type Camera = (wayfinder::views::Skybox, matterport::Viewpoint);
+
 /// A camera of `house` at floor position `p` on a floor at height `floor` (its panorama rendered
 /// at 128 pixels a face, developed as the viewpoint `id`'s would be).
 fn camera(
@@ -492,50 +495,47 @@ fn a_walk_from_the_floor_before_a_flight_onto_its_first_stop_is_judged_along_flo
     // From the foot viewpoint (0.55 m before the first riser, on the floor) to the first stop on
     // the flight (0.3 of its run up): the walk goes over the floor and then up the treads. The
     // straight ramp between the two floors floats above the floor and cuts through the steps;
-    // the floor-then-flight surface (`stairs_flight_slope`) lies on them.
+    // the floor-then-flight surface (`stairs_flight_slope`) lies on them. Walked the other way
+    // (down from the stop), the flight is at the walk's start.
     let config = WorldConfig {
         storeys: 2,
         ..WorldConfig::default()
     };
     let ours = MapperConfig::ours();
     assert!(ours.stairs_flight_slope > 0.0);
-    let ramp = wayfinder::mapper::MapperConfig {
+    let ramp = MapperConfig {
         stairs_flight_slope: 0.0,
         ..ours.clone()
     };
-    let mut lower = 0;
+    let (mut lower, mut ramp_failed) = (0, 0);
     for seed in 0..3 {
         let house = wayfinder::world::House::generate(seed, 0, &config);
         let stops = house.stairs[0].viewpoints();
         let face = config.face_size;
         let foot = camera_at(&house, "foot", stops[0].0, stops[0].1, face);
         let first = camera_at(&house, "first", stops[1].0, stops[1].1, face);
-        let test = |c: &MapperConfig| {
-            wayfinder::mapper::floor::test_sloped_walk(
-                &foot.0,
-                &foot.1,
-                &first.0,
-                &first.1,
-                &c.floor(),
-            )
+        let test = |c: &MapperConfig, a: &Camera, b: &Camera| {
+            wayfinder::mapper::floor::test_sloped_walk(&a.0, &a.1, &b.0, &b.1, &c.floor())
         };
-        let (flight, straight) = (test(&ours), test(&ramp));
-        eprintln!(
-            "seed {seed}: floor then flight {:.3}, ramp {:.3}",
-            flight.mismatch(),
-            straight.mismatch()
-        );
-        assert!(flight.mismatch() <= straight.mismatch());
-        assert!(
-            ours.stairs_clear(&flight),
-            "seed {seed}: {:.3} differ",
-            flight.mismatch()
-        );
-        lower += (flight.mismatch() < straight.mismatch()) as usize;
+        for (name, a, b) in [("up", &foot, &first), ("down", &first, &foot)] {
+            let (flight, straight) = (test(&ours, a, b), test(&ramp, a, b));
+            assert!(
+                ours.stairs_clear(&flight),
+                "seed {seed}, {name}: {:.3} differ (the ramp: {:.3})",
+                flight.mismatch(),
+                straight.mismatch()
+            );
+            lower += (flight.mismatch() < straight.mismatch()) as usize;
+            ramp_failed += !ours.stairs_clear(&straight) as usize;
+        }
     }
     assert!(
-        lower >= 2,
-        "the flight's surface was less mismatched in {lower} of 3"
+        lower >= 4,
+        "the flight's surface was less mismatched on {lower} of 6 walks"
+    );
+    assert!(
+        ramp_failed >= 1,
+        "the ramp failed none of the walks the flight's surface clears"
     );
 }
 
