@@ -480,15 +480,16 @@ const SLOPE_MIN_DROP: f64 = 0.3;
 pub const STANDING_HEIGHTS: [f64; 5] = [0.4, 0.5, 0.6, 0.7, 0.8];
 
 /// The free-floor test of a walk that climbs or descends from A's floor to B's (a flight of
-/// stairs): the test points of [`walk_points`], each at the height of the walk's surface there,
-/// are looked up in the two panoramas themselves, each as the mean of the 3x3 points a floor-map
-/// cell apart around it, and compared as a level walk's are ([`test_walk`]). The surface is the
-/// straight ramp between the floors; with `flight_slope`, a walk flatter than that is also judged
-/// along a flight of that slope at either end, the rest of it on the other floor ([`Profile`]),
-/// and the least mismatched surface counts (then the shortest run of differing points; the ramp
-/// on a tie). The standing check below looks above the surface chosen. On a flight the points lie within half a riser of the treads, which both
-/// cameras see alike; a walk through a floor, a ceiling or a wall shows each camera something else.
-/// A point within `SLOPE_MIN_DROP` of either camera's height cannot be judged and differs.
+/// stairs): the test points of [`walk_points`], each at the height of the walk's surface there, are
+/// looked up in the two panoramas themselves, each as the mean of the 3x3 points a floor-map cell
+/// apart around it, and compared as a level walk's are ([`test_walk`]). The surface is the straight
+/// ramp between the floors; with `flight_slope`, a walk flatter than that is also judged along a
+/// flight of that slope at either end, the rest of it on the other floor ([`Profile`]), and the
+/// least mismatched surface counts (then the shortest run of differing points; the ramp on a tie).
+/// The standing check below looks above the surface chosen. On a flight the points lie within half
+/// a riser of the treads, which both cameras see alike; a walk through a floor, a ceiling or a wall
+/// shows each camera something else. A point within `SLOPE_MIN_DROP` of either camera's height
+/// cannot be judged and differs.
 ///
 /// Where the surfaces are plain, a walk over a balustrade or a railing (onto a flight from beside
 /// it) can look as alike as one up the flight: the points lie on the rail's two faces. So the

@@ -226,18 +226,19 @@ impl MapperConfig {
     /// Our rule (`configs/mapper_ours.json`): within 3.5 m and the free-floor test passed with the
     /// photometric comparison (each panorama exposed on its own; glossy highlights judged apart, a
     /// camera's own highlight within 0.8 m of it more loosely; the tripod's 0.45 m left untested at
-    /// each end; no three differing points in a row on a lane), without the object and SIFT conditions,
-    /// which add nothing to it; a graph left in pieces is joined (`connect_components`). Pairs
-    /// whose floors differ by up to 1.2 m get the stairs test (its limits chosen on seed-100
-    /// two-storey houses, `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the
-    /// low end of that plateau after held-out houses showed railings standing 4-7 points), a stop
-    /// keeping one climb to each floor below and above (`stairs_one_foot`, `stairs_one_head`), the
-    /// one in line with the flight where it can tell (`stairs_in_line`), a walk flatter than a
-    /// flight judged over a floor and a flight too (`stairs_flight_slope` 0.7), and the floor under each
-    /// camera's tripod judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4,
-    /// chosen on the seed-100 two-storey houses). The floor settings were tuned on the seed-100
-    /// `real` houses and scored on five held out (seed 300), `real` and `clean`
-    /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
+    /// each end; no three differing points in a row on a lane), without the object and SIFT
+    /// conditions, which add nothing to it; a graph left in pieces is joined
+    /// (`connect_components`). Pairs whose floors differ by up to 1.2 m get the stairs test (its
+    /// limits chosen on seed-100 two-storey houses, `scripts/reproduce/storeys.sh`;
+    /// `stairs_max_standing` lowered to the low end of that plateau after held-out houses showed
+    /// railings standing 4-7 points), a stop keeping one climb to each floor below and above
+    /// (`stairs_one_foot`, `stairs_one_head`), the one in line with the flight where it can tell
+    /// (`stairs_in_line`), a walk flatter than a flight judged over a floor and a flight too
+    /// (`stairs_flight_slope` 0.7), and the floor under each camera's tripod judged by a witness
+    /// (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the seed-100 two-storey
+    /// houses). The floor settings were tuned on the seed-100 `real` houses and scored on five held
+    /// out (seed 300), `real` and `clean` (`scripts/reproduce/tune_mapper.sh`). `map` and the demo
+    /// map with it.
     pub fn ours() -> Self {
         Self {
             max_distance: 3.5,
@@ -647,10 +648,10 @@ const WITNESS_FROM: f64 = 0.15;
 /// `floor_witness`: the floor the level walk from `a` to `b` leaves untested near each end (from
 /// `WITNESS_FROM` to `floor_margin` from it, where the tripod hides it in that end's panorama),
 /// compared between the other end's map and a witness's: of the viewpoints that end keeps a level
-/// edge to (`kept`, each viewpoint's such partners), the nearest to it at least `floor_margin` from each of those
-/// points and at most `floor_witness` from them (and inside its floor map). The largest share of
-/// differing points and the longest run on a lane over both ends; `None` where neither end has a
-/// witness.
+/// edge to (`kept`, each viewpoint's such partners), the nearest to it at least `floor_margin` from
+/// each of those points and at most `floor_witness` from them (and inside its floor map). The
+/// largest share of differing points and the longest run on a lane over both ends; `None` where
+/// neither end has a witness.
 fn witness(
     viewpoints: &[Viewpoint],
     xy: &[[f64; 2]],
