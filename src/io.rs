@@ -247,9 +247,12 @@ impl Drop for StagedDir {
 }
 
 /// Removes what writers killed midway left in `dir`: the hidden `.NAME.PID.tmp` files and folders
-/// (and `.old` folders moved aside) of processes other than this one. Returns how many it removed.
+/// (and `.old` folders moved aside) of processes other than this one, and the scratch files that
+/// Burn's own atomic write puts beside such a file (`.NAME.PID.tmp.PID-N.tmp`). Returns how many
+/// it removed.
 pub fn remove_stale(dir: &Path) -> Result<usize> {
     let own = std::process::id().to_string();
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
     let mut removed = 0;
     for entry in fs::read_dir(dir).at(dir)? {
         let entry = entry.at(dir)?;
@@ -259,8 +262,14 @@ pub fn remove_stale(dir: &Path) -> Result<usize> {
             .map(|rest| rest.strip_suffix(".old").unwrap_or(rest))
             .and_then(|rest| rest.strip_suffix(".tmp"))
             .and_then(|rest| rest.rsplit_once('.'))
-            .map(|(_, pid)| pid)
-            .filter(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()));
+            .map(|(_, tag)| {
+                // Burn's scratch file: `PID-N`, the writer's process and a counter.
+                match tag.split_once('-') {
+                    Some((pid, n)) if digits(n) => pid,
+                    _ => tag,
+                }
+            })
+            .filter(|pid| digits(pid));
         if pid.is_none_or(|pid| pid == own) {
             continue;
         }
@@ -337,10 +346,13 @@ mod tests {
         for f in [
             ".metrics.csv.123.tmp",
             ".model.bpk.45.tmp",
+            ".model.bpk.45.tmp.45-0.tmp",
             ".notes.tmp",
+            ".notes.tmp.x-1.tmp",
             "keep.txt",
             ".hidden",
             &format!(".mine.{own}.tmp"),
+            &format!(".mine.{own}.tmp.{own}-3.tmp"),
         ] {
             fs::write(d.join(f), "x").unwrap();
         }
@@ -351,7 +363,7 @@ mod tests {
         ] {
             fs::create_dir_all(d.join(folder).join("inner")).unwrap();
         }
-        assert_eq!(remove_stale(d).unwrap(), 4);
+        assert_eq!(remove_stale(d).unwrap(), 5);
         let mut left: Vec<String> = fs::read_dir(d)
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -360,7 +372,9 @@ mod tests {
         let mut expected = vec![
             ".hidden".to_string(),
             format!(".mine.{own}.tmp"),
+            format!(".mine.{own}.tmp.{own}-3.tmp"),
             ".notes.tmp".into(),
+            ".notes.tmp.x-1.tmp".into(),
             "checkpoint-001".into(),
             "keep.txt".into(),
         ];
