@@ -367,7 +367,7 @@ impl House {
                     }
                 }
             }
-            let (kept, _, _) = connect(
+            let kept = connect(
                 stream,
                 &mut p2,
                 &st.plan,
@@ -420,6 +420,7 @@ impl House {
                 &levels,
                 |a, b| house.segment_blocked(a, b),
                 config.max_edge,
+                nav::Body::Round,
             );
             (points, un, vis)
         } else {
@@ -518,7 +519,8 @@ fn place_stairs(rng: &mut impl Rng, plan: &Plan, storeys: usize) -> Vec<Stair> {
     stairs
 }
 
-/// The house's viewpoints with the ground truth, keeping the largest walkable component.
+/// The house's viewpoints with the ground truth ([`nav::Body::Round`]), keeping the largest
+/// component that [`nav::Body::Grown`] walks (see there why).
 fn keep_largest(
     points: Vec<nav::NavPoint>,
     levels: &nav::Levels,
@@ -526,7 +528,7 @@ fn keep_largest(
     max_edge: f32,
 ) -> (Vec<nav::NavPoint>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
     let blocked = |a, b| house.segment_blocked(a, b);
-    let (un, _) = nav::ground_truth_levels(&points, levels, blocked, max_edge);
+    let (un, _) = nav::ground_truth_levels(&points, levels, blocked, max_edge, nav::Body::Grown);
     let comp = nav::components(&un);
     let (main, _) = largest_component(&comp);
     let kept: Vec<nav::NavPoint> = points
@@ -535,7 +537,7 @@ fn keep_largest(
         .filter(|(_, c)| **c == main)
         .map(|(p, _)| p)
         .collect();
-    let (un, vis) = nav::ground_truth_levels(&kept, levels, blocked, max_edge);
+    let (un, vis) = nav::ground_truth_levels(&kept, levels, blocked, max_edge, nav::Body::Round);
     (kept, un, vis)
 }
 
@@ -548,12 +550,10 @@ fn largest_component(comp: &[usize]) -> (usize, usize) {
     ((0..n).max_by_key(|&c| sizes[c]).unwrap_or(0), n)
 }
 
-/// The kept viewpoints with their unobstructed (walkable) and visible adjacency matrices.
-type ConnectedViewpoints = (Vec<[f32; 2]>, Vec<Vec<bool>>, Vec<Vec<bool>>);
-
-/// Computes the ground truth and makes the graph connected: a component apart from the largest is
-/// bridged by a viewpoint on free floor from which both sides can be walked to; components that
-/// cannot be bridged are dropped.
+/// Makes one storey's viewpoints connected for [`nav::Body::Grown`] (so for the round body of the
+/// ground truth too): a component apart from the largest is bridged by a viewpoint on free floor
+/// from which both sides can be walked to; components that cannot be bridged are dropped. The
+/// viewpoints kept.
 fn connect(
     rng: &mut impl Rng,
     points: &mut Vec<[f32; 2]>,
@@ -561,10 +561,10 @@ fn connect(
     obstacles: &[Rect],
     scene: &Scene,
     max_edge: f32,
-) -> ConnectedViewpoints {
+) -> Vec<[f32; 2]> {
     let dist = |p: [f32; 2], q: [f32; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
     for _ in 0..12 {
-        let (un, _) = nav::ground_truth(points, obstacles, scene, max_edge);
+        let (un, _) = nav::ground_truth(points, obstacles, scene, max_edge, nav::Body::Grown);
         let comp = nav::components(&un);
         let (main, n_comp) = largest_component(&comp);
         if n_comp <= 1 {
@@ -595,8 +595,8 @@ fn connect(
                             && plan.room_at(m).is_some()
                             && dist(pa, m) <= max_edge
                             && dist(m, pb) <= max_edge
-                            && nav::walkable(obstacles, pa, m)
-                            && nav::walkable(obstacles, m, pb);
+                            && nav::walkable(obstacles, pa, m, nav::Body::Grown)
+                            && nav::walkable(obstacles, m, pb, nav::Body::Grown);
                         ok.then_some(m)
                     })
                 });
@@ -609,17 +609,15 @@ fn connect(
             break;
         }
     }
-    let (un, _) = nav::ground_truth(points, obstacles, scene, max_edge);
+    let (un, _) = nav::ground_truth(points, obstacles, scene, max_edge, nav::Body::Grown);
     let comp = nav::components(&un);
     let (main, _) = largest_component(&comp);
-    let kept: Vec<[f32; 2]> = points
+    points
         .iter()
         .zip(&comp)
         .filter(|(_, c)| **c == main)
         .map(|(p, _)| *p)
-        .collect();
-    let (un, vis) = nav::ground_truth(&kept, obstacles, scene, max_edge);
-    (kept, un, vis)
+        .collect()
 }
 
 /// What was written for one house.
@@ -961,7 +959,9 @@ pub fn plan_position(house: &House, i: usize) -> [f32; 2] {
     [v.pose[3] as f32 + dx, v.pose[7] as f32]
 }
 
-fn floor_plan(house: &House) -> image::RgbImage {
+/// The picture `world` writes as `{scan}/floorplan.png`: the floor plan with the ground-truth graph
+/// (edges that change height in magenta).
+pub fn floor_plan(house: &House) -> image::RgbImage {
     let mut canvas = floor_plan_canvas(house);
     let pos: Vec<[f32; 2]> = (0..house.viewpoints.len())
         .map(|i| plan_position(house, i))

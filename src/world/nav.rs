@@ -1,6 +1,7 @@
 //! Viewpoints and the ground-truth navigation graph: viewpoints on free floor about 2.25 m apart
-//! (jittered) plus one in every doorway; `unobstructed` when the straight walk between two is clear
-//! of walls and furniture and not longer than the maximum edge length; `visible` by line of sight at
+//! (jittered) plus one in every doorway; `unobstructed` when the straight walk between two keeps a
+//! round body ([`Body::Round`]) clear of walls and furniture and is not longer than the maximum edge
+//! length; `visible` by line of sight at
 //! camera height. In a house of several storeys a walk that changes height (up or down a flight of
 //! stairs) is followed over the surfaces under it ([`Levels::walkable`]): its feet step at most a
 //! riser and a half from one point to the next, it keeps its head room, and it must arrive at the
@@ -18,19 +19,54 @@ pub const CAMERA_HEIGHT: f32 = 1.5;
 pub const SPACING: f32 = 2.25;
 /// Clearance kept between a viewpoint and any obstacle (m).
 const STANDOFF: f32 = 0.3;
-/// Half-width of a walking body: obstacles are grown by this much for `unobstructed`.
+/// Half-width of a walking body (m).
 const BODY_RADIUS: f32 = 0.1;
 
-/// True when a body can walk straight from `a` to `b`.
-pub fn walkable(obstacles: &[Rect], a: [f32; 2], b: [f32; 2]) -> bool {
-    clear_of(obstacles, a, b)
+/// How a walk keeps its body clear of an obstacle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Body {
+    /// The ground truth's: a round body, `BODY_RADIUS` from every obstacle. It clears an
+    /// obstacle's corner where it keeps that far from the corner itself.
+    Round,
+    /// Obstacles grown by `BODY_RADIUS` on every side, square corners and all: stricter than
+    /// `Round` near a corner (up to 1.41 times as far out), and never looser. The generator places
+    /// its viewpoints and bridges by it, so that a house stays connected under either body, and
+    /// its viewpoints, pictures and every house drawn before the ground truth was round stay as
+    /// they were (the shipped detector's training houses among them).
+    Grown,
 }
 
-/// True when the straight walk from `a` to `b` keeps a body clear of every one of `rects`.
-fn clear_of<'a>(rects: impl IntoIterator<Item = &'a Rect>, a: [f32; 2], b: [f32; 2]) -> bool {
-    !rects
-        .into_iter()
-        .any(|o| o.inflate(BODY_RADIUS).hits_segment(a, b))
+impl Body {
+    /// True when the body standing at `p` touches `o`.
+    fn touches(self, o: &Rect, p: [f32; 2]) -> bool {
+        match self {
+            Body::Round => o.distance_to(p) < BODY_RADIUS,
+            Body::Grown => o.inflate(BODY_RADIUS).contains(p),
+        }
+    }
+
+    /// True when the body walking straight from `a` to `b` touches `o`.
+    fn sweeps(self, o: &Rect, a: [f32; 2], b: [f32; 2]) -> bool {
+        match self {
+            Body::Round => o.distance_to_segment(a, b) < BODY_RADIUS,
+            Body::Grown => o.inflate(BODY_RADIUS).hits_segment(a, b),
+        }
+    }
+}
+
+/// True when `body` can walk straight from `a` to `b`.
+pub fn walkable(obstacles: &[Rect], a: [f32; 2], b: [f32; 2], body: Body) -> bool {
+    clear_of(obstacles, a, b, body)
+}
+
+/// True when the straight walk from `a` to `b` keeps `body` clear of every one of `rects`.
+fn clear_of<'a>(
+    rects: impl IntoIterator<Item = &'a Rect>,
+    a: [f32; 2],
+    b: [f32; 2],
+    body: Body,
+) -> bool {
+    !rects.into_iter().any(|o| body.sweeps(o, a, b))
 }
 
 /// The symmetric `(unobstructed, visible)` flag matrices of `n` points from `pair(i, j)`, which
@@ -90,17 +126,18 @@ pub fn place_viewpoints(rng: &mut impl Rng, plan: &Plan, obstacles: &[Rect]) -> 
     points
 }
 
-/// The ground-truth graph over `points`: `(unobstructed, visible)` as n x n symmetric flag matrices.
+/// The graph over `points` for `body`: `(unobstructed, visible)` as n x n symmetric flag matrices.
 pub fn ground_truth(
     points: &[[f32; 2]],
     obstacles: &[Rect],
     scene: &Scene,
     max_edge: f32,
+    body: Body,
 ) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
     pair_flags(points.len(), |i, j| {
         let (a, b) = (points[i], points[j]);
         let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-        let walk = d <= max_edge && walkable(obstacles, a, b);
+        let walk = d <= max_edge && walkable(obstacles, a, b, body);
         let sight = walk
             || !scene.segment_blocked(
                 [a[0], a[1], CAMERA_HEIGHT],
@@ -160,13 +197,13 @@ impl Levels {
             .collect()
     }
 
-    /// True when a body can walk straight (in plan) from `a` to `b`: on one storey's floor, the
+    /// True when `body` can walk straight (in plan) from `a` to `b`: on one storey's floor, the
     /// plain test against its obstacles and voids; otherwise the walk is followed over the
     /// surfaces under it (see the module's documentation).
-    pub fn walkable(&self, a: &NavPoint, b: &NavPoint) -> bool {
+    pub fn walkable(&self, a: &NavPoint, b: &NavPoint, body: Body) -> bool {
         if a.storey == b.storey && a.stair.is_none() && b.stair.is_none() {
             let level = &self.levels[a.storey];
-            return clear_of(level.obstacles.iter().chain(&level.voids), a.p, b.p);
+            return clear_of(level.obstacles.iter().chain(&level.voids), a.p, b.p, body);
         }
         let len = (b.p[0] - a.p[0]).hypot(b.p[1] - a.p[1]);
         let n = (len / SAMPLE).ceil().max(1.0) as usize;
@@ -188,7 +225,7 @@ impl Levels {
                 return false;
             }
             let obstacles = &self.levels[level].obstacles;
-            if obstacles.iter().any(|o| o.inflate(BODY_RADIUS).contains(q)) {
+            if obstacles.iter().any(|o| body.touches(o, q)) {
                 return false;
             }
             // Head room: the lowest floor above the feet that is there over `q`.
@@ -207,20 +244,22 @@ impl Levels {
     }
 }
 
-/// The ground-truth graph over `points` of a house of storeys: `(unobstructed, visible)` as n x n
-/// symmetric flag matrices. `blocked` is the line-of-sight test between two camera positions.
+/// The graph over `points` of a house of storeys for `body` (the ground truth with
+/// [`Body::Round`]): `(unobstructed, visible)` as n x n symmetric flag matrices. `blocked` is the
+/// line-of-sight test between two camera positions.
 pub fn ground_truth_levels(
     points: &[NavPoint],
     levels: &Levels,
     blocked: impl Fn([f32; 3], [f32; 3]) -> bool,
     max_edge: f32,
+    body: Body,
 ) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
     pair_flags(points.len(), |i, j| {
         let (a, b) = (&points[i], &points[j]);
         let d =
             ((a.p[0] - b.p[0]).powi(2) + (a.p[1] - b.p[1]).powi(2) + (a.floor - b.floor).powi(2))
                 .sqrt();
-        let walk = d <= max_edge && levels.walkable(a, b);
+        let walk = d <= max_edge && levels.walkable(a, b, body);
         let sight = walk
             || !blocked(
                 [a.p[0], a.p[1], a.floor + CAMERA_HEIGHT],
@@ -236,4 +275,30 @@ pub fn components(adjacency: &[Vec<bool>]) -> Vec<usize> {
     crate::graph::components(&crate::graph::adjacency(adjacency.len(), |i, j| {
         adjacency[i][j]
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_round_body_clears_a_corner_that_the_grown_rectangle_blocks() {
+        let wall = [Rect::new(0.0, 0.0, 1.0, 1.0)];
+        // Diagonally past the corner (1, 1), 0.12 m from it: within the grown rectangle's square
+        // corner (0.1 m in x and in y), beyond the round body's 0.1 m.
+        let off = 1.0 + 0.12 / 2f32.sqrt();
+        let (a, b) = ([off - 1.0, off + 1.0], [off + 1.0, off - 1.0]);
+        assert!(walkable(&wall, a, b, Body::Round));
+        assert!(!walkable(&wall, a, b, Body::Grown));
+        // Along the face 0.09 m off it, both bodies touch; 0.11 m off, neither does.
+        for (y, clear) in [(1.09, false), (1.11, true)] {
+            for body in [Body::Round, Body::Grown] {
+                assert_eq!(
+                    walkable(&wall, [-1.0, y], [2.0, y], body),
+                    clear,
+                    "{body:?} {y}"
+                );
+            }
+        }
+    }
 }

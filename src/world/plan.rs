@@ -66,6 +66,38 @@ impl Rect {
     pub fn inside(&self, o: &Rect) -> bool {
         self.x0 >= o.x0 && self.x1 <= o.x1 && self.y0 >= o.y0 && self.y1 <= o.y1
     }
+    /// The distance from `p` to the rectangle (0 inside it).
+    pub fn distance_to(&self, p: [f32; 2]) -> f32 {
+        let dx = (self.x0 - p[0]).max(p[0] - self.x1).max(0.0);
+        let dy = (self.y0 - p[1]).max(p[1] - self.y1).max(0.0);
+        dx.hypot(dy)
+    }
+    /// The shortest distance between the segment from `a` to `b` and the rectangle (0 where it
+    /// touches it): apart, the nearest points are an end of the segment, or a corner.
+    pub fn distance_to_segment(&self, a: [f32; 2], b: [f32; 2]) -> f32 {
+        if self.hits_segment(a, b) {
+            return 0.0;
+        }
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = dx * dx + dy * dy;
+        let corner = |c: [f32; 2]| {
+            let t = if len2 > 0.0 {
+                (((c[0] - a[0]) * dx + (c[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (a[0] + t * dx - c[0]).hypot(a[1] + t * dy - c[1])
+        };
+        [
+            [self.x0, self.y0],
+            [self.x1, self.y0],
+            [self.x0, self.y1],
+            [self.x1, self.y1],
+        ]
+        .into_iter()
+        .map(corner)
+        .fold(self.distance_to(a).min(self.distance_to(b)), f32::min)
+    }
     /// True when the segment from `a` to `b` touches the rectangle (2D slab test).
     pub fn hits_segment(&self, a: [f32; 2], b: [f32; 2]) -> bool {
         let (mut t0, mut t1) = (0.0f32, 1.0f32);
@@ -480,5 +512,34 @@ impl Plan {
         } else {
             (c - b.y0).abs() < 1e-3 || (c - b.y1).abs() < 1e-3
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_to_segment_by_hand() {
+        let r = Rect::new(0.0, 0.0, 1.0, 1.0);
+        let close = |x: f32, y: f32| (x - y).abs() < 1e-6;
+        // Through it, and touching it.
+        assert_eq!(r.distance_to_segment([-1.0, 0.5], [2.0, 0.5]), 0.0);
+        assert_eq!(r.distance_to_segment([-1.0, 1.0], [2.0, 1.0]), 0.0);
+        // Beside a face, nearest at an end: (1.5, 0.5) is 0.5 from the face x = 1.
+        assert!(close(r.distance_to_segment([1.5, 0.5], [3.0, 0.5]), 0.5));
+        // Along a face, 0.25 off it.
+        assert!(close(
+            r.distance_to_segment([-1.0, 1.25], [2.0, 1.25]),
+            0.25
+        ));
+        // Past the corner (1, 1) on the line x + y = 3.1: 1.1 / sqrt(2) from it, while both ends
+        // are farther (hypot(0.1, 1)).
+        assert!(close(
+            r.distance_to_segment([1.1, 2.0], [2.0, 1.1]),
+            1.1 / 2f32.sqrt()
+        ));
+        assert!(close(r.distance_to([1.1, 2.0]), 0.1f32.hypot(1.0)));
+        assert_eq!(r.distance_to([0.5, 0.5]), 0.0);
     }
 }

@@ -119,7 +119,8 @@ fn ground_truth_graph_is_symmetric_connected_and_walkable() {
                     assert!(world::nav::walkable(
                         &house.storeys[0].obstacles,
                         pos[i],
-                        pos[j]
+                        pos[j],
+                        world::nav::Body::Round
                     ));
                     assert!(vps[i].visible[j], "an unobstructed pair is visible");
                 }
