@@ -262,10 +262,11 @@ pub fn remove_stale(dir: &Path) -> Result<usize> {
             .map(|rest| rest.strip_suffix(".old").unwrap_or(rest))
             .and_then(|rest| rest.strip_suffix(".tmp"))
             .and_then(|rest| rest.rsplit_once('.'))
-            .map(|(_, tag)| {
-                // Burn's scratch file: `PID-N`, the writer's process and a counter.
+            .map(|(before, tag)| {
+                // Burn's scratch file beside one of ours: `PID-N`, the writer's process and a
+                // counter, after our own `.tmp`.
                 match tag.split_once('-') {
-                    Some((pid, n)) if digits(n) => pid,
+                    Some((pid, n)) if digits(n) && before.ends_with(".tmp") => pid,
                     _ => tag,
                 }
             })
@@ -349,6 +350,7 @@ mod tests {
             ".model.bpk.45.tmp.45-0.tmp",
             ".notes.tmp",
             ".notes.tmp.x-1.tmp",
+            ".foo.123-4.tmp",
             "keep.txt",
             ".hidden",
             &format!(".mine.{own}.tmp"),
@@ -375,6 +377,7 @@ mod tests {
             format!(".mine.{own}.tmp.{own}-3.tmp"),
             ".notes.tmp".into(),
             ".notes.tmp.x-1.tmp".into(),
+            ".foo.123-4.tmp".into(),
             "checkpoint-001".into(),
             "keep.txt".into(),
         ];

@@ -520,7 +520,7 @@ fn place_stairs(rng: &mut impl Rng, plan: &Plan, storeys: usize) -> Vec<Stair> {
 }
 
 /// The house's viewpoints with the ground truth ([`nav::Body::Round`]), keeping the largest
-/// component that [`nav::Body::Grown`] walks (see there why).
+/// component that [`nav::Body::Grown`] walks (so the houses are drawn as before the round body).
 fn keep_largest(
     points: Vec<nav::NavPoint>,
     levels: &nav::Levels,

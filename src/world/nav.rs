@@ -1,11 +1,11 @@
 //! Viewpoints and the ground-truth navigation graph: viewpoints on free floor about 2.25 m apart
 //! (jittered) plus one in every doorway; `unobstructed` when the straight walk between two keeps a
-//! round body ([`Body::Round`]) clear of walls and furniture and is not longer than the maximum edge
-//! length; `visible` by line of sight at
-//! camera height. In a house of several storeys a walk that changes height (up or down a flight of
-//! stairs) is followed over the surfaces under it ([`Levels::walkable`]): its feet step at most a
-//! riser and a half from one point to the next, it keeps its head room, and it must arrive at the
-//! other viewpoint's floor, so it never passes through a floor or a ceiling.
+//! round body ([`Body::Round`]) clear of walls, furniture and missing floor and is not longer than
+//! the maximum edge length; `visible` by line of sight at camera height. In a house of several
+//! storeys a walk that changes height (up or down a flight of stairs) is followed over the surfaces
+//! under it ([`Levels::walkable`]): its feet step at most a riser and a half from one point to the
+//! next, it keeps its head room, and it must arrive at the other viewpoint's floor, so it never
+//! passes through a floor or a ceiling.
 
 use rand::Rng;
 
@@ -29,27 +29,30 @@ pub enum Body {
     /// obstacle's corner where it keeps that far from the corner itself.
     Round,
     /// Obstacles grown by `BODY_RADIUS` on every side, square corners and all: stricter than
-    /// `Round` near a corner (up to 1.41 times as far out), and never looser. The generator places
-    /// its viewpoints and bridges by it, so that a house stays connected under either body, and
-    /// its viewpoints, pictures and every house drawn before the ground truth was round stay as
-    /// they were (the shipped detector's training houses among them).
+    /// `Round` near a corner (up to 1.41 times as far out), and never looser (`Round` touches only
+    /// where `Grown` does). The generator bridges a storey's viewpoints and keeps a house's
+    /// largest component by it, so that a house is connected under either body and is drawn as it
+    /// was before the ground truth's body was round (the shipped detector's training houses
+    /// among them).
     Grown,
 }
 
 impl Body {
     /// True when the body standing at `p` touches `o`.
     fn touches(self, o: &Rect, p: [f32; 2]) -> bool {
+        let grown = o.inflate(BODY_RADIUS).contains(p);
         match self {
-            Body::Round => o.distance_to(p) < BODY_RADIUS,
-            Body::Grown => o.inflate(BODY_RADIUS).contains(p),
+            Body::Round => grown && o.distance_to(p) < BODY_RADIUS,
+            Body::Grown => grown,
         }
     }
 
     /// True when the body walking straight from `a` to `b` touches `o`.
     fn sweeps(self, o: &Rect, a: [f32; 2], b: [f32; 2]) -> bool {
+        let grown = o.inflate(BODY_RADIUS).hits_segment(a, b);
         match self {
-            Body::Round => o.distance_to_segment(a, b) < BODY_RADIUS,
-            Body::Grown => o.inflate(BODY_RADIUS).hits_segment(a, b),
+            Body::Round => grown && o.distance_to_segment(a, b) < BODY_RADIUS,
+            Body::Grown => grown,
         }
     }
 }

@@ -541,5 +541,9 @@ mod tests {
         ));
         assert!(close(r.distance_to([1.1, 2.0]), 0.1f32.hypot(1.0)));
         assert_eq!(r.distance_to([0.5, 0.5]), 0.0);
+        // Touching only at the corner (1, 1); an end inside; a walk of no length.
+        assert_eq!(r.distance_to_segment([0.0, 2.0], [2.0, 0.0]), 0.0);
+        assert_eq!(r.distance_to_segment([0.5, 0.5], [3.0, 3.0]), 0.0);
+        assert!(close(r.distance_to_segment([1.3, 1.4], [1.3, 1.4]), 0.5));
     }
 }

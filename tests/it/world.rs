@@ -94,7 +94,10 @@ fn houses_have_rooms_of_distinct_kinds_furnished_where_they_belong() {
 
 #[test]
 fn ground_truth_graph_is_symmetric_connected_and_walkable() {
+    use world::nav::Body;
     let config = tiny_world();
+    // Pairs (both ways) that only the round body walks: past a corner.
+    let mut only_round = 0;
     for seed in 0..4 {
         let house = House::generate(seed, 0, &config);
         let vps = &house.viewpoints;
@@ -104,6 +107,9 @@ fn ground_truth_graph_is_symmetric_connected_and_walkable() {
             .map(|v| [v.pose[3] as f32, v.pose[7] as f32])
             .collect();
         let adjacency: Vec<Vec<bool>> = vps.iter().map(|v| v.unobstructed.clone()).collect();
+        let walks = |i: usize, j: usize, body| {
+            world::nav::walkable(&house.storeys[0].obstacles, pos[i], pos[j], body)
+        };
         for i in 0..vps.len() {
             assert!(!adjacency[i][i]);
             assert!(
@@ -112,17 +118,18 @@ fn ground_truth_graph_is_symmetric_connected_and_walkable() {
             );
             for j in 0..vps.len() {
                 assert_eq!(adjacency[i][j], adjacency[j][i]);
+                let d = ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
                 if adjacency[i][j] {
-                    let d =
-                        ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
                     assert!(d <= config.max_edge + 1e-4);
-                    assert!(world::nav::walkable(
-                        &house.storeys[0].obstacles,
-                        pos[i],
-                        pos[j],
-                        world::nav::Body::Round
-                    ));
                     assert!(vps[i].visible[j], "an unobstructed pair is visible");
+                }
+                // Within reach, unobstructed is exactly the round body's walk; the grown
+                // rectangles' walk, stricter, never passes where it does not.
+                if i != j && d <= config.max_edge - 1e-4 {
+                    let (round, grown) = (walks(i, j, Body::Round), walks(i, j, Body::Grown));
+                    assert_eq!(adjacency[i][j], round, "seed {seed}: {i}-{j}");
+                    assert!(round || !grown, "seed {seed}: {i}-{j}");
+                    only_round += (round && !grown) as usize;
                 }
             }
         }
@@ -149,6 +156,10 @@ fn ground_truth_graph_is_symmetric_connected_and_walkable() {
             }
         }
     }
+    assert!(
+        only_round > 0,
+        "no pair tells the round body from the grown rectangles"
+    );
 }
 
 #[test]
