@@ -18,8 +18,8 @@ houses="${HOUSES:-3}"
 rules="${RULES:-ours thesis}"
 storeys="${STOREYS:-2}"
 # 100: the tuning seed; 300, 700 and 900: held out, then looked into (their false edges led to
-# `stairs_one_head`, the lower `stairs_max_standing`, `stairs_in_line` and `stairs_keep_off`); 1500:
-# held out from every choice; 2100: drawn after every choice, `stairs_keep_off` included.
+# `stairs_one_head`, the lower `stairs_max_standing` and `stairs_in_line`); 1500: held out from
+# every choice; 2100: drawn last (2026-12-24, ninth session), held out from every choice.
 seeds="${SEEDS:-100 300 700 900 1500 2100}"
 mkdir -p "$out"
 cp configs/mapper_ours.json "$out/ours.config.json"

@@ -157,13 +157,6 @@ pub struct MapperConfig {
     /// along the straight ramp between the floors, and keeps the least mismatched: a camera a few
     /// metres from a flight's foot walks on its floor before it climbs.
     pub stairs_flight_slope: f64,
-    /// Ours, when positive: a level walk is not kept where it passes within this distance (m) of a
-    /// viewpoint standing on a flight ([`on_a_flight_beside`]: its floor more than `floor_max_step`
-    /// and less than `FLIGHT_STOP_MAX` above or below the walk's), since it then crosses the
-    /// flight or its stairwell. It stays joinable for `connect_components`. A scanner carried up
-    /// the stairs stands in the middle of the flight, so a walk keeping its body clear of a flight
-    /// 1.2 m wide keeps 0.7 m from it.
-    pub stairs_keep_off: f64,
     /// Ours: a scan's viewpoints were all reached on foot, so when the kept edges leave the graph in
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
@@ -220,7 +213,6 @@ impl Default for MapperConfig {
             stairs_one_head: false,
             stairs_in_line: false,
             stairs_flight_slope: 0.0,
-            stairs_keep_off: 0.0,
             connect_components: false,
             floor_witness: 0.0,
             floor_witness_max_run: 0,
@@ -242,8 +234,7 @@ impl MapperConfig {
     /// railings standing 4-7 points), a stop keeping one climb to each floor below and above
     /// (`stairs_one_foot`, `stairs_one_head`), the one in line with the flight where it can tell
     /// (`stairs_in_line`), a walk flatter than a flight judged over a floor and a flight too
-    /// (`stairs_flight_slope` 0.7), no level walk within 0.7 m of a stop on a flight
-    /// (`stairs_keep_off`), and the floor under each camera's tripod judged by a witness
+    /// (`stairs_flight_slope` 0.7), and the floor under each camera's tripod judged by a witness
     /// (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the seed-100 two-storey
     /// houses). The floor settings were tuned on the seed-100 `real` houses and scored on five held
     /// out (seed 300), `real` and `clean` (`scripts/reproduce/tune_mapper.sh`). `map` and the demo
@@ -271,7 +262,6 @@ impl MapperConfig {
             stairs_one_head: true,
             stairs_in_line: true,
             stairs_flight_slope: 0.7,
-            stairs_keep_off: 0.7,
             connect_components: true,
             floor_witness: 2.5,
             floor_witness_max_run: 4,
@@ -303,7 +293,6 @@ impl MapperConfig {
             ("stairs_max_climb", self.stairs_max_climb),
             ("stairs_max_slope", self.stairs_max_slope),
             ("stairs_flight_slope", self.stairs_flight_slope),
-            ("stairs_keep_off", self.stairs_keep_off),
             ("stairs_max_mismatch", self.stairs_max_mismatch),
             ("stairs_min_judged", self.stairs_min_judged),
             ("floor_max_gain", self.floor_max_gain),
@@ -473,8 +462,6 @@ pub struct PairDecision {
     /// that a witness found in the untested floor at either end (`None`: not judged).
     pub witness: Option<f64>,
     pub witness_run: Option<usize>,
-    /// `stairs_keep_off`: a level walk taken back for passing a viewpoint on a flight.
-    pub near_flight: bool,
 }
 
 impl PairDecision {
@@ -610,7 +597,6 @@ pub fn decide(
                 demoted: false,
                 witness: None,
                 witness_run: None,
-                near_flight: false,
             }
         })
         .collect::<Vec<_>>();
@@ -641,18 +627,6 @@ pub fn decide(
         }
     }
     let floors: Vec<f64> = viewpoints.iter().map(floor_height).collect();
-    if config.stairs_keep_off > 0.0 {
-        let included: Vec<bool> = viewpoints.iter().map(|v| v.included).collect();
-        for d in decisions
-            .iter_mut()
-            .filter(|d| d.navigable && d.climb <= config.floor_max_step)
-        {
-            if on_a_flight_beside(&xy, &floors, &included, d.a, d.b, config) {
-                d.navigable = false;
-                d.near_flight = true;
-            }
-        }
-    }
     let line = config.stairs_in_line.then_some(xy.as_slice());
     for (on, way) in [
         (config.stairs_one_foot, Climb::Down),
@@ -666,44 +640,6 @@ pub fn decide(
         connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
     }
     decisions
-}
-
-/// How far above or below a level walk's floor (m) a viewpoint beside it stands on a flight: a walk
-/// passes under a flight with its head room (the ground truth's 1.9 m) and no nearer.
-const FLIGHT_STOP_MAX: f64 = 2.0;
-
-/// `stairs_keep_off`: true when the level walk from `a` to `b` passes within `stairs_keep_off` of
-/// another included viewpoint whose floor (`floors`) lies more than `floor_max_step` and less than
-/// `FLIGHT_STOP_MAX` above or below `a`'s: a stop on a flight, which the walk would cross.
-fn on_a_flight_beside(
-    xy: &[[f64; 2]],
-    floors: &[f64],
-    included: &[bool],
-    a: usize,
-    b: usize,
-    config: &MapperConfig,
-) -> bool {
-    (0..xy.len()).any(|k| {
-        let rise = (floors[k] - floors[a]).abs();
-        k != a
-            && k != b
-            && included[k]
-            && rise > config.floor_max_step
-            && rise < FLIGHT_STOP_MAX
-            && distance_to_segment(xy[k], xy[a], xy[b]) < config.stairs_keep_off
-    })
-}
-
-/// The distance from `p` to the segment from `a` to `b`.
-fn distance_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = dx * dx + dy * dy;
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (a[0] + t * dx - p[0]).hypot(a[1] + t * dy - p[1])
 }
 
 /// Nearer a camera than this (m), a walk's floor is the camera's own standing place.
@@ -1012,41 +948,6 @@ mod tests {
     }
 
     #[test]
-    fn a_level_walk_past_a_stop_on_a_flight_is_not_kept() {
-        let config = MapperConfig::ours();
-        // A and B on the ground floor, 3 m apart along x; C on a flight 0.6 m beside the walk's
-        // middle, 1.1 m up; D on the floor above (2.6 m) right over it; E on the ground floor.
-        let xy = [[0.0, 0.0], [3.0, 0.0], [1.5, 0.6], [1.5, 0.1], [1.5, 0.2]];
-        let floors = [0.0, 0.0, 1.1, 2.6, 0.0];
-        let all = [true; 5];
-        assert!(on_a_flight_beside(&xy, &floors, &all, 0, 1, &config));
-        // Farther than `stairs_keep_off` (0.7 m), or not included, C is no reason.
-        let far = [[0.0, 0.0], [3.0, 0.0], [1.5, 0.75], [1.5, 0.1], [1.5, 0.2]];
-        assert!(!on_a_flight_beside(&far, &floors, &all, 0, 1, &config));
-        let without_c = [true, true, false, true, true];
-        assert!(!on_a_flight_beside(&xy, &floors, &without_c, 0, 1, &config));
-        // Beyond the segment's end the distance is to the end: 0.5 m past B, 0.3 m aside.
-        assert!(
-            (distance_to_segment([3.5, 0.3], [0.0, 0.0], [3.0, 0.0]) - 0.34f64.sqrt()).abs()
-                < 1e-12
-        );
-        assert!(on_a_flight_beside(
-            &[[0.0, 0.0], [3.0, 0.0], [3.5, 0.3]],
-            &[0.0, 0.0, 0.5],
-            &[true; 3],
-            0,
-            1,
-            &config
-        ));
-        // (Without C, D a storey up and E on the walk's own floor are no reason either.)
-        let off = MapperConfig {
-            stairs_keep_off: 0.0,
-            ..config
-        };
-        assert!(!on_a_flight_beside(&xy, &floors, &all, 0, 1, &off));
-    }
-
-    #[test]
     fn a_witness_judges_the_floor_under_a_cameras_tripod() {
         let config = MapperConfig::ours();
         let kept = vec![vec![], vec![2], vec![1]];
@@ -1152,7 +1053,6 @@ mod tests {
             demoted: false,
             witness: None,
             witness_run: None,
-            near_flight: false,
         };
         // Pieces {0, 1} and {2, 3}, and 4 alone; candidates between them.
         let mut ds = vec![
@@ -1197,7 +1097,6 @@ mod tests {
                 demoted: true,
                 witness: None,
                 witness_run: None,
-                near_flight: false,
                 ..climb(0, 2, Some(0.01), true)
             },
             d(0, 1, 0.2, false),
@@ -1226,7 +1125,6 @@ mod tests {
             demoted: false,
             witness: None,
             witness_run: None,
-            near_flight: false,
         }
     }
 

@@ -201,7 +201,6 @@ pub fn distance_rule_graph(truth: &[Viewpoint], d: f64) -> Vec<Viewpoint> {
             demoted: false,
             witness: None,
             witness_run: None,
-            near_flight: false,
         })
         .collect();
     to_connectivity(truth, &decisions)
