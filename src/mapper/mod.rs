@@ -1095,8 +1095,6 @@ mod tests {
             climb(1, 2, Some(0.1), false),
             PairDecision {
                 demoted: true,
-                witness: None,
-                witness_run: None,
                 ..climb(0, 2, Some(0.01), true)
             },
             d(0, 1, 0.2, false),
