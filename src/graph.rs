@@ -8,7 +8,6 @@
 //! breadth-first search is written here because its tie rule (below) is not petgraph's.
 
 use petgraph::graph::{DiGraph, NodeIndex, UnGraph};
-use petgraph::unionfind::UnionFind;
 use petgraph::visit::{Dfs, VisitMap};
 
 /// Adjacency lists over nodes `0..n`: `adj[i]` holds every `j` (ascending) with `edge(i, j)`.
@@ -127,24 +126,6 @@ pub fn components(adj: &[Vec<usize>]) -> Vec<usize> {
     labels
 }
 
-/// Kruskal's algorithm grown from a forest: the pieces are those of the undirected `edges` over
-/// nodes `0..n`; each of `candidates`, in order, is taken when its two ends lie in different
-/// pieces, which it then merges. Returns, per candidate, whether it was taken.
-pub fn join_pieces(
-    n: usize,
-    edges: impl IntoIterator<Item = (usize, usize)>,
-    candidates: impl IntoIterator<Item = (usize, usize)>,
-) -> Vec<bool> {
-    let mut pieces = UnionFind::<usize>::new(n);
-    for (a, b) in edges {
-        pieces.union(a, b);
-    }
-    candidates
-        .into_iter()
-        .map(|(a, b)| pieces.union(a, b))
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -222,12 +203,5 @@ mod tests {
         assert_eq!(components(&[vec![], vec![0]]), [0, 1]);
         assert_eq!(components(&[vec![1], vec![]]), [0, 0]);
         assert!(components(&[]).is_empty());
-    }
-
-    #[test]
-    fn pieces_are_joined_once() {
-        // Pieces {0, 1}, {2}, {3}: 0-1 joins nothing, 1-2 joins, 0-2 then closes a cycle, 2-3 joins.
-        let taken = join_pieces(4, [(0, 1)], [(0, 1), (1, 2), (0, 2), (2, 3)]);
-        assert_eq!(taken, [false, true, false, true]);
     }
 }

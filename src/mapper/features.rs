@@ -4,7 +4,7 @@
 
 use std::collections::HashMap;
 use std::hash::{Hash, Hasher};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rayon::prelude::*;
 
@@ -209,6 +209,32 @@ fn sift_of_skybox(
         .collect()
 }
 
+/// One viewpoint's SIFT descriptors of its 8 views, from the cache under `cache` or computed from
+/// its skybox (`skybox`, or read when `None`) and cached.
+fn sift_descriptors(
+    scans: &ScansDir,
+    scan: &str,
+    v: &Viewpoint,
+    config: &MapperConfig,
+    cache: Option<&Path>,
+    skybox: Option<&Skybox>,
+) -> Result<Vec<Vec<Descriptor>>> {
+    let params = SiftParams::default();
+    let file = cache.map(|d| d.join(format!("{}.sift", v.image_id)));
+    let key = cache_key(scans, scan, &v.image_id, config, &params);
+    if let Some(d) = file.as_deref().and_then(|p| read_cache(p, key)) {
+        return Ok(d);
+    }
+    let d = match skybox {
+        Some(skybox) => sift_of_skybox(skybox, v, config, &params)?,
+        None => sift_of_skybox(&Skybox::load(scans, scan, &v.image_id)?, v, config, &params)?,
+    };
+    if let Some(p) = &file {
+        write_cache(p, key, &d)?;
+    }
+    Ok(d)
+}
+
 /// One viewpoint's SIFT descriptors (when the config uses SIFT) and floor map (when it uses the
 /// free-floor test), each from the cache or computed; the skybox is read only when one is missing.
 fn viewpoint_features(
@@ -218,49 +244,62 @@ fn viewpoint_features(
     config: &MapperConfig,
     cache: Option<&Path>,
 ) -> Result<(Vec<Vec<Descriptor>>, Option<FloorMap>)> {
-    let params = SiftParams::default();
-    let file =
-        |ext: &str| -> Option<PathBuf> { cache.map(|d| d.join(format!("{}.{ext}", v.image_id))) };
     let (radius, cell) = (config.floor_radius(), config.floor_cell);
     // Floor maps of different extents (rules with other distances) live side by side.
-    let floor_ext = format!("r{:.0}.floor", radius * 1000.0);
-    let (sift_file, floor_file) = (file("sift"), file(&floor_ext));
-    let sift_key = cache_key(scans, scan, &v.image_id, config, &params);
+    let floor_file = cache.map(|d| d.join(format!("{}.r{:.0}.floor", v.image_id, radius * 1000.0)));
     let floor_key = floor::cache_key(
         |h| hash_skyboxes(scans, scan, &v.image_id, h),
         v,
         radius,
         cell,
     );
-    let mut descriptors = match &sift_file {
-        Some(p) if config.use_sift => read_cache(p, sift_key),
-        _ => None,
-    };
     let mut floor_map = match &floor_file {
         Some(p) if config.use_floor => floor::read_cache(p, floor_key, cell),
         _ => None,
     };
-    let need_sift = config.use_sift && descriptors.is_none();
     let need_floor = config.use_floor && floor_map.is_none();
-    if need_sift || need_floor {
-        let skybox = Skybox::load(scans, scan, &v.image_id)?;
-        if need_sift {
-            let d = sift_of_skybox(&skybox, v, config, &params)?;
-            if let Some(p) = &sift_file {
-                write_cache(p, sift_key, &d)?;
-            }
-            descriptors = Some(d);
+    let skybox = if need_floor {
+        Some(Skybox::load(scans, scan, &v.image_id)?)
+    } else {
+        None
+    };
+    let descriptors = if config.use_sift {
+        sift_descriptors(scans, scan, v, config, cache, skybox.as_ref())?
+    } else {
+        vec![Vec::new(); VIEWS_PER_VIEWPOINT]
+    };
+    if let Some(skybox) = &skybox {
+        let m = FloorMap::project(skybox, v, radius, cell);
+        if let Some(p) = &floor_file {
+            floor::write_cache(p, floor_key, &m)?;
         }
-        if need_floor {
-            let m = FloorMap::project(&skybox, v, radius, cell);
-            if let Some(p) = &floor_file {
-                floor::write_cache(p, floor_key, &m)?;
-            }
-            floor_map = Some(m);
-        }
+        floor_map = Some(m);
     }
-    let descriptors = descriptors.unwrap_or_else(|| vec![Vec::new(); VIEWS_PER_VIEWPOINT]);
     Ok((descriptors, floor_map))
+}
+
+/// Adds the SIFT descriptors of the viewpoints marked in `need` to their `features` (from the
+/// cache or computed, in parallel), for the joins' ranking (`MapperConfig::join_sift_window`).
+pub fn add_sift(
+    scans: &ScansDir,
+    scan: &str,
+    viewpoints: &[Viewpoint],
+    need: &[bool],
+    config: &MapperConfig,
+    cache: Option<&Path>,
+    features: &mut [ViewpointFeatures],
+) -> Result<()> {
+    features
+        .par_iter_mut()
+        .zip(viewpoints.par_iter().zip(need))
+        .filter(|(_, (v, need))| **need && v.included)
+        .try_for_each(|(f, (v, _))| {
+            let descriptors = sift_descriptors(scans, scan, v, config, cache, None)?;
+            for (view, d) in f.views.iter_mut().zip(descriptors) {
+                view.descriptors = d;
+            }
+            Ok(())
+        })
 }
 
 /// Features of every viewpoint: objects from `objects`, SIFT and floor maps (when the config uses

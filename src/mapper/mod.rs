@@ -161,6 +161,13 @@ pub struct MapperConfig {
     /// pieces, join them, Kruskal-like, by the candidate pairs of least floor mismatch (or, without
     /// the free-floor test, least distance) until no candidate pair joins two pieces.
     pub connect_components: bool,
+    /// Ours, when positive: as `connect_components` joins two pieces, the candidate pairs that
+    /// would join the same two pieces, of the same kind (level or judged climb, demoted or not) and
+    /// within this much floor mismatch of the first, are ranked by their SIFT matches (the fewer of
+    /// the two directions'), most first, then in the usual order. Where two walks are judged
+    /// almost alike, the views that face each other tell the open doorway from the wall. The SIFT
+    /// matches are then counted for every pair, with or without `use_sift`.
+    pub join_sift_window: f64,
     /// Ours, when positive: the floor a kept level walk leaves untested near each end (within
     /// `floor_margin` of its camera, where the camera's tripod hides it) is judged by a witness,
     /// against the other end's map: the viewpoint nearest to that end among those it keeps a
@@ -214,6 +221,7 @@ impl Default for MapperConfig {
             stairs_in_line: false,
             stairs_flight_slope: 0.0,
             connect_components: false,
+            join_sift_window: 0.0,
             floor_witness: 0.0,
             floor_witness_max_run: 0,
             view_width: 640,
@@ -228,7 +236,8 @@ impl MapperConfig {
     /// camera's own highlight within 0.8 m of it more loosely; the tripod's 0.45 m left untested at
     /// each end; no three differing points in a row on a lane), without the object and SIFT
     /// conditions, which add nothing to it; a graph left in pieces is joined
-    /// (`connect_components`). Pairs whose floors differ by up to 1.2 m get the stairs test (its
+    /// (`connect_components`), among near ties by the SIFT matches of the facing views
+    /// (`join_sift_window` 0.1, chosen on seeds 100 to 900 of `storeys.sh`). Pairs whose floors differ by up to 1.2 m get the stairs test (its
     /// limits chosen on seed-100 two-storey houses, `scripts/reproduce/storeys.sh`;
     /// `stairs_max_standing` lowered to the low end of that plateau after held-out houses showed
     /// railings standing 4-7 points), a stop keeping one climb to each floor below and above
@@ -263,6 +272,7 @@ impl MapperConfig {
             stairs_in_line: true,
             stairs_flight_slope: 0.7,
             connect_components: true,
+            join_sift_window: 0.1,
             floor_witness: 2.5,
             floor_witness_max_run: 4,
             ..Self::default()
@@ -302,6 +312,7 @@ impl MapperConfig {
             ("floor_highlight_reach", self.floor_highlight_reach),
             ("floor_highlight_tolerance", self.floor_highlight_tolerance),
             ("floor_witness", self.floor_witness),
+            ("join_sift_window", self.join_sift_window),
         ];
         for (key, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
@@ -498,8 +509,88 @@ pub fn candidate_pairs(positions: &[[f64; 2]], max_distance: f64) -> Vec<(usize,
     pairs
 }
 
-/// Decides navigability for every candidate pair (thesis section 3.4.2: all three conditions).
+/// Decides navigability for every candidate pair (thesis section 3.4.2: all three conditions),
+/// then joins the pieces left ([`judge`], then [`join`]).
 pub fn decide(
+    viewpoints: &[Viewpoint],
+    features: &[ViewpointFeatures],
+    config: &MapperConfig,
+) -> Vec<PairDecision> {
+    let mut decisions = judge(viewpoints, features, config);
+    join(viewpoints, features, config, &mut decisions);
+    decisions
+}
+
+/// The two directions of a pair: from A towards B, and from B towards A; in each, the index of
+/// the views of A and of B that look that way (Algorithm 1's GETIMAGES with `angle` and
+/// `reverse-angle`).
+fn facing_views(pa: [f64; 3], pb: [f64; 3]) -> [usize; 2] {
+    let forward = matterport::heading_between(pa, pb);
+    [
+        view_index(forward),
+        view_index(forward + std::f64::consts::PI),
+    ]
+}
+
+/// The SIFT matches (Lowe's ratio test) of the views of two viewpoints that look each way.
+fn sift_matches(
+    fa: &ViewpointFeatures,
+    fb: &ViewpointFeatures,
+    dirs: [usize; 2],
+    config: &MapperConfig,
+) -> [usize; 2] {
+    dirs.map(|i| {
+        crate::sift::matching::ratio_matches(
+            &fa.views[i].descriptors,
+            &fb.views[i].descriptors,
+            config.sift_ratio,
+        )
+        .len()
+    })
+}
+
+/// Joins the pieces the judged pairs leave (`connect_components`), when the config asks; with
+/// `join_sift_window`, the SIFT matches of the pairs in a window ([`join_sift_viewpoints`]) are
+/// counted from `features` first, where the SIFT condition has not counted them.
+pub fn join(
+    viewpoints: &[Viewpoint],
+    features: &[ViewpointFeatures],
+    config: &MapperConfig,
+    decisions: &mut [PairDecision],
+) {
+    if !config.connect_components {
+        return;
+    }
+    let window = config.join_sift_window;
+    if window > 0.0 && !config.use_sift {
+        for k in join_windows(viewpoints.len(), decisions, config.floor_max_step, window) {
+            let (a, b) = (decisions[k].a, decisions[k].b);
+            let dirs = facing_views(viewpoints[a].position(), viewpoints[b].position());
+            decisions[k].sift = sift_matches(&features[a], &features[b], dirs, config);
+        }
+    }
+    connect_components(viewpoints.len(), decisions, config.floor_max_step, window);
+}
+
+/// The viewpoints whose SIFT [`join`] reads under `join_sift_window` (without the SIFT
+/// condition): the ends of the pairs in a join window.
+pub fn join_sift_viewpoints(
+    n: usize,
+    decisions: &[PairDecision],
+    config: &MapperConfig,
+) -> Vec<bool> {
+    let mut need = vec![false; n];
+    if config.connect_components && config.join_sift_window > 0.0 && !config.use_sift {
+        for k in join_windows(n, decisions, config.floor_max_step, config.join_sift_window) {
+            need[decisions[k].a] = true;
+            need[decisions[k].b] = true;
+        }
+    }
+    need
+}
+
+/// Judges every candidate pair by the rule's conditions (all but the joins).
+pub fn judge(
     viewpoints: &[Viewpoint],
     features: &[ViewpointFeatures],
     config: &MapperConfig,
@@ -513,25 +604,12 @@ pub fn decide(
         .filter(|&(a, b)| viewpoints[a].included && viewpoints[b].included)
         .map(|(a, b)| {
             let distance = (xy[a][0] - xy[b][0]).hypot(xy[a][1] - xy[b][1]);
-            // The two directions: from A towards B, and from B towards A; in each, the views of A and
-            // of B that look that way (Algorithm 1's GETIMAGES with `angle` and `reverse-angle`).
-            let forward = matterport::heading_between(pos[a], pos[b]);
-            let dirs = [
-                view_index(forward),
-                view_index(forward + std::f64::consts::PI),
-            ];
+            let dirs = facing_views(pos[a], pos[b]);
             let (fa, fb) = (&features[a], &features[b]);
             let objects =
                 dirs.map(|i| object_similarity(&fa.views[i].classes, &fb.views[i].classes));
             let sift = if config.use_sift {
-                dirs.map(|i| {
-                    crate::sift::matching::ratio_matches(
-                        &fa.views[i].descriptors,
-                        &fb.views[i].descriptors,
-                        config.sift_ratio,
-                    )
-                    .len()
-                })
+                sift_matches(fa, fb, dirs, config)
             } else {
                 [0, 0]
             };
@@ -635,9 +713,6 @@ pub fn decide(
         if on {
             one_foot(&floors, &mut decisions, config.floor_max_step, way, line);
         }
-    }
-    if config.connect_components {
-        connect_components(viewpoints.len(), &mut decisions, config.floor_max_step);
     }
     decisions
 }
@@ -808,14 +883,11 @@ pub fn one_foot(
     }
 }
 
-/// Joins the pieces of the graph of navigable decisions: the other `joinable` candidate pairs,
-/// least floor mismatch first (then least distance; without the free-floor test, by distance
-/// alone), become navigable (and `joined`) where they join two pieces, as Kruskal's algorithm
-/// grows a spanning forest; climbs taken back by `stairs_one_foot` or `stairs_one_head` (`demoted`)
-/// come after every other judged pair, and climbs too short to judge (untested, on different
-/// floors) after those. Pairs where every point differs (walled off) are never joined.
-pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f64) {
-    let untested_climb = |d: &PairDecision| d.climb > max_step && d.floor.is_none();
+/// The order in which `connect_components` tries the candidate pairs (indices into
+/// `decisions`), with each one's kind: untested climbs last, demoted climbs after the rest, then
+/// least mismatch, then least distance.
+fn join_order(decisions: &[PairDecision], max_step: f64) -> Vec<(usize, (bool, bool))> {
+    let kind = |d: &PairDecision| (d.climb > max_step && d.floor.is_none(), d.demoted);
     let mut order: Vec<usize> = (0..decisions.len())
         .filter(|&k| {
             let d = &decisions[k];
@@ -824,22 +896,109 @@ pub fn connect_components(n: usize, decisions: &mut [PairDecision], max_step: f6
         .collect();
     order.sort_by(|&x, &y| {
         let (p, q) = (&decisions[x], &decisions[y]);
-        untested_climb(p)
-            .cmp(&untested_climb(q))
-            .then(p.demoted.cmp(&q.demoted))
+        kind(p)
+            .cmp(&kind(q))
             .then(p.mismatch().total_cmp(&q.mismatch()))
             .then(p.distance.total_cmp(&q.distance))
     });
-    let taken = crate::graph::join_pieces(
-        n,
-        decisions.iter().filter(|d| d.navigable).map(|d| (d.a, d.b)),
-        order.iter().map(|&k| (decisions[k].a, decisions[k].b)),
-    );
-    for (k, taken) in order.into_iter().zip(taken) {
-        if taken {
-            decisions[k].navigable = true;
-            decisions[k].joined = true;
+    order
+        .into_iter()
+        .map(|k| (k, kind(&decisions[k])))
+        .collect()
+}
+
+/// Kruskal's algorithm over `order` from the pieces of the navigable decisions: for each pair
+/// that joins two pieces, `pick` chooses which of the window's pairs joins them (the window:
+/// that pair and every later one of its kind, joining the same two pieces, within `window` of its
+/// mismatch; only the first when `window` is 0). The pieces after each join do not depend on the
+/// choice, since every pair of the window joins the same two.
+fn kruskal_windows(
+    n: usize,
+    decisions: &[PairDecision],
+    order: &[(usize, (bool, bool))],
+    window: f64,
+    mut pick: impl FnMut(&[usize]),
+) {
+    let mut pieces = petgraph::unionfind::UnionFind::<usize>::new(n);
+    for d in decisions.iter().filter(|d| d.navigable) {
+        pieces.union(d.a, d.b);
+    }
+    for (i, &(first, head)) in order.iter().enumerate() {
+        let (a, b) = (decisions[first].a, decisions[first].b);
+        let (x, y) = (pieces.find_mut(a), pieces.find_mut(b));
+        if x == y {
+            continue;
         }
+        let mut members = vec![first];
+        if window > 0.0 {
+            let limit = decisions[first].mismatch() + window;
+            for &(k, kind) in &order[i + 1..] {
+                let d = &decisions[k];
+                if kind != head || d.mismatch() > limit {
+                    break;
+                }
+                let ends = [pieces.find_mut(d.a), pieces.find_mut(d.b)];
+                if ends == [x, y] || ends == [y, x] {
+                    members.push(k);
+                }
+            }
+        }
+        pick(&members);
+        pieces.union(a, b);
+    }
+}
+
+/// The candidate pairs that share a join window with another ([`connect_components`] with
+/// `window`): those whose SIFT matches rank the join.
+pub fn join_windows(
+    n: usize,
+    decisions: &[PairDecision],
+    max_step: f64,
+    window: f64,
+) -> Vec<usize> {
+    let order = join_order(decisions, max_step);
+    let mut inside = Vec::new();
+    kruskal_windows(n, decisions, &order, window, |members| {
+        if members.len() > 1 {
+            inside.extend_from_slice(members);
+        }
+    });
+    inside.sort_unstable();
+    inside.dedup();
+    inside
+}
+
+/// Joins the pieces of the graph of navigable decisions: the other `joinable` candidate pairs,
+/// least floor mismatch first (then least distance; without the free-floor test, by distance
+/// alone), become navigable (and `joined`) where they join two pieces, as Kruskal's algorithm
+/// grows a spanning forest; climbs taken back by `stairs_one_foot` or `stairs_one_head` (`demoted`)
+/// come after every other judged pair, and climbs too short to judge (untested, on different
+/// floors) after those. Pairs where every point differs (walled off) are never joined. With
+/// `sift_window` positive, the pair that joins two pieces is, of the candidates of the same kind
+/// that join the same two pieces within `sift_window` of the first one's mismatch, the one whose
+/// facing views share the most SIFT matches (`sift`, the fewer of the two directions'), then the
+/// first.
+pub fn connect_components(
+    n: usize,
+    decisions: &mut [PairDecision],
+    max_step: f64,
+    sift_window: f64,
+) {
+    let order = join_order(decisions, max_step);
+    let matches = |d: &PairDecision| d.sift[0].min(d.sift[1]);
+    let mut taken = Vec::new();
+    kruskal_windows(n, decisions, &order, sift_window, |members| {
+        let mut best = members[0];
+        for &k in &members[1..] {
+            if matches(&decisions[k]) > matches(&decisions[best]) {
+                best = k;
+            }
+        }
+        taken.push(best);
+    });
+    for k in taken {
+        decisions[k].navigable = true;
+        decisions[k].joined = true;
     }
 }
 
@@ -1035,9 +1194,9 @@ mod tests {
         assert_eq!(object_similarity(&[1, 2], &[3]), 0.0);
     }
 
-    #[test]
-    fn pieces_are_joined_by_the_least_mismatched_pairs_without_cycles() {
-        let d = |a, b, floor: f64, navigable| PairDecision {
+    /// A level pair `1 + a` m long, judged by the floor test at `floor`.
+    fn level(a: usize, b: usize, floor: f64, navigable: bool) -> PairDecision {
+        PairDecision {
             a,
             b,
             distance: 1.0 + a as f64,
@@ -1053,7 +1212,12 @@ mod tests {
             demoted: false,
             witness: None,
             witness_run: None,
-        };
+        }
+    }
+
+    #[test]
+    fn pieces_are_joined_by_the_least_mismatched_pairs_without_cycles() {
+        let d = level;
         // Pieces {0, 1} and {2, 3}, and 4 alone; candidates between them.
         let mut ds = vec![
             d(0, 1, 0.0, true),
@@ -1063,13 +1227,13 @@ mod tests {
             d(0, 2, 0.5, false),
             d(3, 4, 0.9, false),
         ];
-        connect_components(5, &mut ds, 0.25);
+        connect_components(5, &mut ds, 0.25, 0.0);
         assert_eq!(joined(&ds), vec![(0, 3), (3, 4)]);
         assert!(ds.iter().filter(|d| d.joined).all(|d| d.navigable));
         assert_eq!(ds.iter().filter(|d| d.navigable).count(), 4);
         // A connected graph gets nothing.
         let mut ds = vec![d(0, 1, 0.0, true), d(0, 1, 0.5, false)];
-        connect_components(2, &mut ds, 0.25);
+        connect_components(2, &mut ds, 0.25, 0.0);
         assert!(!ds[1].navigable);
         // Climbs: one too short to judge (untested), one judged though poorly, one not joinable.
         // The judged one joins first, however much nearer the untested one is; the untested one
@@ -1087,7 +1251,7 @@ mod tests {
             climb(2, 3, None, true),
             climb(3, 4, None, false),
         ];
-        connect_components(5, &mut ds, 0.25);
+        connect_components(5, &mut ds, 0.25, 0.0);
         assert_eq!(joined(&ds), vec![(0, 2), (2, 3)]);
         // A climb taken back by the one-climb rules joins after a worse level pair that joins the
         // same pieces (0-1 on the ground, 2 the stop that 1 already climbs to).
@@ -1100,7 +1264,7 @@ mod tests {
             d(0, 1, 0.2, false),
         ];
         ds[0].navigable = true;
-        connect_components(3, &mut ds, 0.25);
+        connect_components(3, &mut ds, 0.25, 0.0);
         assert_eq!(joined(&ds), vec![(0, 1)]);
     }
 
@@ -1137,6 +1301,53 @@ mod tests {
     /// The pairs `connect_components` joined.
     fn joined(ds: &[PairDecision]) -> Vec<(usize, usize)> {
         ds.iter().filter(|d| d.joined).map(|d| (d.a, d.b)).collect()
+    }
+
+    #[test]
+    fn within_the_sift_window_the_join_with_most_matches_is_taken() {
+        let d = |a, b, floor, sift, navigable| PairDecision {
+            sift,
+            ..level(a, b, floor, navigable)
+        };
+        // Pieces {0, 1}, {2, 3} and {4}. Between the first two: 1-2 the least mismatched, 0-3 with
+        // more matches (counted by the fewer direction: 20 against 5), 0-2 with the most but
+        // beyond the window. 3-4 joins other pieces: its matches never rank the first two's pairs.
+        let ds = || {
+            vec![
+                d(0, 1, 0.0, [0, 0], true),
+                d(2, 3, 0.0, [0, 0], true),
+                d(1, 2, 0.10, [5, 90], false),
+                d(0, 3, 0.18, [20, 25], false),
+                d(3, 4, 0.19, [99, 99], false),
+                d(0, 2, 0.25, [80, 80], false),
+            ]
+        };
+        let join = |window| {
+            let mut ds = ds();
+            connect_components(5, &mut ds, 0.25, window);
+            joined(&ds)
+        };
+        assert_eq!(join(0.0), [(1, 2), (3, 4)]);
+        assert_eq!(join(0.05), [(1, 2), (3, 4)]);
+        assert_eq!(join(0.1), [(0, 3), (3, 4)]);
+        assert_eq!(join(0.2), [(3, 4), (0, 2)]);
+        // The pairs whose SIFT the window reads: those sharing it with another, nothing without.
+        assert_eq!(join_windows(5, &ds(), 0.25, 0.1), [2, 3]);
+        assert_eq!(join_windows(5, &ds(), 0.25, 0.2), [2, 3, 5]);
+        assert!(join_windows(5, &ds(), 0.25, 0.0).is_empty());
+        // A demoted climb is of another kind: however many its matches, it does not outrank a
+        // level pair inside the window.
+        let mut ds = vec![
+            d(0, 1, 0.0, [0, 0], true),
+            d(1, 2, 0.10, [5, 5], false),
+            PairDecision {
+                demoted: true,
+                climb: 1.0,
+                ..d(0, 2, 0.11, [90, 90], false)
+            },
+        ];
+        connect_components(3, &mut ds, 0.25, 0.1);
+        assert_eq!(joined(&ds), [(1, 2)]);
     }
 
     #[test]

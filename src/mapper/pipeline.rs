@@ -11,8 +11,8 @@ use super::eval::{MapScores, evaluate};
 use super::features::{self, objects_from_annotations};
 use super::floor::{self, FloorMap};
 use super::{
-    MapperConfig, PairDecision, candidate_pairs, check_same_viewpoints, decide, same_floor,
-    to_connectivity,
+    MapperConfig, PairDecision, candidate_pairs, check_same_viewpoints, join, join_sift_viewpoints,
+    judge, same_floor, to_connectivity,
 };
 use crate::detector::load::LoadedDetector;
 use crate::detector::{MaskRcnn, MaskRcnnConfig};
@@ -153,7 +153,7 @@ pub fn map_scan(request: &MapRequest, progress: &dyn Progress) -> Result<MapOutc
         .cache
         .then(|| request.scans.join(scan).join("mapper_cache"));
     progress.start("features", viewpoints.len() as u64);
-    let features = features::compute(
+    let mut features = features::compute(
         &scans,
         scan,
         &viewpoints,
@@ -165,7 +165,21 @@ pub fn map_scan(request: &MapRequest, progress: &dyn Progress) -> Result<MapOutc
     progress.finish();
     let features_seconds = start.elapsed().as_secs_f64();
     let start = Instant::now();
-    let decisions = decide(&viewpoints, &features, config);
+    let mut decisions = judge(&viewpoints, &features, config);
+    // The joins' near ties read SIFT: only the viewpoints they involve get it.
+    let need = join_sift_viewpoints(viewpoints.len(), &decisions, config);
+    if need.contains(&true) {
+        features::add_sift(
+            &scans,
+            scan,
+            &viewpoints,
+            &need,
+            config,
+            cache.as_deref(),
+            &mut features,
+        )?;
+    }
+    join(&viewpoints, &features, config, &mut decisions);
     let graph = to_connectivity(&viewpoints, &decisions);
     Ok(MapOutcome {
         viewpoints,

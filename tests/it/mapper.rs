@@ -146,20 +146,25 @@ fn the_free_floor_rule_drops_the_blocked_pairs_of_the_distance_rule() {
     assert!(so.precision > 0.95 && so.recall > 0.8, "ours: {so:?}");
     assert_eq!(so.connected_pairs_kept, 1.0);
     assert_eq!(so.paths_traversable, so.paths);
-    // One floor map per viewpoint is cached (no SIFT: the rule does not use it).
+    // One floor map per viewpoint is cached, and SIFT only for the viewpoints of the joins' near
+    // ties (`join_sift_window`: the rule has no SIFT condition), not for every viewpoint.
     let cache = dir.path().join(&scan).join("mapper_cache");
-    let floors = std::fs::read_dir(&cache)
-        .unwrap()
-        .filter(|e| {
-            e.as_ref()
-                .unwrap()
-                .path()
-                .extension()
-                .is_some_and(|x| x == "floor")
-        })
-        .count();
+    let count = |ext: &str| {
+        std::fs::read_dir(&cache)
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .unwrap()
+                    .path()
+                    .extension()
+                    .is_some_and(|x| x == ext)
+            })
+            .count()
+    };
+    let (floors, sifts) = (count("floor"), count("sift"));
     assert_eq!(floors, truth.len());
-    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), truth.len());
+    assert!(sifts < truth.len(), "SIFT of {sifts} viewpoints");
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), floors + sifts);
     // `floor-pair` on the first true edge: a verdict and a picture.
     let (i, j) = (0..truth.len())
         .flat_map(|i| (0..truth.len()).map(move |j| (i, j)))
