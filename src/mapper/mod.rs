@@ -165,8 +165,8 @@ pub struct MapperConfig {
     /// would join the same two pieces, of the same kind (level or judged climb, demoted or not) and
     /// within this much floor mismatch of the first, are ranked by their SIFT matches (the fewer of
     /// the two directions'), most first, then in the usual order. Where two walks are judged
-    /// almost alike, the views that face each other tell the open doorway from the wall. The SIFT
-    /// matches are then counted for every pair, with or without `use_sift`.
+    /// almost alike, the views that face each other tell the open doorway from the wall. Without
+    /// `use_sift`, SIFT is computed only for the pairs of such windows ([`join_sift_viewpoints`]).
     pub join_sift_window: f64,
     /// Ours, when positive: the floor a kept level walk leaves untested near each end (within
     /// `floor_margin` of its camera, where the camera's tripod hides it) is judged by a witness,
@@ -237,9 +237,9 @@ impl MapperConfig {
     /// each end; no three differing points in a row on a lane), without the object and SIFT
     /// conditions, which add nothing to it; a graph left in pieces is joined
     /// (`connect_components`), among near ties by the SIFT matches of the facing views
-    /// (`join_sift_window` 0.1, chosen on seeds 100 to 900 of `storeys.sh`). Pairs whose floors differ by up to 1.2 m get the stairs test (its
-    /// limits chosen on seed-100 two-storey houses, `scripts/reproduce/storeys.sh`;
-    /// `stairs_max_standing` lowered to the low end of that plateau after held-out houses showed
+    /// (`join_sift_window` 0.1, chosen on seeds 100 to 900 of `storeys.sh`). Pairs whose floors
+    /// differ by up to 1.2 m get the stairs test (its limits chosen on seed-100 two-storey houses,
+    /// `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the low end of that plateau after held-out houses showed
     /// railings standing 4-7 points), a stop keeping one climb to each floor below and above
     /// (`stairs_one_foot`, `stairs_one_head`), the one in line with the flight where it can tell
     /// (`stairs_in_line`), a walk flatter than a flight judged over a floor and a flight too
