@@ -50,7 +50,7 @@ impl Ranks {
     }
 
     /// Shard `k` of `n` of a job array (from `--shard K/N`): no communication; each shard writes
-    /// its part and the last one to finish merges (see [`merge_shards`]).
+    /// its part and the last one to finish merges (see `merge_shards`).
     pub fn shard(k: usize, n: usize) -> Result<Self> {
         if n == 0 || k >= n {
             return Err(Error::Invalid(format!(
