@@ -561,15 +561,31 @@ pub fn join(
     if !config.connect_components {
         return;
     }
-    let window = config.join_sift_window;
-    if window > 0.0 && !config.use_sift {
-        for k in join_windows(viewpoints.len(), decisions, config.floor_max_step, window) {
-            let (a, b) = (decisions[k].a, decisions[k].b);
-            let dirs = facing_views(viewpoints[a].position(), viewpoints[b].position());
-            decisions[k].sift = sift_matches(&features[a], &features[b], dirs, config);
-        }
+    for k in uncounted_window_pairs(viewpoints.len(), decisions, config) {
+        let (a, b) = (decisions[k].a, decisions[k].b);
+        let dirs = facing_views(viewpoints[a].position(), viewpoints[b].position());
+        decisions[k].sift = sift_matches(&features[a], &features[b], dirs, config);
     }
-    connect_components(viewpoints.len(), decisions, config.floor_max_step, window);
+    connect_components(
+        viewpoints.len(),
+        decisions,
+        config.floor_max_step,
+        config.join_sift_window,
+    );
+}
+
+/// The pairs of the join windows whose SIFT matches [`join`] must count itself: all of them under
+/// `join_sift_window` when the SIFT condition has not counted every pair's, none otherwise.
+fn uncounted_window_pairs(
+    n: usize,
+    decisions: &[PairDecision],
+    config: &MapperConfig,
+) -> Vec<usize> {
+    if config.connect_components && config.join_sift_window > 0.0 && !config.use_sift {
+        join_windows(n, decisions, config.floor_max_step, config.join_sift_window)
+    } else {
+        Vec::new()
+    }
 }
 
 /// The viewpoints whose SIFT [`join`] reads under `join_sift_window` (without the SIFT
@@ -580,11 +596,9 @@ pub fn join_sift_viewpoints(
     config: &MapperConfig,
 ) -> Vec<bool> {
     let mut need = vec![false; n];
-    if config.connect_components && config.join_sift_window > 0.0 && !config.use_sift {
-        for k in join_windows(n, decisions, config.floor_max_step, config.join_sift_window) {
-            need[decisions[k].a] = true;
-            need[decisions[k].b] = true;
-        }
+    for k in uncounted_window_pairs(n, decisions, config) {
+        need[decisions[k].a] = true;
+        need[decisions[k].b] = true;
     }
     need
 }
