@@ -239,15 +239,15 @@ impl MapperConfig {
     /// (`connect_components`), among near ties by the SIFT matches of the facing views
     /// (`join_sift_window` 0.1, chosen on seeds 100 to 900 of `storeys.sh`). Pairs whose floors
     /// differ by up to 1.2 m get the stairs test (its limits chosen on seed-100 two-storey houses,
-    /// `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the low end of that plateau after held-out houses showed
-    /// railings standing 4-7 points), a stop keeping one climb to each floor below and above
-    /// (`stairs_one_foot`, `stairs_one_head`), the one in line with the flight where it can tell
-    /// (`stairs_in_line`), a walk flatter than a flight judged over a floor and a flight too
-    /// (`stairs_flight_slope` 0.7), and the floor under each camera's tripod judged by a witness
-    /// (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the seed-100 two-storey
-    /// houses). The floor settings were tuned on the seed-100 `real` houses and scored on five held
-    /// out (seed 300), `real` and `clean` (`scripts/reproduce/tune_mapper.sh`). `map` and the demo
-    /// map with it.
+    /// `scripts/reproduce/storeys.sh`; `stairs_max_standing` lowered to the low end of that plateau
+    /// after held-out houses showed railings standing 4-7 points), a stop keeping one climb to each
+    /// floor below and above (`stairs_one_foot`, `stairs_one_head`), the one in line with the
+    /// flight where it can tell (`stairs_in_line`), a walk flatter than a flight judged over a
+    /// floor and a flight too (`stairs_flight_slope` 0.7), and the floor under each camera's tripod
+    /// judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the
+    /// seed-100 two-storey houses). The floor settings were tuned on the seed-100 `real` houses and
+    /// scored on five held out (seed 300), `real` and `clean` (`scripts/reproduce/tune_mapper.sh`).
+    /// `map` and the demo map with it.
     pub fn ours() -> Self {
         Self {
             max_distance: 3.5,
