@@ -254,7 +254,7 @@ fn viewpoint_features(
         cell,
     );
     let mut floor_map = match &floor_file {
-        Some(p) if config.use_floor => floor::read_cache(p, floor_key, cell),
+        Some(p) if config.use_floor => floor::read_cache(p, floor_key, cell, v),
         _ => None,
     };
     let need_floor = config.use_floor && floor_map.is_none();

@@ -24,6 +24,15 @@
 //! `highlight_tolerance`). And a wall's edge or a piece of furniture grazing the body shows as a few
 //! differing points in a row on one lane, where noise scatters them: such a run fails the walk
 //! however small the share of differing points (`max_run`).
+//!
+//! Pale surfaces defeat the colour test: a white refrigerator door seen by one camera and pale
+//! tiles by the other differ by little more than light common to the three channels, which the
+//! gloss tolerance forgives. The texture test looks at the pattern instead, as plane-sweep stereo
+//! scores photo-consistency by correlation: where the floor is clear, both maps show the same
+//! floor, so where both show texture (tile joints, plank edges) around a point, the two patches
+//! correlate; an obstacle puts a different surface at that place in each map (each camera's view
+//! of it falls onto the floor plane along its own rays), whose patterns do not. Light added by a
+//! highlight or taken by a shadow leaves the correlation alone. A plain patch is no evidence.
 
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -68,6 +77,12 @@ pub struct FloorSettings {
     /// shoulder turns the added light into a change of colour too).
     pub highlight_reach: f64,
     pub highlight_tolerance: f64,
+    /// When positive, the texture test: a point whose colours agree still differs where both maps
+    /// resolve the floor to a cell and show texture there (the grey level's standard deviation over the patch of
+    /// [`TEXTURE_HALF`] around it above this, in units of 255) and the two patches correlate
+    /// less than `texture_ncc` (normalised cross-correlation).
+    pub texture_std: f64,
+    pub texture_ncc: f64,
     /// The stairs test, when positive: a flight's slope (rise over run). A sloped walk flatter
     /// than that is judged along three surfaces, the straight ramp between the two floors and a
     /// flight of this slope at either end with the rest of the walk on the other floor
@@ -246,6 +261,29 @@ pub struct FloorMap {
     pub j0: i64,
     pub cell: f64,
     pub rgb: RgbImage,
+    /// The camera the map was projected from, for how finely it resolves the floor
+    /// ([`FloorMap::footprint`]); `None`: finely everywhere.
+    pub camera: Option<Camera>,
+}
+
+/// A floor map's camera: where it stands, how high above the floor, and its skybox faces' side.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    pub xy: [f64; 2],
+    pub height: f64,
+    pub face_size: u32,
+}
+
+impl Camera {
+    /// The camera of `viewpoint`, whose skybox faces are `face_size` pixels square.
+    pub fn of(viewpoint: &Viewpoint, face_size: u32) -> Self {
+        let [x, y, _] = viewpoint.position();
+        Camera {
+            xy: [x, y],
+            height: viewpoint.height,
+            face_size,
+        }
+    }
 }
 
 impl FloorMap {
@@ -275,7 +313,20 @@ impl FloorMap {
             j0,
             cell,
             rgb: sample_bilinear(&skybox.faces, &samples, width as u32, height as u32),
+            camera: Some(Camera::of(viewpoint, skybox.face_size())),
         }
+    }
+
+    /// How long a stretch of floor at `p` one skybox pixel covers (m), along the ray from the
+    /// camera (the longer side of its footprint): a pixel spans about pi/2 / face_size radians,
+    /// and the floor at horizontal distance r from a camera h above it lies at (r^2 + h^2) / h
+    /// metres per radian. 0 without a camera.
+    pub fn footprint(&self, p: [f64; 2]) -> f64 {
+        self.camera.map_or(0.0, |c| {
+            let r2 = (p[0] - c.xy[0]).powi(2) + (p[1] - c.xy[1]).powi(2);
+            let h = c.height.max(1e-6);
+            std::f64::consts::FRAC_PI_2 / c.face_size.max(1) as f64 * (r2 + h * h) / h
+        })
     }
 
     /// The mean colour of the 3x3 cells around the cell holding world point `p`, or `None` when
@@ -420,7 +471,8 @@ impl WalkTest {
 }
 
 /// Compares the two maps along the walk from `a` to `b` ([`walk_points`]): a point off either map
-/// differs; the others as the settings say (see the module's notes).
+/// differs; the others as the settings say (see the module's notes), then, with
+/// `texture_std`, by the texture test too.
 pub fn test_walk(
     ma: &FloorMap,
     mb: &FloorMap,
@@ -428,7 +480,15 @@ pub fn test_walk(
     b: [f64; 2],
     s: &FloorSettings,
 ) -> WalkTest {
-    test_points(ma, mb, a, b, walk_points(a, b, s), s)
+    let mut walk = test_points(ma, mb, a, b, walk_points(a, b, s), s);
+    if s.texture_std > 0.0 {
+        for (p, d) in walk.points.iter().zip(walk.differs.iter_mut()) {
+            if !*d && texture_differs(ma, mb, *p, s) {
+                *d = true;
+            }
+        }
+    }
+    walk
 }
 
 /// Compares the maps of the cameras at `a` and `b` at `points` (ordered as [`walk_points`] orders
@@ -446,6 +506,54 @@ pub fn test_points(
         .map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
         .collect();
     compare(points, &means, a, b, s)
+}
+
+/// Half the side of the patch the texture test compares (m): with 0.04 m cells, squares of 5 x 5
+/// cells (0.2 m; 0.12 m, squares of 7 x 7, measured worse on the tuning houses).
+pub const TEXTURE_HALF: f64 = 0.08;
+
+/// The grey levels (the mean of the three channels) of the square of cells within
+/// [`TEXTURE_HALF`] of the cell holding `p`, or `None` when it is not all on the map.
+fn grey_patch(m: &FloorMap, p: [f64; 2]) -> Option<Vec<f64>> {
+    let r = (TEXTURE_HALF / m.cell).round().max(1.0) as i64;
+    let i = (p[0] / m.cell).floor() as i64 - m.i0;
+    let j = (p[1] / m.cell).floor() as i64 - m.j0;
+    let (w, h) = (m.rgb.width() as i64, m.rgb.height() as i64);
+    if i < r || j < r || i + r >= w || j + r >= h {
+        return None;
+    }
+    Some(
+        (j - r..=j + r)
+            .flat_map(|y| (i - r..=i + r).map(move |x| (x as u32, y as u32)))
+            .map(|(x, y)| {
+                let px = m.rgb.get_pixel(x, y).0;
+                (px[0] as f64 + px[1] as f64 + px[2] as f64) / 3.0
+            })
+            .collect(),
+    )
+}
+
+/// The texture test at `p` (see [`FloorSettings::texture_std`]): true when both maps resolve
+/// the floor there to a cell ([`FloorMap::footprint`]) and show texture that does not correlate.
+fn texture_differs(ma: &FloorMap, mb: &FloorMap, p: [f64; 2], s: &FloorSettings) -> bool {
+    // Only where both panoramas resolve the floor to a cell: coarser, the patch shows each
+    // camera's own blur, which correlates no better than two different surfaces.
+    if ma.footprint(p) > ma.cell || mb.footprint(p) > mb.cell {
+        return false;
+    }
+    let (Some(x), Some(y)) = (grey_patch(ma, p), grey_patch(mb, p)) else {
+        return false;
+    };
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for (u, v) in x.iter().zip(&y) {
+        sxx += (u - mx) * (u - mx);
+        syy += (v - my) * (v - my);
+        sxy += (u - mx) * (v - my);
+    }
+    let min_var = s.texture_std * s.texture_std * n;
+    sxx > min_var && syy > min_var && sxy < s.texture_ncc * (sxx * syy).sqrt()
 }
 
 /// The surfaces a sloped walk is judged along ([`test_sloped_walk`]).
@@ -757,7 +865,7 @@ impl TopDown {
     }
 }
 
-const MAGIC: &[u8; 4] = b"WFF1";
+const MAGIC: &[u8; 4] = b"WFF2";
 
 /// A cache key for a floor map: the skybox files, the pose and height, and the map's extent.
 pub(super) fn cache_key(
@@ -778,10 +886,15 @@ pub(super) fn cache_key(
     h.finish()
 }
 
-/// Reads a cached floor map written by [`write_cache`] with the same key.
-pub(super) fn read_cache(path: &Path, key: u64, cell: f64) -> Option<FloorMap> {
+/// Reads a cached floor map of `viewpoint` written by [`write_cache`] with the same key.
+pub(super) fn read_cache(
+    path: &Path,
+    key: u64,
+    cell: f64,
+    viewpoint: &Viewpoint,
+) -> Option<FloorMap> {
     let bytes = std::fs::read(path).ok()?;
-    let (head, rest) = bytes.split_at_checked(32)?;
+    let (head, rest) = bytes.split_at_checked(36)?;
     let word = |k: usize| -> [u8; 8] { head[k..k + 8].try_into().expect("8 bytes") };
     if &head[..4] != MAGIC || u64::from_le_bytes(word(4)) != key {
         return None;
@@ -789,11 +902,19 @@ pub(super) fn read_cache(path: &Path, key: u64, cell: f64) -> Option<FloorMap> {
     let (i0, j0) = (i64::from_le_bytes(word(12)), i64::from_le_bytes(word(20)));
     let w = u16::from_le_bytes(head[28..30].try_into().ok()?) as u32;
     let h = u16::from_le_bytes(head[30..32].try_into().ok()?) as u32;
+    let face_size = u32::from_le_bytes(head[32..36].try_into().ok()?);
     if rest.len() != w as usize * h as usize * 3 {
         return None;
     }
     let rgb = RgbImage::from_raw(w, h, rest.to_vec())?;
-    Some(FloorMap { i0, j0, cell, rgb })
+    let camera = Some(Camera::of(viewpoint, face_size));
+    Some(FloorMap {
+        i0,
+        j0,
+        cell,
+        rgb,
+        camera,
+    })
 }
 
 /// Writes a floor map under `key`, atomically.
@@ -804,6 +925,8 @@ pub(super) fn write_cache(path: &Path, key: u64, map: &FloorMap) -> Result<()> {
     bytes.extend_from_slice(&map.j0.to_le_bytes());
     bytes.extend_from_slice(&(map.rgb.width() as u16).to_le_bytes());
     bytes.extend_from_slice(&(map.rgb.height() as u16).to_le_bytes());
+    let face_size = map.camera.map_or(0, |c| c.face_size);
+    bytes.extend_from_slice(&face_size.to_le_bytes());
     bytes.extend_from_slice(map.rgb.as_raw());
     crate::io::write_atomic(path, &bytes)
 }
@@ -830,6 +953,8 @@ mod tests {
             gloss_tolerance: 0.0,
             highlight_reach: 0.0,
             highlight_tolerance: 0.2,
+            texture_std: 0.0,
+            texture_ncc: 0.0,
             flight_slope: 0.0,
         }
     }
@@ -841,6 +966,7 @@ mod tests {
             j0: 0,
             cell: 0.1,
             rgb: RgbImage::from_pixel(10, 10, image::Rgb(color)),
+            camera: None,
         }
     }
 
@@ -874,6 +1000,107 @@ mod tests {
             blocked.rgb.put_pixel(6, y, image::Rgb([190, 100, 100]));
         }
         (s, [0.25, 0.55], [0.85, 0.55], same, blocked)
+    }
+
+    /// A 1.2 m square map with cell 0.04 m (30 x 30 cells) of planks: a dark joint (grey 60) in
+    /// every third column, the rest grey 140; `across` turns the joints into rows.
+    fn planks(across: bool) -> FloorMap {
+        let rgb = RgbImage::from_fn(30, 30, |x, y| {
+            let joint = if across { y % 3 == 0 } else { x % 3 == 0 };
+            image::Rgb(if joint { [60; 3] } else { [140; 3] })
+        });
+        FloorMap {
+            i0: 0,
+            j0: 0,
+            cell: 0.04,
+            rgb,
+            camera: None,
+        }
+    }
+
+    #[test]
+    fn the_texture_test_tells_a_pattern_apart_from_its_light() {
+        let s = FloorSettings {
+            cell: 0.04,
+            texture_std: 10.0,
+            texture_ncc: 0.2,
+            ..settings()
+        };
+        let p = [0.6, 0.6];
+        let floor = planks(false);
+        assert!(!texture_differs(&floor, &floor.clone(), p, &s));
+        // The same planks under more light (a gain and light added to every channel) correlate.
+        let mut lit = floor.clone();
+        for px in lit.rgb.pixels_mut() {
+            px.0 = px.0.map(|v| (v as f32 * 1.4 + 30.0).min(255.0) as u8);
+        }
+        assert!(!texture_differs(&floor, &lit, p, &s));
+        // Joints across instead of along: the 5 x 5 patches' correlation is exactly 0.
+        assert!(texture_differs(&floor, &planks(true), p, &s));
+        // A plain patch on either side is no evidence.
+        let plain = FloorMap {
+            rgb: RgbImage::from_pixel(30, 30, image::Rgb([113; 3])),
+            ..floor.clone()
+        };
+        assert!(!texture_differs(&floor, &plain, p, &s));
+        assert!(!texture_differs(&plain, &floor, p, &s));
+        // Nor is a patch that runs off a map.
+        assert!(!texture_differs(&floor, &planks(true), [0.02, 0.6], &s));
+        // The patch around cell (15, 15) has one joint in its 5 columns: a standard deviation of
+        // 80 x 0.4 = 32. Asked for more, the planks are plain.
+        let std = |texture_std| FloorSettings { texture_std, ..s };
+        assert!(texture_differs(&floor, &planks(true), p, &std(31.9)));
+        assert!(!texture_differs(&floor, &planks(true), p, &std(32.1)));
+    }
+
+    #[test]
+    fn the_texture_test_judges_only_where_both_cameras_resolve_the_floor() {
+        let s = FloorSettings {
+            cell: 0.04,
+            texture_std: 10.0,
+            texture_ncc: 0.2,
+            ..settings()
+        };
+        let camera = |xy, face_size| Camera {
+            xy,
+            height: 1.5,
+            face_size,
+        };
+        // By hand: 2 m from a camera 1.5 m up with 512-pixel faces, a pixel spans
+        // pi/2 / 512 rad x (4 + 2.25) / 1.5 m = 0.012783 m of floor; beside it, 1.5 m.
+        let mut floor = planks(false);
+        floor.camera = Some(camera([-1.4, 0.6], 512));
+        assert!((floor.footprint([0.6, 0.6]) - 0.0127832).abs() < 1e-6);
+        assert!((floor.footprint([-1.4, 0.6]) - 0.0046019).abs() < 1e-6);
+        let mut across = planks(true);
+        across.camera = Some(camera([2.6, 0.6], 512));
+        assert!(texture_differs(&floor, &across, [0.6, 0.6], &s));
+        // 64-pixel faces resolve 0.102 m there, coarser than a cell: no judgement.
+        across.camera = Some(camera([2.6, 0.6], 64));
+        assert!(!texture_differs(&floor, &across, [0.6, 0.6], &s));
+        assert!(!texture_differs(&across, &floor, [0.6, 0.6], &s));
+    }
+
+    #[test]
+    fn a_walk_whose_colours_agree_fails_on_its_texture() {
+        // Over 3 x 3 cells the joints along and across have the same mean colour (one joint in
+        // three cells), so only the texture test tells them apart.
+        let (along, across) = (planks(false), planks(true));
+        let (a, b) = ([0.2, 0.6], [1.0, 0.6]);
+        let s = FloorSettings {
+            cell: 0.04,
+            margin: 0.2,
+            half_width: 0.08,
+            ..settings()
+        };
+        assert_eq!(mismatch(&along, &across, a, b, &s), 0.0);
+        let textured = FloorSettings {
+            texture_std: 10.0,
+            texture_ncc: 0.2,
+            ..s
+        };
+        assert_eq!(mismatch(&along, &across, a, b, &textured), 1.0);
+        assert_eq!(mismatch(&along, &along.clone(), a, b, &textured), 0.0);
     }
 
     #[test]
@@ -1008,6 +1235,7 @@ mod tests {
             j0: 0,
             cell: 0.1,
             rgb: RgbImage::from_pixel(20, 10, image::Rgb([100, 100, 100])),
+            camera: None,
         };
         // The same floor one stop brighter (a gain of 2, within the limits).
         let mut brighter = floor.clone();
@@ -1088,18 +1316,15 @@ mod tests {
     fn a_cached_map_reads_back_only_under_its_key() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("v.floor");
-        let m = FloorMap::project(
-            &face_coloured_skybox(),
-            &camera([1.0, 1.0, 1.5], 0.2),
-            1.0,
-            0.1,
-        );
+        let v = camera([1.0, 1.0, 1.5], 0.2);
+        let m = FloorMap::project(&face_coloured_skybox(), &v, 1.0, 0.1);
+        assert!(m.camera.is_some_and(|c| c.face_size > 0));
         write_cache(&path, 7, &m).unwrap();
-        assert_eq!(read_cache(&path, 7, 0.1), Some(m));
-        assert_eq!(read_cache(&path, 8, 0.1), None);
+        assert_eq!(read_cache(&path, 7, 0.1, &v), Some(m));
+        assert_eq!(read_cache(&path, 8, 0.1, &v), None);
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
-        assert_eq!(read_cache(&path, 7, 0.1), None);
+        assert_eq!(read_cache(&path, 7, 0.1, &v), None);
     }
 
     #[test]
@@ -1188,6 +1413,7 @@ mod tests {
             j0: 0,
             cell: 0.1,
             rgb: RgbImage::from_pixel(40, 10, image::Rgb([100, 100, 100])),
+            camera: None,
         };
         // A warm highlight over the cells from x = 2.7 on. In linear units against the grey
         // (100 / 255 = 0.392) it adds (0.365, 0.314, 0.275): 0.275 to every channel and a colour
@@ -1210,6 +1436,8 @@ mod tests {
         let forgiving = FloorSettings {
             highlight_reach: 0.8,
             highlight_tolerance: 0.2,
+            texture_std: 0.0,
+            texture_ncc: 0.0,
             ..s
         };
         // B's own map is the brighter one near B: its highlight.

@@ -95,6 +95,11 @@ pub struct MapperConfig {
     /// `floor_highlight_tolerance` instead of `floor_tolerance`.
     pub floor_highlight_reach: f64,
     pub floor_highlight_tolerance: f64,
+    /// When positive, the texture test: a point of a level walk also differs where both floor
+    /// maps show texture around it (grey standard deviation above `floor_texture_std`, of 255)
+    /// that correlates less than `floor_texture_ncc` (`mapper::floor::FloorSettings`).
+    pub floor_texture_std: f64,
+    pub floor_texture_ncc: f64,
     /// Half the width of the walking body (m): the lanes of test points span this far aside.
     pub floor_half_width: f64,
     /// Lanes of test points across the body (at least 1).
@@ -203,6 +208,8 @@ impl Default for MapperConfig {
             floor_gloss_tolerance: 0.0,
             floor_highlight_reach: 0.0,
             floor_highlight_tolerance: 0.2,
+            floor_texture_std: 0.0,
+            floor_texture_ncc: 0.0,
             floor_half_width: 0.12,
             floor_lanes: 3,
             floor_max_run: 0,
@@ -245,7 +252,9 @@ impl MapperConfig {
     /// flight where it can tell (`stairs_in_line`), a walk flatter than a flight judged over a
     /// floor and a flight too (`stairs_flight_slope` 0.7), and the floor under each camera's tripod
     /// judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the
-    /// seed-100 two-storey houses). The floor settings were tuned on the seed-100 `real` houses and
+    /// seed-100 two-storey houses), and a level walk's points also judged by their texture
+    /// (`floor_texture_std` 10, `floor_texture_ncc` 0.2, chosen on seeds 100 to 900 of
+    /// `storeys.sh` and the one-storey seed 100). The floor settings were tuned on the seed-100 `real` houses and
     /// scored on five held out (seed 300), `real` and `clean` (`scripts/reproduce/tune_mapper.sh`).
     /// `map` and the demo map with it.
     pub fn ours() -> Self {
@@ -275,6 +284,8 @@ impl MapperConfig {
             join_sift_window: 0.1,
             floor_witness: 2.5,
             floor_witness_max_run: 4,
+            floor_texture_std: 10.0,
+            floor_texture_ncc: 0.2,
             ..Self::default()
         }
     }
@@ -311,9 +322,19 @@ impl MapperConfig {
             ("floor_gloss_tolerance", self.floor_gloss_tolerance),
             ("floor_highlight_reach", self.floor_highlight_reach),
             ("floor_highlight_tolerance", self.floor_highlight_tolerance),
+            ("floor_texture_std", self.floor_texture_std),
             ("floor_witness", self.floor_witness),
             ("join_sift_window", self.join_sift_window),
         ];
+        if !(-1.0..=1.0).contains(&self.floor_texture_ncc) {
+            return Err(Error::format(
+                what,
+                format!(
+                    "`floor_texture_ncc` must be a correlation, from -1 to 1, not {}",
+                    self.floor_texture_ncc
+                ),
+            ));
+        }
         for (key, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(Error::format(
@@ -373,6 +394,8 @@ impl MapperConfig {
             gloss_tolerance: self.floor_gloss_tolerance,
             highlight_reach: self.floor_highlight_reach,
             highlight_tolerance: self.floor_highlight_tolerance,
+            texture_std: self.floor_texture_std,
+            texture_ncc: self.floor_texture_ncc,
             flight_slope: self.stairs_flight_slope,
         }
     }
@@ -1083,6 +1106,7 @@ mod tests {
             j0: -50,
             cell,
             rgb: image::RgbImage::from_pixel(125, 100, image::Rgb([150, 140, 130])),
+            camera: None,
         };
         let mut dark = grey.clone();
         if strip {
