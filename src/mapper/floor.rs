@@ -481,6 +481,13 @@ pub fn test_walk(
     s: &FloorSettings,
 ) -> WalkTest {
     let mut walk = test_points(ma, mb, a, b, walk_points(a, b, s), s);
+    judge_texture(&mut walk, ma, mb, s);
+    walk
+}
+
+/// With `s.texture_std`, marks the points of `walk` (compared between `ma` and `mb`) whose
+/// colours agree but whose texture differs ([`texture_differs`]) as differing.
+fn judge_texture(walk: &mut WalkTest, ma: &FloorMap, mb: &FloorMap, s: &FloorSettings) {
     if s.texture_std > 0.0 {
         for (p, d) in walk.points.iter().zip(walk.differs.iter_mut()) {
             if !*d && texture_differs(ma, mb, *p, s) {
@@ -488,7 +495,6 @@ pub fn test_walk(
             }
         }
     }
-    walk
 }
 
 /// Compares the maps of the cameras at `a` and `b` at `points` (ordered as [`walk_points`] orders
