@@ -48,7 +48,7 @@ echo "| std, ncc | 100 | 300 | 700 | 900 | one storey 100 | routes |"
 echo "|---|---|---|---|---|---|---|"
 score off "$(setting 0 0)" $tuning
 for std in 8 10 12; do
-  for ncc in 0.0 0.1 0.2; do
+  for ncc in 0.0 0.1 0.2 0.3; do
     score "$std, $ncc" "$(setting "$std" "$ncc")" $tuning
   done
 done
