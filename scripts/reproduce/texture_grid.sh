@@ -1,60 +1,77 @@
 #!/usr/bin/env bash
 # The texture test's settings (`floor_texture_std`, `floor_texture_ncc`) chosen on the tuning houses:
-# our rule with each setting (and with the test off) over the two-storey houses of seeds 100, 300,
-# 700 and 900 of storeys.sh and the one-storey seed-100 houses of mapping_5_1.sh (run those first;
-# their worlds are read, not written), each house scored by eval-map (30 routes, seed 0, and 10
-# between storeys). Prints one line per setting: F1, routes and routes between storeys per set,
+# our rule with each setting (and with the test off) over the first 5 two-storey houses of seeds
+# 100, 300, 700 and 900 and the 5 one-storey seed-100 houses, each scored by eval-map (30 routes,
+# seed 0, and 10 between storeys). One line per setting: F1, routes (between storeys) per set, and
 # the routes summed. The choice: most routes summed, no set losing a route against the test off,
-# then the highest least F1. Then the same for the held-out seeds 1500, 2100 and 2700 and the
-# three-storey 3300 with the chosen setting against the test off.
+# then the highest least F1. Then the held-out sets (two storeys: seeds 1500, 2100, 2700 and 3900;
+# three storeys: 3300; one storey: 300) with the chosen setting against the test off.
+# The worlds come from (each with 5 houses; `map` writes its caches into them):
+#   HOUSES=5 scripts/reproduce/storeys.sh
+#   STOREYS=3 SEEDS=3300 HOUSES=5 OUT=results/mapping/storeys3 scripts/reproduce/storeys.sh
+#   scripts/reproduce/mapping_5_1.sh
+#   OUT=results/mapping/heldout SEED=300 SOURCES=annotations scripts/reproduce/mapping_5_1.sh
+# then:
 #   BIN=target/release/wayfinder scripts/reproduce/texture_grid.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin="${BIN:-target/release/wayfinder}"
+s="results/mapping/storeys"
+tuning="$s/world-100 $s/world-300 $s/world-700 $s/world-900 results/mapping/world"
+heldout="$s/world-1500 $s/world-2100 $s/world-2700 $s/world-3900 results/mapping/storeys3/world-3300 results/mapping/heldout/world"
+for world in $tuning $heldout; do
+  if [ ! -f "$world/scans.txt" ] || [ "$(wc -l < "$world/scans.txt")" -lt 5 ]; then
+    echo "texture_grid.sh: $world needs 5 houses (see this script's header)" >&2
+    exit 1
+  fi
+done
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-score() { # score TAG CONFIG WORLD...: one line of F1, routes (between storeys) per world
-  local tag=$1 cfg=$2; shift 2
+n=0
+score() { # score LABEL STD NCC WORLD...: one table row for our rule with the texture test's settings
+  local label=$1 std=$2 ncc=$3; shift 3
+  n=$((n + 1))
+  local run="$tmp/$n" cfg="$tmp/$n.config.json" k=0
+  mkdir -p "$run"
+  python3 -c "import json, sys; c = json.load(open('configs/mapper_ours.json')); c.update(floor_texture_std=float(sys.argv[1]), floor_texture_ncc=float(sys.argv[2])); json.dump(c, open(sys.argv[3], 'w'))" "$std" "$ncc" "$cfg"
   for world in "$@"; do
+    k=$((k + 1))
+    mkdir -p "$run/$k"
     for scan in $(head -n 5 "$world/scans.txt"); do
       "$bin" map --scans "$world" --scan "$scan" --config "$cfg" --objects annotations \
-        --out "$tmp/$scan.json" >/dev/null
-      "$bin" eval-map --pred "$tmp/$scan.json" --truth "$world/connectivity/${scan}_connectivity.json" \
-        --paths 30 --seed 0 --json > "$tmp/$tag.$(basename "$(dirname "$world")").$(basename "$world").$scan.json"
+        --out "$tmp/map.json" >/dev/null
+      "$bin" eval-map --pred "$tmp/map.json" --truth "$world/connectivity/${scan}_connectivity.json" \
+        --paths 30 --seed 0 --json > "$run/$k/$scan.json"
     done
   done
-  python3 - "$tmp" "$tag" "$@" <<'PY'
-import json, os, sys
-tmp, tag, worlds = sys.argv[1], sys.argv[2], sys.argv[3:]
+  python3 - "$run" "$label" "$k" <<'PY'
+import glob, json, os, sys
+run, label, sets = sys.argv[1], sys.argv[2], int(sys.argv[3])
 cells, total = [], 0
-for w in worlds:
-    t = {k: 0 for k in ["true_edges", "predicted_edges", "correct_edges", "paths_traversable", "storey_paths_traversable"]}
-    for s in open(os.path.join(w, "scans.txt")).read().split()[:5]:
-        d = json.load(open(os.path.join(tmp, f"{tag}.{os.path.basename(os.path.dirname(w))}.{os.path.basename(w)}.{s}.json")))
-        for k in t:
-            t[k] += d[k]
-    p, r = t["correct_edges"] / t["predicted_edges"], t["correct_edges"] / t["true_edges"]
-    cells.append(f"{2 * p * r / (p + r):.3f}, {t['paths_traversable']} ({t['storey_paths_traversable']})")
+for k in range(1, sets + 1):
+    t = {}
+    for f in sorted(glob.glob(os.path.join(run, str(k), "*.json"))):
+        for key, v in json.load(open(f)).items():
+            if isinstance(v, int):
+                t[key] = t.get(key, 0) + v
+    p = t["correct_edges"] / max(t["predicted_edges"], 1)
+    r = t["correct_edges"] / max(t["true_edges"], 1)
+    f1 = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    cells.append(f"{f1:.3f}, {t['paths_traversable']} ({t['storey_paths_traversable']})")
     total += t["paths_traversable"]
-print(f"| {tag} | " + " | ".join(cells) + f" | {total} |")
+print(f"| {label} | " + " | ".join(cells) + f" | {total} |")
 PY
 }
-setting() { # setting STD NCC: our rule with the texture test's settings
-  python3 -c "import json,sys; c=json.load(open('configs/mapper_ours.json')); c.update(floor_texture_std=float(sys.argv[1]), floor_texture_ncc=float(sys.argv[2])); json.dump(c, open(sys.argv[3], 'w'))" "$1" "$2" "$tmp/c.json"
-  echo "$tmp/c.json"
-}
-tuning="results/mapping/storeys/world-100 results/mapping/storeys/world-300 results/mapping/storeys/world-700 results/mapping/storeys/world-900 results/mapping/world"
 echo "| std, ncc | 100 | 300 | 700 | 900 | one storey 100 | routes |"
 echo "|---|---|---|---|---|---|---|"
-score off "$(setting 0 0)" $tuning
+score off 0 0 $tuning
 for std in 8 10 12; do
   for ncc in 0.0 0.1 0.2 0.3; do
-    score "$std, $ncc" "$(setting "$std" "$ncc")" $tuning
+    score "$std, $ncc" "$std" "$ncc" $tuning
   done
 done
-heldout="results/mapping/storeys/world-1500 results/mapping/storeys/world-2100 results/mapping/storeys/world-2700 results/mapping/storeys3/world-3300 results/mapping/heldout/world"
 echo
-echo "| std, ncc | 1500 | 2100 | 2700 | three storeys 3300 | one storey 300 | routes |"
-echo "|---|---|---|---|---|---|---|"
-score off "$(setting 0 0)" $heldout
-score "10, 0.2" "$(setting 10 0.2)" $heldout
+echo "| std, ncc | 1500 | 2100 | 2700 | 3900 | three storeys 3300 | one storey 300 | routes |"
+echo "|---|---|---|---|---|---|---|---|"
+score off 0 0 $heldout
+score "10, 0.2" 10 0.2 $heldout

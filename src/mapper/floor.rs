@@ -32,7 +32,10 @@
 //! floor, so where both show texture (tile joints, plank edges) around a point, the two patches
 //! correlate; an obstacle puts a different surface at that place in each map (each camera's view
 //! of it falls onto the floor plane along its own rays), whose patterns do not. Light added by a
-//! highlight or taken by a shadow leaves the correlation alone. A plain patch is no evidence.
+//! highlight or taken by a shadow leaves the correlation alone. A plain patch is no evidence, and
+//! neither is one that a panorama resolves more coarsely than a cell ([`FloorMap::footprint`]):
+//! there each camera's own blur decorrelates the patches (`texture_std`, `texture_ncc`). Only level
+//! walks are judged so ([`test_walk`]), not sloped ones nor the witness under the tripod.
 
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -77,10 +80,11 @@ pub struct FloorSettings {
     /// shoulder turns the added light into a change of colour too).
     pub highlight_reach: f64,
     pub highlight_tolerance: f64,
-    /// When positive, the texture test: a point whose colours agree still differs where both maps
-    /// resolve the floor to a cell and show texture there (the grey level's standard deviation over the patch of
-    /// [`TEXTURE_HALF`] around it above this, in units of 255) and the two patches correlate
-    /// less than `texture_ncc` (normalised cross-correlation).
+    /// When positive, the texture test of a level walk ([`test_walk`]): a point whose colours
+    /// agree still differs where both maps resolve the floor to a cell ([`FloorMap::footprint`]),
+    /// both show texture around it (the grey level's standard deviation over the square of
+    /// cells within [`TEXTURE_HALF`] above this, in grey levels of 0 to 255), and the two squares
+    /// correlate less than `texture_ncc` (normalised cross-correlation, -1 to 1).
     pub texture_std: f64,
     pub texture_ncc: f64,
     /// The stairs test, when positive: a flight's slope (rise over run). A sloped walk flatter
@@ -332,16 +336,23 @@ impl FloorMap {
     /// The mean colour of the 3x3 cells around the cell holding world point `p`, or `None` when
     /// they are not all on the map.
     pub fn patch_mean(&self, p: [f64; 2]) -> Option<[f32; 3]> {
+        self.window(p, 1).map(mean_colour)
+    }
+
+    /// The colours of the (2r + 1) x (2r + 1) cells around the cell holding world point `p`, row
+    /// by row, or `None` when they are not all on the map.
+    fn window(&self, p: [f64; 2], r: i64) -> Option<impl Iterator<Item = [u8; 3]> + '_> {
         let i = (p[0] / self.cell).floor() as i64 - self.i0;
         let j = (p[1] / self.cell).floor() as i64 - self.j0;
         let (w, h) = (self.rgb.width() as i64, self.rgb.height() as i64);
-        if i < 1 || j < 1 || i + 1 >= w || j + 1 >= h {
+        if i < r || j < r || i + r >= w || j + r >= h {
             return None;
         }
-        let window = (j - 1..=j + 1)
-            .flat_map(|y| (i - 1..=i + 1).map(move |x| (x as u32, y as u32)))
-            .map(|(x, y)| self.rgb.get_pixel(x, y).0);
-        Some(mean_colour(window))
+        Some(
+            (j - r..=j + r)
+                .flat_map(move |y| (i - r..=i + r).map(move |x| (x as u32, y as u32)))
+                .map(|(x, y)| self.rgb.get_pixel(x, y).0),
+        )
     }
 }
 
@@ -498,7 +509,8 @@ fn judge_texture(walk: &mut WalkTest, ma: &FloorMap, mb: &FloorMap, s: &FloorSet
 }
 
 /// Compares the maps of the cameras at `a` and `b` at `points` (ordered as [`walk_points`] orders
-/// a walk's: step by step, `s.lanes` points a step), as [`test_walk`] compares a walk's.
+/// a walk's: step by step, `s.lanes` points a step) by colour, as [`test_walk`] compares a walk's
+/// before its texture test ([`judge_texture`]).
 pub fn test_points(
     ma: &FloorMap,
     mb: &FloorMap,
@@ -514,29 +526,17 @@ pub fn test_points(
     compare(points, &means, a, b, s)
 }
 
-/// Half the side of the patch the texture test compares (m): with 0.04 m cells, squares of 5 x 5
-/// cells (0.2 m; 0.12 m, squares of 7 x 7, measured worse on the tuning houses).
+/// How far from the centre of the texture test's square its outermost cells' centres lie (m):
+/// `round(TEXTURE_HALF / cell)` cells either side, so with 0.04 m cells squares of 5 x 5 cells,
+/// 0.2 m across (0.12 m, squares of 7 x 7, measured worse on the tuning houses).
 pub const TEXTURE_HALF: f64 = 0.08;
 
 /// The grey levels (the mean of the three channels) of the square of cells within
 /// [`TEXTURE_HALF`] of the cell holding `p`, or `None` when it is not all on the map.
 fn grey_patch(m: &FloorMap, p: [f64; 2]) -> Option<Vec<f64>> {
     let r = (TEXTURE_HALF / m.cell).round().max(1.0) as i64;
-    let i = (p[0] / m.cell).floor() as i64 - m.i0;
-    let j = (p[1] / m.cell).floor() as i64 - m.j0;
-    let (w, h) = (m.rgb.width() as i64, m.rgb.height() as i64);
-    if i < r || j < r || i + r >= w || j + r >= h {
-        return None;
-    }
-    Some(
-        (j - r..=j + r)
-            .flat_map(|y| (i - r..=i + r).map(move |x| (x as u32, y as u32)))
-            .map(|(x, y)| {
-                let px = m.rgb.get_pixel(x, y).0;
-                (px[0] as f64 + px[1] as f64 + px[2] as f64) / 3.0
-            })
-            .collect(),
-    )
+    let grey = |px: [u8; 3]| (px[0] as f64 + px[1] as f64 + px[2] as f64) / 3.0;
+    m.window(p, r).map(|cells| cells.map(grey).collect())
 }
 
 /// The texture test at `p` (see [`FloorSettings::texture_std`]): true when both maps resolve
@@ -596,10 +596,11 @@ pub const STANDING_HEIGHTS: [f64; 5] = [0.4, 0.5, 0.6, 0.7, 0.8];
 /// The free-floor test of a walk that climbs or descends from A's floor to B's (a flight of
 /// stairs): the test points of [`walk_points`], each at the height of the walk's surface there, are
 /// looked up in the two panoramas themselves, each as the mean of the 3x3 points a floor-map cell
-/// apart around it, and compared as a level walk's are ([`test_walk`]). The surface is the straight
-/// ramp between the floors; with `flight_slope`, a walk flatter than that is also judged along a
-/// flight of that slope at either end, the rest of it on the other floor ([`Profile`]), and the
-/// least mismatched surface counts (then the shortest run of differing points; the ramp on a tie).
+/// apart around it, and compared by colour as a level walk's are ([`test_walk`]; no texture
+/// test). The surface is the straight ramp between the floors; with `flight_slope`, a walk flatter
+/// than that is also judged along a flight of that slope at either end, the rest of it on the
+/// other floor ([`Profile`]), and the least mismatched surface counts (then the shortest run of
+/// differing points; the ramp on a tie).
 /// The standing check below looks above the surface chosen. On a flight the points lie within half
 /// a riser of the treads, which both cameras see alike; a walk through a floor, a ceiling or a wall
 /// shows each camera something else. A point within `SLOPE_MIN_DROP` of either camera's height
@@ -913,7 +914,7 @@ pub(super) fn read_cache(
         return None;
     }
     let rgb = RgbImage::from_raw(w, h, rest.to_vec())?;
-    let camera = Some(Camera::of(viewpoint, face_size));
+    let camera = (face_size > 0).then(|| Camera::of(viewpoint, face_size));
     Some(FloorMap {
         i0,
         j0,
@@ -1011,9 +1012,20 @@ mod tests {
     /// A 1.2 m square map with cell 0.04 m (30 x 30 cells) of planks: a dark joint (grey 60) in
     /// every third column, the rest grey 140; `across` turns the joints into rows.
     fn planks(across: bool) -> FloorMap {
+        planks_of(
+            if across {
+                |_, y| y % 3 == 0
+            } else {
+                |x, _| x % 3 == 0
+            },
+            60,
+        )
+    }
+
+    /// The same 30 x 30 map with joints of grey `joint` where `is_joint(x, y)`, grey 140 elsewhere.
+    fn planks_of(is_joint: fn(u32, u32) -> bool, joint: u8) -> FloorMap {
         let rgb = RgbImage::from_fn(30, 30, |x, y| {
-            let joint = if across { y % 3 == 0 } else { x % 3 == 0 };
-            image::Rgb(if joint { [60; 3] } else { [140; 3] })
+            image::Rgb(if is_joint(x, y) { [joint; 3] } else { [140; 3] })
         });
         FloorMap {
             i0: 0,
@@ -1024,14 +1036,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_texture_test_tells_a_pattern_apart_from_its_light() {
-        let s = FloorSettings {
+    /// The texture test as our rule sets it, on 0.04 m cells.
+    fn textured() -> FloorSettings {
+        FloorSettings {
             cell: 0.04,
             texture_std: 10.0,
             texture_ncc: 0.2,
             ..settings()
-        };
+        }
+    }
+
+    #[test]
+    fn the_texture_test_tells_a_pattern_apart_from_its_light() {
+        let s = textured();
         let p = [0.6, 0.6];
         let floor = planks(false);
         assert!(!texture_differs(&floor, &floor.clone(), p, &s));
@@ -1050,30 +1067,42 @@ mod tests {
         };
         assert!(!texture_differs(&floor, &plain, p, &s));
         assert!(!texture_differs(&plain, &floor, p, &s));
-        // Nor is a patch that runs off a map.
-        assert!(!texture_differs(&floor, &planks(true), [0.02, 0.6], &s));
+        // Nor is a faint one: joints of grey 130, a standard deviation of 10 x 0.4 = 4, below 10,
+        // against planks across (which the 0 correlation would fail).
+        let faint = planks_of(|x, _| x % 3 == 0, 130);
+        assert!(!texture_differs(&faint, &planks(true), p, &s));
+        assert!(!texture_differs(&planks(true), &faint, p, &s));
+        // Nor is a patch that runs off a map: cell 1 of 30 (x = 0.06) is 2 cells from the edge,
+        // as a 5 x 5 square needs; cell 28 (x = 1.14) is not, cell 27 is.
+        let across = planks(true);
+        assert!(!texture_differs(&floor, &across, [0.02, 0.6], &s));
+        assert!(texture_differs(&floor, &across, [0.1, 0.6], &s));
+        assert!(!texture_differs(&floor, &across, [1.14, 0.6], &s));
+        assert!(texture_differs(&floor, &across, [1.1, 0.6], &s));
         // The patch around cell (15, 15) has one joint in its 5 columns: a standard deviation of
         // 80 x 0.4 = 32. Asked for more, the planks are plain.
         let std = |texture_std| FloorSettings { texture_std, ..s };
         assert!(texture_differs(&floor, &planks(true), p, &std(31.9)));
         assert!(!texture_differs(&floor, &planks(true), p, &std(32.1)));
+        // Joints one column over (columns 13 and 16 of the square against 15): a correlation of
+        // -1 / sqrt(6) = -0.408 by hand, so they differ below a least correlation above it.
+        let shifted = planks_of(|x, _| x % 3 == 1, 60);
+        let ncc = |texture_ncc| FloorSettings { texture_ncc, ..s };
+        assert!(texture_differs(&floor, &shifted, p, &ncc(-0.40)));
+        assert!(!texture_differs(&floor, &shifted, p, &ncc(-0.42)));
     }
 
     #[test]
     fn the_texture_test_judges_only_where_both_cameras_resolve_the_floor() {
-        let s = FloorSettings {
-            cell: 0.04,
-            texture_std: 10.0,
-            texture_ncc: 0.2,
-            ..settings()
-        };
+        let s = textured();
         let camera = |xy, face_size| Camera {
             xy,
             height: 1.5,
             face_size,
         };
         // By hand: 2 m from a camera 1.5 m up with 512-pixel faces, a pixel spans
-        // pi/2 / 512 rad x (4 + 2.25) / 1.5 m = 0.012783 m of floor; beside it, 1.5 m.
+        // pi/2 / 512 rad x (4 + 2.25) / 1.5 m per rad = 0.012783 m of floor; right under it,
+        // 2.25 / 1.5 = 1.5 m per rad, so 0.0046019 m.
         let mut floor = planks(false);
         floor.camera = Some(camera([-1.4, 0.6], 512));
         assert!((floor.footprint([0.6, 0.6]) - 0.0127832).abs() < 1e-6);
@@ -1326,11 +1355,20 @@ mod tests {
         let m = FloorMap::project(&face_coloured_skybox(), &v, 1.0, 0.1);
         assert!(m.camera.is_some_and(|c| c.face_size > 0));
         write_cache(&path, 7, &m).unwrap();
-        assert_eq!(read_cache(&path, 7, 0.1, &v), Some(m));
+        assert_eq!(read_cache(&path, 7, 0.1, &v), Some(m.clone()));
         assert_eq!(read_cache(&path, 8, 0.1, &v), None);
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
         assert_eq!(read_cache(&path, 7, 0.1, &v), None);
+        // A cache of the format before the camera (magic WFF1) is not read.
+        let mut old = bytes.clone();
+        old[..4].copy_from_slice(b"WFF1");
+        std::fs::write(&path, &old).unwrap();
+        assert_eq!(read_cache(&path, 7, 0.1, &v), None);
+        // A map without a camera reads back without one.
+        let bare = FloorMap { camera: None, ..m };
+        write_cache(&path, 7, &bare).unwrap();
+        assert_eq!(read_cache(&path, 7, 0.1, &v), Some(bare));
     }
 
     #[test]

@@ -96,8 +96,9 @@ pub struct MapperConfig {
     pub floor_highlight_reach: f64,
     pub floor_highlight_tolerance: f64,
     /// When positive, the texture test: a point of a level walk also differs where both floor
-    /// maps show texture around it (grey standard deviation above `floor_texture_std`, of 255)
-    /// that correlates less than `floor_texture_ncc` (`mapper::floor::FloorSettings`).
+    /// maps resolve the floor there to a cell and show texture around it (grey standard
+    /// deviation above `floor_texture_std`, in grey levels of 0 to 255) that correlates less than
+    /// `floor_texture_ncc` (-1 to 1; `mapper::floor::FloorSettings`).
     pub floor_texture_std: f64,
     pub floor_texture_ncc: f64,
     /// Half the width of the walking body (m): the lanes of test points span this far aside.
@@ -254,9 +255,9 @@ impl MapperConfig {
     /// judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the
     /// seed-100 two-storey houses), and a level walk's points also judged by their texture
     /// (`floor_texture_std` 10, `floor_texture_ncc` 0.2, chosen on seeds 100 to 900 of
-    /// `storeys.sh` and the one-storey seed 100). The floor settings were tuned on the seed-100 `real` houses and
-    /// scored on five held out (seed 300), `real` and `clean` (`scripts/reproduce/tune_mapper.sh`).
-    /// `map` and the demo map with it.
+    /// `storeys.sh` and the one-storey seed 100). The floor settings were tuned on the seed-100
+    /// `real` houses and scored on five held out (seed 300), `real` and `clean`
+    /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
         Self {
             max_distance: 3.5,
