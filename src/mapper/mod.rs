@@ -1096,6 +1096,26 @@ mod tests {
         assert_ne!(MapperConfig::ours(), MapperConfig::default());
     }
 
+    #[test]
+    fn a_texture_setting_out_of_range_is_an_error_naming_it() {
+        let path = std::path::Path::new("rule.json");
+        assert!(MapperConfig::ours().check(path).is_ok());
+        for (ncc, std) in [(1.5, 10.0), (-1.01, 10.0), (f64::NAN, 10.0), (0.2, -1.0)] {
+            let c = MapperConfig {
+                floor_texture_ncc: ncc,
+                floor_texture_std: std,
+                ..MapperConfig::ours()
+            };
+            let e = c.check(path).unwrap_err().to_string();
+            let key = if std < 0.0 {
+                "floor_texture_std"
+            } else {
+                "floor_texture_ncc"
+            };
+            assert!(e.contains(key) && e.contains("rule.json"), "{e}");
+        }
+    }
+
     /// Viewpoints A (0, 0), B (2, 0) and C (2.5, 0.6) on one floor, with plain grey floor maps
     /// (cell 0.04 m) over x -1..4, y -2..2; C's map shows a green strip (a change of colour, not
     /// only of light, which the gloss rule forgives) across x 1.5..1.9, y -0.2..-0.05, beside B
