@@ -501,9 +501,7 @@ pub fn test_walk(
 fn judge_texture(walk: &mut WalkTest, ma: &FloorMap, mb: &FloorMap, s: &FloorSettings) {
     if s.texture_std > 0.0 {
         for (p, d) in walk.points.iter().zip(walk.differs.iter_mut()) {
-            if !*d && texture_differs(ma, mb, *p, s) {
-                *d = true;
-            }
+            *d = *d || texture_differs(ma, mb, *p, s);
         }
     }
 }
@@ -1122,18 +1120,16 @@ mod tests {
         // three cells), so only the texture test tells them apart.
         let (along, across) = (planks(false), planks(true));
         let (a, b) = ([0.2, 0.6], [1.0, 0.6]);
-        let s = FloorSettings {
-            cell: 0.04,
+        let textured = FloorSettings {
             margin: 0.2,
             half_width: 0.08,
-            ..settings()
+            ..textured()
         };
-        assert_eq!(mismatch(&along, &across, a, b, &s), 0.0);
-        let textured = FloorSettings {
-            texture_std: 10.0,
-            texture_ncc: 0.2,
-            ..s
+        let colour_only = FloorSettings {
+            texture_std: 0.0,
+            ..textured
         };
+        assert_eq!(mismatch(&along, &across, a, b, &colour_only), 0.0);
         assert_eq!(mismatch(&along, &across, a, b, &textured), 1.0);
         assert_eq!(mismatch(&along, &along.clone(), a, b, &textured), 0.0);
     }

@@ -327,15 +327,6 @@ impl MapperConfig {
             ("floor_witness", self.floor_witness),
             ("join_sift_window", self.join_sift_window),
         ];
-        if !(-1.0..=1.0).contains(&self.floor_texture_ncc) {
-            return Err(Error::format(
-                what,
-                format!(
-                    "`floor_texture_ncc` must be a correlation, from -1 to 1, not {}",
-                    self.floor_texture_ncc
-                ),
-            ));
-        }
         for (key, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(Error::format(
@@ -360,6 +351,15 @@ impl MapperConfig {
                 format!(
                     "`floor_cell` {} makes floor maps {side:.0} cells wide (at most 16384): raise it or lower `max_distance`",
                     self.floor_cell
+                ),
+            ));
+        }
+        if !(-1.0..=1.0).contains(&self.floor_texture_ncc) {
+            return Err(Error::format(
+                what,
+                format!(
+                    "`floor_texture_ncc` must be a correlation, from -1 to 1, not {}",
+                    self.floor_texture_ncc
                 ),
             ));
         }
