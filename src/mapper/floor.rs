@@ -36,6 +36,12 @@
 //! neither is one that a panorama resolves more coarsely than a cell ([`FloorMap::footprint`]):
 //! there each camera's own blur decorrelates the patches (`texture_std`, `texture_ncc`). Only level
 //! walks are judged so ([`test_walk`]), not sloped ones nor the witness under the tripod.
+//!
+//! A bright floor under a camera exposed brighter clips: a yellow rug seen at (252, 250, 118) by
+//! one camera and at (184, 175, 57) by the other has lost the red and green the transfer would
+//! carry over. A channel whose mean reaches `clip_level` is only a lower bound of what that
+//! camera would have seen ([`unclip`]), and the transfer is fitted on the points none of whose
+//! channels clipped.
 
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -87,6 +93,9 @@ pub struct FloorSettings {
     /// correlate less than `texture_ncc` (normalised cross-correlation, -1 to 1).
     pub texture_std: f64,
     pub texture_ncc: f64,
+    /// Photometric only, when positive: a point's colour channel whose mean reaches this level (of
+    /// 255) clipped in that capture, and is a lower bound of its colour ([`unclip`]).
+    pub clip_level: f64,
     /// The stairs test, when positive: a flight's slope (rise over run). A sloped walk flatter
     /// than that is judged along three surfaces, the straight ramp between the two floors and a
     /// flight of this slope at either end with the rest of the walk on the other floor
@@ -706,6 +715,9 @@ fn plain_difference(s: &FloorSettings, transfer: &Transfer, x: [f32; 3], y: [f32
     }
 }
 
+/// The fewest points a walk's transfer is fitted on when it leaves out those that clipped.
+const MIN_UNCLIPPED: usize = 8;
+
 /// Judges each test point of a walk from `a` to `b` by the mean colours the two sides see there
 /// (`None`: off a map or not judged, so differing), as the settings say (see the module's notes).
 fn compare(
@@ -724,12 +736,33 @@ fn compare(
             (differs, Transfer::IDENTITY)
         }
         Some(limits) => {
-            let logs: Vec<Option<ColourPair>> = means
+            let clipped: Vec<Option<[[bool; 3]; 2]>> = means
+                .iter()
+                .map(|m| m.as_ref().map(|m| clipped_channels(m, s.clip_level)))
+                .collect();
+            let seen: Vec<Option<ColourPair>> = means
                 .iter()
                 .map(|m| m.map(|(x, y)| (log_color(x), log_color(y))))
                 .collect();
-            let pairs: Vec<ColourPair> = logs.iter().flatten().copied().collect();
-            let t = Transfer::fit(&pairs, s.tolerance, limits);
+            // Fitted on the points that did not clip, unless too few of them are left.
+            let whole = |k: &[[bool; 3]; 2]| !k.iter().flatten().any(|&c| c);
+            let unclipped: Vec<ColourPair> = seen
+                .iter()
+                .zip(&clipped)
+                .filter_map(|(l, k)| l.filter(|_| k.as_ref().is_some_and(whole)))
+                .collect();
+            let pairs: Vec<ColourPair> = seen.iter().flatten().copied().collect();
+            let fit_on = if unclipped.len() >= MIN_UNCLIPPED.max(pairs.len() / 4) {
+                &unclipped
+            } else {
+                &pairs
+            };
+            let t = Transfer::fit(fit_on, s.tolerance, limits);
+            let logs: Vec<Option<ColourPair>> = seen
+                .iter()
+                .zip(&clipped)
+                .map(|(l, k)| l.zip(*k).map(|(l, k)| unclip(&t, l, k)))
+                .collect();
             let distance = |p: &[f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
             // The camera's own highlight: the map of the camera nearer the point (and within
             // reach of it) shows it brighter.
@@ -742,12 +775,14 @@ fn compare(
                 };
                 near < s.highlight_reach && nearer_is_brighter
             };
+            // Which map shows a point brighter is judged on the colours as seen.
             let differs = logs
                 .iter()
+                .zip(&seen)
                 .zip(&points)
-                .map(|(l, p)| {
-                    l.is_none_or(|(x, y)| {
-                        let tolerance = if s.highlight_reach > 0.0 && own_highlight(p, &x, &y) {
+                .map(|((l, seen), p)| {
+                    l.zip(*seen).is_none_or(|((x, y), (sx, sy))| {
+                        let tolerance = if s.highlight_reach > 0.0 && own_highlight(p, &sx, &sy) {
                             s.highlight_tolerance
                         } else {
                             s.tolerance
@@ -771,6 +806,46 @@ fn compare(
         transfer,
         standing: Vec::new(),
     }
+}
+
+/// Where a capture clipped a channel (`clipped[0]` for `x`'s, `clipped[1]` for `y`'s), the value
+/// seen is only a lower bound of the colour, so the channel's residual under `t` (log colours,
+/// [`log_color`]) is only bounded on one side (on neither where both clipped). Each such channel is
+/// moved, within its bound, as near as it comes to the mean residual of the channels that did not
+/// clip (to agreeing when all did), so that a clipped channel neither makes nor hides a change of
+/// colour, and light common to the channels stays common.
+pub fn unclip(t: &Transfer, (mut x, mut y): ColourPair, clipped: [[bool; 3]; 2]) -> ColourPair {
+    let residual = |x: &[f64; 3], y: &[f64; 3], c: usize| y[c] - t.slope * x[c] - t.gain[c];
+    let free: Vec<usize> = (0..3)
+        .filter(|&c| !clipped[0][c] && !clipped[1][c])
+        .collect();
+    let target = if free.is_empty() {
+        0.0
+    } else {
+        free.iter().map(|&c| residual(&x, &y, c)).sum::<f64>() / free.len() as f64
+    };
+    for c in 0..3 {
+        let r = residual(&x, &y, c);
+        // A brighter `x` lowers the residual, a brighter `y` raises it.
+        let wanted = match clipped.map(|k| k[c]) {
+            [false, false] => continue,
+            [true, false] => target.min(r),
+            [false, true] => target.max(r),
+            [true, true] => target,
+        };
+        if wanted < r {
+            x[c] = (y[c] - t.gain[c] - wanted) / t.slope;
+        } else {
+            y[c] += wanted - r;
+        }
+    }
+    (x, y)
+}
+
+/// The channels of a point's two mean colours that reach `level` (none when `level` is 0).
+fn clipped_channels((x, y): &([f32; 3], [f32; 3]), level: f64) -> [[bool; 3]; 2] {
+    let at = |c: &[f32; 3]| c.map(|v| level > 0.0 && v as f64 >= level);
+    [at(x), at(y)]
 }
 
 /// The two floor maps side by side (north up, 2 pixels per cell) over the area both cover, with
@@ -960,6 +1035,7 @@ mod tests {
             highlight_tolerance: 0.2,
             texture_std: 0.0,
             texture_ncc: 0.0,
+            clip_level: 0.0,
             flight_slope: 0.0,
         }
     }
@@ -1290,6 +1366,140 @@ mod tests {
         }
         let m = mismatch(&floor, &blocked, a, b, &s);
         assert!((m - 4.0 / 9.0).abs() < 1e-12, "{m}");
+    }
+
+    #[test]
+    fn a_clipped_channel_moves_within_its_bound_to_the_others_residual() {
+        let t = Transfer {
+            slope: 1.0,
+            gain: [-0.3; 3],
+        };
+        let residuals = |(x, y): ColourPair| -> [f64; 3] {
+            std::array::from_fn(|c| y[c] - t.slope * x[c] - t.gain[c])
+        };
+        let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-12);
+        const NONE: [bool; 3] = [false; 3];
+        const RED: [bool; 3] = [true, false, false];
+        const RED_GREEN: [bool; 3] = [true, true, false];
+        // Residuals 0.1, 0.1 and -0.05: blue's, which did not clip, is the target.
+        let seen = ([0.5, 0.5, 0.2], [0.3, 0.3, -0.15]);
+        assert!(close(residuals(seen), [0.1, 0.1, -0.05]));
+        // Red and green clipped in x: x may be brighter, which lowers their residuals to blue's.
+        let (x, y) = unclip(&t, seen, [RED_GREEN, NONE]);
+        assert!(close(x, [0.65, 0.65, 0.2]) && y == seen.1, "{x:?} {y:?}");
+        // Clipped in y instead, they may only rise: nothing moves.
+        assert_eq!(unclip(&t, seen, [NONE, RED_GREEN]), seen);
+        // Red's residual -0.2 below the target of green's and blue's (0.025): y darker than x,
+        // which could only be brighter, stays so. A clipped capture never hides a darker colour.
+        let darker = ([0.5, 0.5, 0.2], [0.0, 0.3, -0.15]);
+        assert_eq!(unclip(&t, darker, [RED, NONE]), darker);
+        // Clipped in y, the darker red rises to the target.
+        let (x, y) = unclip(&t, darker, [NONE, RED]);
+        assert!(close(residuals((x, y)), [0.025, 0.1, -0.05]) && x == darker.0);
+        // Clipped in both, either way.
+        assert!(close(
+            residuals(unclip(&t, seen, [RED_GREEN; 2])),
+            [-0.05; 3]
+        ));
+        assert!(close(
+            residuals(unclip(&t, darker, [RED_GREEN; 2])),
+            [-0.05, -0.05, -0.05]
+        ));
+        // Every channel clipped somewhere: they agree.
+        // Every channel clipped in x: the target is agreement, and blue may only fall.
+        assert!(close(
+            residuals(unclip(&t, seen, [[true; 3], NONE])),
+            [0.0, 0.0, -0.05]
+        ));
+        assert!(close(residuals(unclip(&t, seen, [[true; 3]; 2])), [0.0; 3]));
+    }
+
+    /// A 3 m x 1 m floor (0.1 m cells) of pale planks with dark ones over columns 3 to 5 and 15
+    /// to 17 (their range pins the transfer's tone exponent), a rug over columns 8 to 12 seen by a camera exposed brighter:
+    /// its red and green clip at 255. The other camera's map is the same floor
+    /// 0.6 times as bright in `value / 255 + 0.1` (what [`log_color`] takes the log of), with
+    /// `dark` over column 10.
+    fn clipped_rug(dark: Option<[f32; 3]>) -> (FloorMap, FloorMap) {
+        let rug = [300.0f32, 290.0, 120.0];
+        let wood = |x: u32| {
+            if (3..=5).contains(&x) || (15..=17).contains(&x) {
+                [30.0f32, 25.0, 20.0]
+            } else {
+                [235.0, 205.0, 160.0]
+            }
+        };
+        let seen = |c: [f32; 3]| image::Rgb(c.map(|v| v.min(255.0).round() as u8));
+        let dimmer = |c: [f32; 3]| seen(c.map(|v| ((v / 255.0 + 0.1) * 0.6 - 0.1) * 255.0));
+        let map = |colour: &dyn Fn(u32) -> image::Rgb<u8>| FloorMap {
+            i0: 0,
+            j0: 0,
+            cell: 0.1,
+            rgb: RgbImage::from_fn(30, 10, |x, _| colour(x)),
+            camera: None,
+        };
+        let on_rug = |x: u32| (8..=12).contains(&x);
+        let bright = map(&|x| seen(if on_rug(x) { rug } else { wood(x) }));
+        let dim = map(&|x| match dark {
+            Some(d) if x == 10 => seen(d),
+            _ => dimmer(if on_rug(x) { rug } else { wood(x) }),
+        });
+        (bright, dim)
+    }
+
+    #[test]
+    fn a_rug_that_clipped_in_one_capture_agrees_and_a_darker_patch_on_it_does_not() {
+        // A walk along y = 0.55 with test points in cells 4 to 22 on 3 lanes; the rug fills the
+        // neighbourhoods of cells 9 to 11, the planks those of 14 of the 19.
+        let plain = FloorSettings {
+            step: 0.1,
+            margin: 0.2,
+            half_width: 0.1,
+            photometric: Some(limits()),
+            ..settings()
+        };
+        let (a, b) = ([0.25, 0.55], [2.45, 0.55]);
+        let on_rug = |w: &WalkTest| -> Vec<bool> {
+            w.points
+                .iter()
+                .zip(&w.differs)
+                .filter(|(p, _)| (9..=11).contains(&((p[0] / 0.1).floor() as i64)))
+                .map(|(_, &d)| d)
+                .collect()
+        };
+        for gloss_tolerance in [0.0, 1.0] {
+            let s = FloorSettings {
+                gloss_tolerance,
+                ..plain
+            };
+            let clip = FloorSettings {
+                clip_level: 250.0,
+                ..s
+            };
+            let (bright, dim) = clipped_rug(None);
+            let seen = test_walk(&bright, &dim, a, b, &s);
+            assert_eq!(on_rug(&seen), [true; 9], "gloss {gloss_tolerance}");
+            let judged = test_walk(&bright, &dim, a, b, &clip);
+            assert_eq!(on_rug(&judged), [false; 9], "gloss {gloss_tolerance}");
+            // The floor off the rug, fitted on, agrees either way.
+            let off_rug = |w: &WalkTest| {
+                w.points
+                    .iter()
+                    .zip(&w.differs)
+                    .filter(|(p, _)| p[0] < 0.7)
+                    .all(|(_, &d)| !d)
+            };
+            assert!(off_rug(&seen) && off_rug(&judged));
+            // Either map's clipped channels: the same.
+            assert_eq!(on_rug(&test_walk(&dim, &bright, b, a, &clip)), [false; 9]);
+            // A patch darker in red and green only, where those clipped in the brighter map:
+            // still a difference.
+            let (bright, dim) = clipped_rug(Some([60.0, 60.0, 62.0]));
+            assert_eq!(
+                on_rug(&test_walk(&bright, &dim, a, b, &clip)),
+                [true; 9],
+                "gloss {gloss_tolerance}"
+            );
+        }
     }
 
     #[test]

@@ -101,6 +101,9 @@ pub struct MapperConfig {
     /// `floor_texture_ncc` (-1 to 1; `mapper::floor::FloorSettings`).
     pub floor_texture_std: f64,
     pub floor_texture_ncc: f64,
+    /// A floor point's colour channel whose mean reaches this level (of 255) clipped in that
+    /// capture (0: none judged so; `mapper::floor::FloorSettings::clip_level`).
+    pub floor_clip_level: f64,
     /// Half the width of the walking body (m): the lanes of test points span this far aside.
     pub floor_half_width: f64,
     /// Lanes of test points across the body (at least 1).
@@ -211,6 +214,7 @@ impl Default for MapperConfig {
             floor_highlight_tolerance: 0.2,
             floor_texture_std: 0.0,
             floor_texture_ncc: 0.0,
+            floor_clip_level: 0.0,
             floor_half_width: 0.12,
             floor_lanes: 3,
             floor_max_run: 0,
@@ -255,7 +259,8 @@ impl MapperConfig {
     /// judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the
     /// seed-100 two-storey houses), and a level walk's points also judged by their texture
     /// (`floor_texture_std` 10, `floor_texture_ncc` 0.2, chosen on seeds 100 to 900 of
-    /// `storeys.sh` and the one-storey seed 100). The floor settings were tuned on the seed-100
+    /// `storeys.sh` and the one-storey seed 100), a colour channel whose mean reaches 250 taken as
+    /// clipped (`floor_clip_level`, chosen on the same houses). The floor settings were tuned on the seed-100
     /// `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
@@ -287,6 +292,7 @@ impl MapperConfig {
             floor_witness_max_run: 4,
             floor_texture_std: 10.0,
             floor_texture_ncc: 0.2,
+            floor_clip_level: 250.0,
             ..Self::default()
         }
     }
@@ -324,6 +330,7 @@ impl MapperConfig {
             ("floor_highlight_reach", self.floor_highlight_reach),
             ("floor_highlight_tolerance", self.floor_highlight_tolerance),
             ("floor_texture_std", self.floor_texture_std),
+            ("floor_clip_level", self.floor_clip_level),
             ("floor_witness", self.floor_witness),
             ("join_sift_window", self.join_sift_window),
         ];
@@ -397,6 +404,7 @@ impl MapperConfig {
             highlight_tolerance: self.floor_highlight_tolerance,
             texture_std: self.floor_texture_std,
             texture_ncc: self.floor_texture_ncc,
+            clip_level: self.floor_clip_level,
             flight_slope: self.stairs_flight_slope,
         }
     }
