@@ -137,6 +137,10 @@ pub struct EvalNmtArgs {
     /// The beam's length normalisation (default: the configuration's `decode.length_alpha`).
     #[arg(long)]
     pub length_alpha: Option<f64>,
+    /// The weight of the reranking model (default: the configuration's `decode.rescore_weight`;
+    /// only with `decode.rescore`).
+    #[arg(long)]
+    pub rescore_weight: Option<f64>,
     /// Score only the first N instructions.
     #[arg(long)]
     pub limit: Option<usize>,
@@ -239,6 +243,9 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
     if let Some(a) = args.length_alpha {
         t.config.decode.length_alpha = a;
     }
+    if let Some(w) = args.rescore_weight {
+        t.config.decode.rescore_weight = w;
+    }
     let split = args.r2r.join(format!("R2R_{}.json", args.split));
     let entries = crate::nmt::r2r::read_split(&split)?;
     let tagger = crate::nmt::tagger::Tagger::load(&args.tagger)?;
@@ -313,6 +320,9 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
     };
     if !t.members.is_empty() {
         decoding += &format!(", an ensemble of {}", t.members.len() + 1);
+    }
+    if let Some(r) = &d.rescore {
+        decoding += &format!(", reranked by {r} at weight {}", d.rescore_weight);
     }
     if args.json {
         println!(

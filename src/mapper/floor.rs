@@ -708,7 +708,9 @@ pub fn test_sloped_walk(
 /// a camera's own highlight forgiven).
 fn plain_difference(s: &FloorSettings, transfer: &Transfer, x: [f32; 3], y: [f32; 3]) -> bool {
     if s.photometric.is_some() {
-        transfer.residual(&log_color(x), &log_color(y)) > s.tolerance
+        let clipped = clipped_channels(&(x, y), s.clip_level);
+        let (x, y) = unclip(transfer, (log_color(x), log_color(y)), clipped);
+        transfer.residual(&x, &y) > s.tolerance
     } else {
         let limit = (s.tolerance * 255.0) as f32;
         x.iter().zip(&y).any(|(x, y)| (x - y).abs() > limit)
@@ -1405,22 +1407,45 @@ mod tests {
             residuals(unclip(&t, darker, [RED_GREEN; 2])),
             [-0.05, -0.05, -0.05]
         ));
-        // Every channel clipped somewhere: they agree.
-        // Every channel clipped in x: the target is agreement, and blue may only fall.
+        // Every channel clipped somewhere: the target is agreement. Clipped in x, blue may only
+        // fall; red and green clipped in x and blue in y, all agree.
         assert!(close(
             residuals(unclip(&t, seen, [[true; 3], NONE])),
             [0.0, 0.0, -0.05]
         ));
+        let blue = [false, false, true];
+        assert!(close(
+            residuals(unclip(&t, seen, [RED_GREEN, blue])),
+            [0.0; 3]
+        ));
         assert!(close(residuals(unclip(&t, seen, [[true; 3]; 2])), [0.0; 3]));
+        // A tone exponent: x moves by the residual over the slope.
+        let steep = Transfer {
+            slope: 1.25,
+            gain: [-0.3; 3],
+        };
+        let r = |(x, y): ColourPair, c: usize| y[c] - steep.slope * x[c] - steep.gain[c];
+        let (x, y) = unclip(&steep, seen, [RED_GREEN, NONE]);
+        let target = r(seen, 2);
+        assert!((r((x, y), 0) - target).abs() < 1e-12 && (r((x, y), 1) - target).abs() < 1e-12);
+        assert!(x[0] > seen.0[0] && x[2] == seen.0[2] && y == seen.1);
     }
 
     /// A 3 m x 1 m floor (0.1 m cells) of pale planks with dark ones over columns 3 to 5 and 15
     /// to 17 (their range pins the transfer's tone exponent), a rug over columns 8 to 12 seen by a camera exposed brighter:
     /// its red and green clip at 255. The other camera's map is the same floor
     /// 0.6 times as bright in `value / 255 + 0.1` (what [`log_color`] takes the log of), with
-    /// `dark` over column 10.
+    /// `dark` over columns 9 to 11.
     fn clipped_rug(dark: Option<[f32; 3]>) -> (FloorMap, FloorMap) {
-        let rug = [300.0f32, 290.0, 120.0];
+        clipped_rug_over(8..=12, dark)
+    }
+
+    /// [`clipped_rug`] with the rug over `columns`.
+    fn clipped_rug_over(
+        columns: std::ops::RangeInclusive<u32>,
+        dark: Option<[f32; 3]>,
+    ) -> (FloorMap, FloorMap) {
+        let rug = [340.0f32, 330.0, 120.0];
         let wood = |x: u32| {
             if (3..=5).contains(&x) || (15..=17).contains(&x) {
                 [30.0f32, 25.0, 20.0]
@@ -1437,10 +1462,10 @@ mod tests {
             rgb: RgbImage::from_fn(30, 10, |x, _| colour(x)),
             camera: None,
         };
-        let on_rug = |x: u32| (8..=12).contains(&x);
+        let on_rug = |x: u32| columns.contains(&x);
         let bright = map(&|x| seen(if on_rug(x) { rug } else { wood(x) }));
         let dim = map(&|x| match dark {
-            Some(d) if x == 10 => seen(d),
+            Some(d) if (9..=11).contains(&x) => seen(d),
             _ => dimmer(if on_rug(x) { rug } else { wood(x) }),
         });
         (bright, dim)
@@ -1449,7 +1474,7 @@ mod tests {
     #[test]
     fn a_rug_that_clipped_in_one_capture_agrees_and_a_darker_patch_on_it_does_not() {
         // A walk along y = 0.55 with test points in cells 4 to 22 on 3 lanes; the rug fills the
-        // neighbourhoods of cells 9 to 11, the planks those of 14 of the 19.
+        // neighbourhoods of cells 9 to 11, the planks alone those of 12 of the 19.
         let plain = FloorSettings {
             step: 0.1,
             margin: 0.2,
@@ -1493,13 +1518,48 @@ mod tests {
             assert_eq!(on_rug(&test_walk(&dim, &bright, b, a, &clip)), [false; 9]);
             // A patch darker in red and green only, where those clipped in the brighter map:
             // still a difference.
-            let (bright, dim) = clipped_rug(Some([60.0, 60.0, 62.0]));
+            let (bright, dim) = clipped_rug(Some([20.0, 20.0, 62.0]));
             assert_eq!(
                 on_rug(&test_walk(&bright, &dim, a, b, &clip)),
                 [true; 9],
                 "gloss {gloss_tolerance}"
             );
         }
+    }
+
+    /// Where most of a walk's points clipped, a transfer fitted on all of them is pulled towards
+    /// the rug's (a tone exponent of 1.23): fitted on the points that did not clip, it stays near
+    /// the planks' own (1, and a gain of ln 0.6), and the rug agrees.
+    #[test]
+    fn a_walk_mostly_over_a_clipped_rug_is_fitted_on_its_planks() {
+        let s = FloorSettings {
+            step: 0.1,
+            margin: 0.2,
+            half_width: 0.1,
+            photometric: Some(limits()),
+            gloss_tolerance: 1.0,
+            clip_level: 250.0,
+            ..settings()
+        };
+        let (a, b) = ([0.25, 0.55], [2.45, 0.55]);
+        let (bright, dim) = clipped_rug_over(8..=20, None);
+        let walk = test_walk(&bright, &dim, a, b, &s);
+        let t = walk.transfer;
+        assert!((t.slope - 1.0).abs() < 0.1, "{t:?}");
+        // Only at the rug's edges, where a patch's mean mixes clipped cells with others (and
+        // reaches no clip level), may a point differ.
+        let cell = |p: &[f64; 2]| (p[0] / 0.1).floor() as i64;
+        let differing: Vec<i64> = walk
+            .points
+            .iter()
+            .zip(&walk.differs)
+            .filter(|(_, d)| **d)
+            .map(|(p, _)| cell(p))
+            .collect();
+        assert!(
+            differing.iter().all(|c| [7, 8, 20, 21].contains(c)),
+            "{differing:?}"
+        );
     }
 
     #[test]

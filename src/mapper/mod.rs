@@ -361,6 +361,15 @@ impl MapperConfig {
                 ),
             ));
         }
+        if self.floor_clip_level != 0.0 && !(128.0..=255.0).contains(&self.floor_clip_level) {
+            return Err(Error::format(
+                what,
+                format!(
+                    "`floor_clip_level` must be 0 (off) or a level of 128 to 255, not {}",
+                    self.floor_clip_level
+                ),
+            ));
+        }
         if !(-1.0..=1.0).contains(&self.floor_texture_ncc) {
             return Err(Error::format(
                 what,
@@ -1105,7 +1114,7 @@ mod tests {
     }
 
     #[test]
-    fn a_texture_setting_out_of_range_is_an_error_naming_it() {
+    fn a_texture_or_clip_setting_out_of_range_is_an_error_naming_it() {
         let path = std::path::Path::new("rule.json");
         assert!(MapperConfig::ours().check(path).is_ok());
         for (ncc, std) in [(1.5, 10.0), (-1.01, 10.0), (f64::NAN, 10.0), (0.2, -1.0)] {
@@ -1121,6 +1130,25 @@ mod tests {
                 "floor_texture_ncc"
             };
             assert!(e.contains(key) && e.contains("rule.json"), "{e}");
+        }
+        // A clip level as a fraction of 255, past 255, negative or NaN.
+        for level in [0.98, 256.0, -1.0, f64::NAN] {
+            let c = MapperConfig {
+                floor_clip_level: level,
+                ..MapperConfig::ours()
+            };
+            let e = c.check(path).unwrap_err().to_string();
+            assert!(
+                e.contains("floor_clip_level") && e.contains("rule.json"),
+                "{e}"
+            );
+        }
+        for level in [0.0, 128.0, 255.0] {
+            let c = MapperConfig {
+                floor_clip_level: level,
+                ..MapperConfig::ours()
+            };
+            assert!(c.check(path).is_ok(), "{level}");
         }
     }
 

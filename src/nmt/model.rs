@@ -397,6 +397,52 @@ impl Seq2Seq {
         best_hypothesis(self.beam_hypotheses(source, search), search.length_alpha)
     }
 
+    /// The log-probability of each of `targets` (words, without the final `<EOS>`) as this model
+    /// writes it for `source`: teacher-forced, `<pad>` and `<unk>` banned, the final `<EOS>`
+    /// counted where the target is shorter than `max_len` (one cut at the length limit never
+    /// wrote it), as [`ensemble_hypotheses`] scores a hypothesis. What reranking a beam's
+    /// hypotheses by another model reads (`decode.rescore`).
+    pub fn sequence_log_probs(
+        &self,
+        source: &[usize],
+        targets: &[Vec<usize>],
+        max_len: usize,
+    ) -> Vec<f64> {
+        if targets.is_empty() {
+            return Vec::new();
+        }
+        let sources = Padded::new(vec![source.to_vec(); targets.len()]);
+        let ended = Padded::new(
+            targets
+                .iter()
+                .map(|t| t.iter().copied().chain([EOS]).collect())
+                .collect(),
+        );
+        let logits = self.forward(&sources, &ended);
+        let [b, t, v] = logits.dims();
+        let logp: Vec<f32> = log_softmax(banned(logits.reshape([b * t, v])), 1)
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap_or_default();
+        ended
+            .ids
+            .iter()
+            .enumerate()
+            .map(|(i, seq)| {
+                let counted = if targets[i].len() < max_len {
+                    seq.len()
+                } else {
+                    targets[i].len()
+                };
+                seq[..counted]
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &w)| logp[(i * t + k) * v + w] as f64)
+                    .sum()
+            })
+            .collect()
+    }
+
     /// The finished hypotheses of [`Self::beam`]'s search (words, total log-probability counting
     /// the final `<EOS>`), in the order they finished: what minimum-Bayes-risk decoding chooses
     /// among ([`super::bleu::mbr_choice`]).

@@ -78,6 +78,18 @@ pub struct DecodeConfig {
     /// configuration and vocabulary) whose log-probabilities the beam averages with the model's.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ensemble: Vec<String>,
+    /// With a beam, a weight file in the model folder (a model of the same configuration and
+    /// vocabulary) that reranks the beam's finished hypotheses: each scores its length-normalised
+    /// log-probability ([`super::model::beam_score`]) plus `rescore_weight` times the other
+    /// model's ([`super::model::Seq2Seq::sequence_log_probs`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rescore: Option<String>,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rescore_weight: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn one() -> f64 {

@@ -8,7 +8,7 @@ use burn::tensor::Device;
 
 use super::data::{ordered_batches, source_ids};
 use super::model::{
-    BeamSearch, ModelConfig, Padded, Seq2Seq, best_hypothesis, ensemble_hypotheses,
+    BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, best_hypothesis, ensemble_hypotheses,
 };
 use super::train::NmtConfig;
 use super::vocab::Vocab;
@@ -22,6 +22,8 @@ pub struct Translator {
     pub model: Seq2Seq,
     /// The ensemble's further members (`decode.ensemble`), decoded together with `model`.
     pub members: Vec<Seq2Seq>,
+    /// The model that reranks the beam's hypotheses (`decode.rescore`).
+    pub rescorer: Option<Seq2Seq>,
 }
 
 impl Translator {
@@ -41,11 +43,13 @@ impl Translator {
             .iter()
             .map(|name| load(name))
             .collect::<Result<_>>()?;
+        let rescorer = config.decode.rescore.as_deref().map(load).transpose()?;
         Ok(Self {
             config,
             vocab,
             model,
             members,
+            rescorer,
         })
     }
 
@@ -61,10 +65,10 @@ impl Translator {
         Ok(ids)
     }
 
-    /// Whether [`Self::translate`] decodes greedily: a beam of at most 1 and no ensemble (an
-    /// ensemble always runs the beam search, of width 1 at least).
+    /// Whether [`Self::translate`] decodes greedily: a beam of at most 1, no ensemble and no
+    /// reranking (either always runs the beam search, of width 1 at least).
     pub fn greedy(&self) -> bool {
-        self.config.decode.beam <= 1 && self.members.is_empty()
+        self.config.decode.beam <= 1 && self.members.is_empty() && self.rescorer.is_none()
     }
 
     /// Writes instructions for tokenised phrases with the configured decoding.
@@ -93,7 +97,9 @@ impl Translator {
                 .iter()
                 .map(|p| {
                     let mut hyps = ensemble_hypotheses(&models, p, &search);
-                    if !d.mbr {
+                    if let Some(r) = &self.rescorer {
+                        rerank(r, p, hyps, &search, d.rescore_weight)
+                    } else if !d.mbr {
                         best_hypothesis(hyps, d.length_alpha)
                     } else if let Some(best) = super::bleu::mbr_choice(&hyps) {
                         hyps.swap_remove(best).0
@@ -107,6 +113,30 @@ impl Translator {
             .map(|s| s.into_iter().map(|i| self.vocab.words[i].clone()).collect())
             .collect()
     }
+}
+
+/// The words of the hypothesis (of `hyps`, a search's of at most `search.max_len` words for
+/// `source`) whose length-normalised log-probability ([`beam_score`]) plus `weight` times the same
+/// under `rescorer` is highest (none of none).
+pub fn rerank(
+    rescorer: &Seq2Seq,
+    source: &[usize],
+    hyps: Vec<(Vec<usize>, f64)>,
+    search: &BeamSearch,
+    weight: f64,
+) -> Vec<usize> {
+    let length_alpha = search.length_alpha;
+    let words: Vec<Vec<usize>> = hyps.iter().map(|(w, _)| w.clone()).collect();
+    let other = rescorer.sequence_log_probs(source, &words, search.max_len);
+    hyps.into_iter()
+        .zip(other)
+        .map(|((w, lp), o)| {
+            let score = beam_score(&w, lp, length_alpha) + weight * beam_score(&w, o, length_alpha);
+            (w, score)
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(w, _)| w)
+        .unwrap_or_default()
 }
 
 /// A model of `config` with the parameters of `path`: a model folder's `model.safetensors` or a

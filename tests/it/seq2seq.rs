@@ -8,8 +8,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
 use wayfinder::nmt::gru::{Gru, TorchGruWeights};
 use wayfinder::nmt::model::{
-    BeamSearch, ModelConfig, Padded, Seq2Seq, TorchTensor, ensemble_hypotheses,
+    BeamSearch, ModelConfig, Padded, Seq2Seq, TorchTensor, beam_score, best_hypothesis,
+    ensemble_hypotheses,
 };
+use wayfinder::nmt::translate::rerank;
 use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
@@ -406,6 +408,47 @@ fn an_ensemble_averages_its_members_log_probabilities() {
         }
         assert!((total - want).abs() < 1e-3, "total {total} against {want}");
     }
+}
+
+/// Teacher-forced, a hypothesis scores what the beam search summed for it (`<PAD>` and `<UNK>`
+/// banned, the final `<EOS>` counted where it ended before the length limit). Reranking by another
+/// model at weight 0 keeps the beam's choice; at a weight that outweighs the beam's own scores it
+/// takes the hypothesis the other model scores best.
+#[test]
+fn a_hypothesis_scores_alike_teacher_forced_and_reranking_weighs_the_other_model() {
+    let cases = reference().models;
+    let device = Device::flex();
+    let (a, b) = (load(&cases[0], &device), load(&cases[1], &device));
+    let (mut moved, mut ended) = (0, 0);
+    for max_len in [cases[0].greedy_max_len, 3 * cases[0].greedy_max_len] {
+        let s = search(4, max_len, None);
+        for source in &cases[0].sources {
+            let hyps = a.beam_hypotheses(source, &s);
+            let words: Vec<Vec<usize>> = hyps.iter().map(|(w, _)| w.clone()).collect();
+            for ((w, total), forced) in hyps
+                .iter()
+                .zip(a.sequence_log_probs(source, &words, max_len))
+            {
+                assert!(
+                    (total - forced).abs() < 1e-3,
+                    "{w:?}: beam {total}, teacher-forced {forced}"
+                );
+                ended += usize::from(w.len() < max_len);
+            }
+            let kept = best_hypothesis(hyps.clone(), 1.0);
+            assert_eq!(rerank(&b, source, hyps.clone(), &s, 0.0), kept);
+            let other = b.sequence_log_probs(source, &words, max_len);
+            let score = |i: usize| beam_score(&words[i], other[i], 1.0);
+            let by_other = (0..words.len())
+                .max_by(|&i, &j| score(i).total_cmp(&score(j)))
+                .map(|i| words[i].clone())
+                .unwrap_or_default();
+            assert_eq!(rerank(&b, source, hyps, &s, 1e6), by_other);
+            moved += usize::from(by_other != kept);
+        }
+    }
+    // Both kinds of hypothesis were scored, and the weight changed a choice.
+    assert!(ended > 0 && moved > 0, "{ended} ended, {moved} moved");
 }
 
 #[test]
