@@ -3,9 +3,13 @@
 # encoder, Luong attention, dropout 0.3, label smoothing 0.1; 10 epochs, the learning rate along a
 # half cosine from 1e-3 to 1e-5; beam 10) twice, with seeds 0 and 1, side by side on one thread each,
 # and ships the two as an ensemble (models/nmt: model.safetensors from seed 0, member-2.safetensors
-# from seed 1, decode.ensemble naming it). Each run keeps the epoch of its best val_seen BLEU-4
-# (greedy). About 25 minutes on 2 cores (an AMD EPYC, 2026-12-23). Then scores the ensemble on
-# val_unseen with its own decoding.
+# from seed 1, decode.ensemble naming it). Then the model that reranks the ensemble's beam
+# (configs/nmt_attention_cross.json: each source also trained on its path's other two
+# instructions, 4 epochs of the tripled pairs, seed 0; rescore-cross.safetensors, decode.rescore
+# naming it at decode.rescore_weight 2.0). Each run keeps the epoch of its best val_seen BLEU-4
+# (greedy). About 25 minutes on 2 cores for the two (an AMD EPYC, 2026-12-23), then about 25 on one
+# thread for the third (2026-12-24). Then scores the shipped model on val_unseen with its own
+# decoding.
 #   scripts/train/train_nmt.sh [R2R_DIR] [RUN_DIR_PREFIX]
 # A killed run continues where its last epoch ended: run the script again.
 set -euo pipefail
@@ -28,10 +32,10 @@ EOF
 }
 
 config=configs/nmt_attention_cosine.json
-train() { # seed run
-  local seed="$1" run="$2" cfg="$2.config.json"
+train() { # seed run [config]
+  local seed="$1" run="$2" cfg="$2.config.json" base="${3:-$config}"
   mkdir -p "$(dirname "$run")"
-  json_set "$config" "$cfg" train.seed "$seed"
+  json_set "$base" "$cfg" train.seed "$seed"
   local resume=()
   [ -d "$run" ] && ls "$run"/checkpoint-* >/dev/null 2>&1 && resume=(--resume)
   "$bin" --threads 1 train-nmt --config "$cfg" --r2r "$r2r" --out "$run" "${resume[@]}"
@@ -42,11 +46,18 @@ train 1 "$prefix-seed1" &
 second=$!
 wait "$first"
 wait "$second"
+train 0 "$prefix-cross" configs/nmt_attention_cross.json
 
 mkdir -p models/nmt
 cp "$prefix/config.json" "$prefix/vocab.json" "$prefix/model.safetensors" "$prefix/metrics.csv" "$prefix/curves.png" models/nmt/
 cp "$prefix-seed1/model.safetensors" models/nmt/member-2.safetensors
 cp "$prefix-seed1/metrics.csv" models/nmt/metrics-member-2.csv
-cmp -s "$prefix/vocab.json" "$prefix-seed1/vocab.json" || { echo "the two runs' vocabularies differ" >&2; exit 1; }
+cp "$prefix-cross/model.safetensors" models/nmt/rescore-cross.safetensors
+cp "$prefix-cross/metrics.csv" models/nmt/metrics-rescore-cross.csv
+for other in "$prefix-seed1" "$prefix-cross"; do
+  cmp -s "$prefix/vocab.json" "$other/vocab.json" || { echo "the vocabularies of $prefix and $other differ" >&2; exit 1; }
+done
 json_set models/nmt/config.json models/nmt/config.json decode.ensemble '["member-2.safetensors"]'
+json_set models/nmt/config.json models/nmt/config.json decode.rescore '"rescore-cross.safetensors"'
+json_set models/nmt/config.json models/nmt/config.json decode.rescore_weight 2.0
 "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split val_unseen
