@@ -48,15 +48,15 @@ wait "$first"
 wait "$second"
 train 0 "$prefix-cross" configs/nmt_attention_cross.json
 
+for other in "$prefix-seed1" "$prefix-cross"; do
+  cmp -s "$prefix/vocab.json" "$other/vocab.json" || { echo "the vocabularies of $prefix and $other differ" >&2; exit 1; }
+done
 mkdir -p models/nmt
 cp "$prefix/config.json" "$prefix/vocab.json" "$prefix/model.safetensors" "$prefix/metrics.csv" "$prefix/curves.png" models/nmt/
 cp "$prefix-seed1/model.safetensors" models/nmt/member-2.safetensors
 cp "$prefix-seed1/metrics.csv" models/nmt/metrics-member-2.csv
 cp "$prefix-cross/model.safetensors" models/nmt/rescore-cross.safetensors
 cp "$prefix-cross/metrics.csv" models/nmt/metrics-rescore-cross.csv
-for other in "$prefix-seed1" "$prefix-cross"; do
-  cmp -s "$prefix/vocab.json" "$other/vocab.json" || { echo "the vocabularies of $prefix and $other differ" >&2; exit 1; }
-done
 json_set models/nmt/config.json models/nmt/config.json decode.ensemble '["member-2.safetensors"]'
 json_set models/nmt/config.json models/nmt/config.json decode.rescore '"rescore-cross.safetensors"'
 json_set models/nmt/config.json models/nmt/config.json decode.rescore_weight 2.0

@@ -244,6 +244,12 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         t.config.decode.length_alpha = a;
     }
     if let Some(w) = args.rescore_weight {
+        if t.rescorer.is_none() || !w.is_finite() {
+            return Err(crate::Error::Invalid(format!(
+                "--rescore-weight {w}: needs a finite weight and a model whose config names decode.rescore ({})",
+                args.model.display()
+            )));
+        }
         t.config.decode.rescore_weight = w;
     }
     let split = args.r2r.join(format!("R2R_{}.json", args.split));
@@ -321,7 +327,7 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
     if !t.members.is_empty() {
         decoding += &format!(", an ensemble of {}", t.members.len() + 1);
     }
-    if let Some(r) = &d.rescore {
+    if let Some(r) = d.rescore.as_ref().filter(|_| !d.mbr && !t.greedy()) {
         decoding += &format!(", reranked by {r} at weight {}", d.rescore_weight);
     }
     if args.json {

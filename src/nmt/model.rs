@@ -423,7 +423,7 @@ impl Seq2Seq {
         let logp: Vec<f32> = log_softmax(banned(logits.reshape([b * t, v])), 1)
             .into_data()
             .try_into_vec_as::<f32>()
-            .unwrap_or_default();
+            .expect("log-probabilities as f32");
         ended
             .ids
             .iter()

@@ -97,14 +97,16 @@ impl Translator {
                 .iter()
                 .map(|p| {
                     let mut hyps = ensemble_hypotheses(&models, p, &search);
-                    if let Some(r) = &self.rescorer {
+                    // Minimum Bayes risk, when asked, chooses in place of the reranking.
+                    if d.mbr {
+                        match super::bleu::mbr_choice(&hyps) {
+                            Some(best) => hyps.swap_remove(best).0,
+                            None => Vec::new(),
+                        }
+                    } else if let Some(r) = &self.rescorer {
                         rerank(r, p, hyps, &search, d.rescore_weight)
-                    } else if !d.mbr {
-                        best_hypothesis(hyps, d.length_alpha)
-                    } else if let Some(best) = super::bleu::mbr_choice(&hyps) {
-                        hyps.swap_remove(best).0
                     } else {
-                        Vec::new()
+                        best_hypothesis(hyps, d.length_alpha)
                     }
                 })
                 .collect()

@@ -419,7 +419,7 @@ fn a_hypothesis_scores_alike_teacher_forced_and_reranking_weighs_the_other_model
     let cases = reference().models;
     let device = Device::flex();
     let (a, b) = (load(&cases[0], &device), load(&cases[1], &device));
-    let (mut moved, mut ended) = (0, 0);
+    let (mut moved, mut ended, mut cut) = (0, 0, 0);
     for max_len in [cases[0].greedy_max_len, 3 * cases[0].greedy_max_len] {
         let s = search(4, max_len, None);
         for source in &cases[0].sources {
@@ -434,6 +434,7 @@ fn a_hypothesis_scores_alike_teacher_forced_and_reranking_weighs_the_other_model
                     "{w:?}: beam {total}, teacher-forced {forced}"
                 );
                 ended += usize::from(w.len() < max_len);
+                cut += usize::from(w.len() == max_len);
             }
             let kept = best_hypothesis(hyps.clone(), 1.0);
             assert_eq!(rerank(&b, source, hyps.clone(), &s, 0.0), kept);
@@ -448,7 +449,10 @@ fn a_hypothesis_scores_alike_teacher_forced_and_reranking_weighs_the_other_model
         }
     }
     // Both kinds of hypothesis were scored, and the weight changed a choice.
-    assert!(ended > 0 && moved > 0, "{ended} ended, {moved} moved");
+    assert!(
+        ended > 0 && cut > 0 && moved > 0,
+        "{ended} ended, {cut} cut, {moved} moved"
+    );
 }
 
 #[test]
@@ -651,6 +655,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     ]);
     let m: serde_json::Value = serde_json::from_str(&mbr).unwrap();
     assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
+    let mbr_scores = m.clone();
     assert!(m["bleu4"].as_f64().unwrap().is_finite(), "{m}");
     let sentence = run_ok(&[
         "translate",
@@ -662,6 +667,75 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         "bedroom",
     ]);
     assert_eq!(sentence.lines().count(), 1, "{sentence}");
+    // Reranked by a model the configuration names (here the model itself), the weight from the
+    // command line; on a model without one, `--rescore-weight` is an error naming it.
+    let reranked = dir.path().join("reranked");
+    std::fs::create_dir(&reranked).unwrap();
+    for f in ["vocab.json", "model.safetensors"] {
+        std::fs::copy(whole.join(f), reranked.join(f)).unwrap();
+    }
+    let mut c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("config.json")).unwrap()).unwrap();
+    c["decode"]["beam"] = 3.into();
+    c["decode"]["rescore"] = "model.safetensors".into();
+    c["decode"]["rescore_weight"] = 1.0.into();
+    std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
+    let r = run_ok(&[
+        "eval-nmt",
+        "--model",
+        reranked.to_str().unwrap(),
+        "--r2r",
+        r2r,
+        "--split",
+        "val_seen",
+        "--tagger",
+        &tagger,
+        "--rescore-weight",
+        "0.5",
+        "--json",
+    ]);
+    let r: serde_json::Value = serde_json::from_str(&r).unwrap();
+    assert_eq!(
+        r["decoding"], "beam 3, reranked by model.safetensors at weight 0.5",
+        "{r}"
+    );
+    assert!(r["bleu4"].as_f64().unwrap().is_finite(), "{r}");
+    // Asked for, minimum Bayes risk chooses instead.
+    let m = run_ok(&[
+        "eval-nmt",
+        "--model",
+        reranked.to_str().unwrap(),
+        "--r2r",
+        r2r,
+        "--split",
+        "val_seen",
+        "--tagger",
+        &tagger,
+        "--mbr",
+        "--json",
+    ]);
+    let m: serde_json::Value = serde_json::from_str(&m).unwrap();
+    assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
+    assert_eq!(m["bleu4"], mbr_scores["bleu4"], "{m}");
+    let out = wayfinder(&[
+        "eval-nmt",
+        "--model",
+        model,
+        "--r2r",
+        r2r,
+        "--split",
+        "val_seen",
+        "--tagger",
+        &tagger,
+        "--rescore-weight",
+        "1",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--rescore-weight") && err.contains("decode.rescore"),
+        "{err}"
+    );
 }
 
 #[test]
