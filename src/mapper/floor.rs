@@ -1042,6 +1042,25 @@ mod tests {
         }
     }
 
+    /// Walks over the maps of 0.1 m cells: a test point every cell, 0.2 m left untested at each
+    /// end, lanes 0.1 m either side.
+    fn coarse() -> FloorSettings {
+        FloorSettings {
+            step: 0.1,
+            margin: 0.2,
+            half_width: 0.1,
+            ..settings()
+        }
+    }
+
+    /// [`coarse`], compared photometrically.
+    fn coarse_photometric() -> FloorSettings {
+        FloorSettings {
+            photometric: Some(limits()),
+            ..coarse()
+        }
+    }
+
     /// A 1 m x 1 m map of one colour with cell 0.1 m whose first cell is at the world origin.
     fn plain(color: [u8; 3]) -> FloorMap {
         FloorMap {
@@ -1071,12 +1090,7 @@ mod tests {
     /// [0.6, 0.7)) across every lane's neighbourhood 90 brighter in red: the points in cells 5 and 6
     /// have 3 of their 9 cells there (a mean difference of 30 > 25.5), those in cell 4 none.
     fn column_blocked() -> (FloorSettings, [f64; 2], [f64; 2], FloorMap, FloorMap) {
-        let s = FloorSettings {
-            step: 0.1,
-            margin: 0.2,
-            half_width: 0.1,
-            ..settings()
-        };
+        let s = coarse();
         let same = plain([100, 100, 100]);
         let mut blocked = same.clone();
         for y in 3..=7 {
@@ -1331,13 +1345,7 @@ mod tests {
     fn photometric_comparison_forgives_exposure_and_not_an_obstacle() {
         // A 2 m x 1 m plain floor, a walk along y = 0.55 with test points at x = 0.45 .. 1.25
         // (cells 4 to 12, 9 positions on 3 lanes).
-        let s = FloorSettings {
-            step: 0.1,
-            margin: 0.2,
-            half_width: 0.1,
-            photometric: Some(limits()),
-            ..settings()
-        };
+        let s = coarse_photometric();
         let (a, b) = ([0.25, 0.55], [1.45, 0.55]);
         let floor = FloorMap {
             i0: 0,
@@ -1475,13 +1483,7 @@ mod tests {
     fn a_rug_that_clipped_in_one_capture_agrees_and_a_darker_patch_on_it_does_not() {
         // A walk along y = 0.55 with test points in cells 4 to 22 on 3 lanes; the rug fills the
         // neighbourhoods of cells 9 to 11, the planks alone those of 12 of the 19.
-        let plain = FloorSettings {
-            step: 0.1,
-            margin: 0.2,
-            half_width: 0.1,
-            photometric: Some(limits()),
-            ..settings()
-        };
+        let plain = coarse_photometric();
         let (a, b) = ([0.25, 0.55], [2.45, 0.55]);
         let on_rug = |w: &WalkTest| -> Vec<bool> {
             w.points
@@ -1533,13 +1535,9 @@ mod tests {
     #[test]
     fn a_walk_mostly_over_a_clipped_rug_is_fitted_on_its_planks() {
         let s = FloorSettings {
-            step: 0.1,
-            margin: 0.2,
-            half_width: 0.1,
-            photometric: Some(limits()),
             gloss_tolerance: 1.0,
             clip_level: 250.0,
-            ..settings()
+            ..coarse_photometric()
         };
         let (a, b) = ([0.25, 0.55], [2.45, 0.55]);
         let (bright, dim) = clipped_rug_over(8..=20, None);
@@ -1710,12 +1708,8 @@ mod tests {
         // A 4 m x 1 m grey floor with cells of 0.1 m; a walk along y = 0.55 from A (x = 0.25) to
         // B (x = 3.25), test points at x = 0.45 .. 3.05 on 3 lanes (27 steps).
         let s = FloorSettings {
-            step: 0.1,
-            margin: 0.2,
-            half_width: 0.1,
-            photometric: Some(limits()),
             gloss_tolerance: 1.0,
-            ..settings()
+            ..coarse_photometric()
         };
         let (a, b) = ([0.25, 0.55], [3.25, 0.55]);
         let floor = FloorMap {

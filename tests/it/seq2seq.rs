@@ -621,22 +621,23 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         "to the left of the stairs",
     ]);
     assert_eq!(sentence.lines().count(), 2, "{sentence}");
+    // `eval-nmt` of a model on the excerpt's val_seen, with further arguments.
+    let eval_args = |model: &str, extra: &[&str]| -> Vec<String> {
+        [
+            "eval-nmt", "--model", model, "--r2r", r2r, "--split", "val_seen", "--tagger", &tagger,
+        ]
+        .iter()
+        .chain(extra)
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let eval = |model: &str, extra: &[&str]| -> serde_json::Value {
+        let args = eval_args(model, extra);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        serde_json::from_str(&run_ok(&args)).unwrap()
+    };
     let preds = dir.path().join("preds.json");
-    let scores = run_ok(&[
-        "eval-nmt",
-        "--model",
-        model,
-        "--r2r",
-        r2r,
-        "--split",
-        "val_seen",
-        "--tagger",
-        &tagger,
-        "--out",
-        preds.to_str().unwrap(),
-        "--json",
-    ]);
-    let s: serde_json::Value = serde_json::from_str(&scores).unwrap();
+    let s = eval(model, &["--out", preds.to_str().unwrap(), "--json"]);
     assert_eq!(s["instructions"], 9);
     for k in ["bleu1", "bleu4", "leave_own_out_bleu1", "perplexity"] {
         assert!(s[k].as_f64().unwrap().is_finite(), "{k}: {s}");
@@ -649,11 +650,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         assert!(records[0].get(k).is_some(), "{k}");
     }
     // Minimum-Bayes-risk decoding over a beam of 3, from the command line.
-    let mbr = run_ok(&[
-        "eval-nmt", "--model", model, "--r2r", r2r, "--split", "val_seen", "--tagger", &tagger,
-        "--beam", "3", "--mbr", "--json",
-    ]);
-    let m: serde_json::Value = serde_json::from_str(&mbr).unwrap();
+    let m = eval(model, &["--beam", "3", "--mbr", "--json"]);
     assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
     let mbr_scores = m.clone();
     assert!(m["bleu4"].as_f64().unwrap().is_finite(), "{m}");
@@ -680,56 +677,19 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     c["decode"]["rescore"] = "model.safetensors".into();
     c["decode"]["rescore_weight"] = 1.0.into();
     std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
-    let r = run_ok(&[
-        "eval-nmt",
-        "--model",
-        reranked.to_str().unwrap(),
-        "--r2r",
-        r2r,
-        "--split",
-        "val_seen",
-        "--tagger",
-        &tagger,
-        "--rescore-weight",
-        "0.5",
-        "--json",
-    ]);
-    let r: serde_json::Value = serde_json::from_str(&r).unwrap();
+    let reranked_path = reranked.to_str().unwrap();
+    let r = eval(reranked_path, &["--rescore-weight", "0.5", "--json"]);
     assert_eq!(
         r["decoding"], "beam 3, reranked by model.safetensors at weight 0.5",
         "{r}"
     );
     assert!(r["bleu4"].as_f64().unwrap().is_finite(), "{r}");
     // Asked for, minimum Bayes risk chooses instead.
-    let m = run_ok(&[
-        "eval-nmt",
-        "--model",
-        reranked.to_str().unwrap(),
-        "--r2r",
-        r2r,
-        "--split",
-        "val_seen",
-        "--tagger",
-        &tagger,
-        "--mbr",
-        "--json",
-    ]);
-    let m: serde_json::Value = serde_json::from_str(&m).unwrap();
+    let m = eval(reranked_path, &["--mbr", "--json"]);
     assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
     assert_eq!(m["bleu4"], mbr_scores["bleu4"], "{m}");
-    let out = wayfinder(&[
-        "eval-nmt",
-        "--model",
-        model,
-        "--r2r",
-        r2r,
-        "--split",
-        "val_seen",
-        "--tagger",
-        &tagger,
-        "--rescore-weight",
-        "1",
-    ]);
+    let args = eval_args(model, &["--rescore-weight", "1"]);
+    let out = wayfinder(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
