@@ -9,6 +9,7 @@
 # Writes results/mapping/capture/{table.md, rules.csv}; the worlds stay in world-<effect>/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/capture}"
 houses="${HOUSES:-5}"
@@ -33,10 +34,8 @@ for e in $effects; do
   case "$e" in clean|real) n="$houses" ;; *) n="$effect_houses" ;; esac
   for scan in $(head -n "$n" "$world/scans.txt"); do
     for rule in $rules; do
-      "$bin" map --scans "$world" --scan "$scan" --config "$out/$rule.config.json" --objects annotations \
-        --out "$world/$scan.$rule.json" >/dev/null
-      "$bin" eval-map --pred "$world/$scan.$rule.json" --truth "$world/connectivity/${scan}_connectivity.json" \
-        --paths 30 --seed 0 --json > "$world/$scan.$rule.scores.json"
+      map_score "$world" "$scan" "$out/$rule.config.json" "$world/$scan.$rule.json" \
+        "$world/$scan.$rule.scores.json" --objects annotations
     done
   done
 done

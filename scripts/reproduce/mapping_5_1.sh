@@ -7,6 +7,7 @@
 # thesis's, the tuned thesis's and our rule's maps}.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping}"
 houses="${HOUSES:-5}"
@@ -50,13 +51,12 @@ for r in $rules; do
   esac
 done
 for scan in $(cat "$out/world/scans.txt"); do
-  truth="$out/world/connectivity/${scan}_connectivity.json"
   for run in "${runs[@]}"; do
     r="${run%/*}"; s="${run#*/}"; name="$r.${s/-/none}"
     png=(); case "$r" in thesis|thesis-tuned|ours) png=(--png "$out/$scan.$name.png") ;; esac
     objects=(--objects annotations); [ "$s" = detector ] && objects=(--objects detector)
-    "$bin" map --scans "$out/world" --scan "$scan" --config "$out/$r.config.json" "${objects[@]}" --out "$out/$scan.$name.json" "${png[@]}" >/dev/null
-    "$bin" eval-map --pred "$out/$scan.$name.json" --truth "$truth" --paths 30 --seed 0 --json > "$out/$scan.$name.scores.json"
+    map_score "$out/world" "$scan" "$out/$r.config.json" "$out/$scan.$name.json" \
+      "$out/$scan.$name.scores.json" "${objects[@]}" "${png[@]}"
   done
 done
 # What the free-floor test compares, for the pairs the README shows (seed 100's houses).

@@ -12,6 +12,7 @@
 # to 35 upstairs, over our map); the worlds stay in world-<seed>/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/storeys}"
 houses="${HOUSES:-3}"
@@ -34,10 +35,8 @@ for seed in $seeds; do
   for scan in $(head -n "$houses" "$world/scans.txt"); do
     for rule in $rules; do
       [ "$rule" = thesis ] && [ "$seed" = 100 ] && continue
-      "$bin" map --scans "$world" --scan "$scan" --config "$out/$rule.config.json" --objects annotations \
-        --out "$world/$scan.$rule.json" --decisions "$world/$scan.$rule.pairs.json" >/dev/null
-      "$bin" eval-map --pred "$world/$scan.$rule.json" --truth "$world/connectivity/${scan}_connectivity.json" \
-        --paths 30 --seed 0 --json > "$world/$scan.$rule.scores.json"
+      map_score "$world" "$scan" "$out/$rule.config.json" "$world/$scan.$rule.json" \
+        "$world/$scan.$rule.scores.json" --objects annotations --decisions "$world/$scan.$rule.pairs.json"
     done
   done
 done

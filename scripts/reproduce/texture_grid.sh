@@ -15,6 +15,7 @@
 #   BIN=target/release/wayfinder scripts/reproduce/texture_grid.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
 s="results/mapping/storeys"
 tuning="$s/world-100 $s/world-300 $s/world-700 $s/world-900 results/mapping/world"
@@ -38,10 +39,7 @@ score() { # score LABEL STD NCC WORLD...: one table row for our rule with the te
     k=$((k + 1))
     mkdir -p "$run/$k"
     for scan in $(head -n 5 "$world/scans.txt"); do
-      "$bin" map --scans "$world" --scan "$scan" --config "$cfg" --objects annotations \
-        --out "$tmp/map.json" >/dev/null
-      "$bin" eval-map --pred "$tmp/map.json" --truth "$world/connectivity/${scan}_connectivity.json" \
-        --paths 30 --seed 0 --json > "$run/$k/$scan.json"
+      map_score "$world" "$scan" "$cfg" "$tmp/map.json" "$run/$k/$scan.json" --objects annotations
     done
   done
   python3 - "$run" "$label" "$k" <<'PY'
