@@ -150,6 +150,11 @@ pub struct EvalNmtArgs {
     /// Print the scores as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Output JSON: per instruction, every hypothesis the decoding chose among, with its total
+    /// log-probability under the ensemble and the reranking model, which one it chose, and the
+    /// path's instructions tokenised as BLEU reads them (`scripts/reference/nbest_rerank.py`).
+    #[arg(long)]
+    pub nbest: Option<PathBuf>,
     /// Shard K of N of a job array (e.g. `$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`): this
     /// process decodes its part of the split and the last shard to finish scores them all (needs
     /// --out). Under mpirun the ranks split the work by themselves.
@@ -226,6 +231,34 @@ struct Part {
     predictions: Vec<Vec<String>>,
     nll_sum: f64,
     tokens: usize,
+    /// With `--nbest`: what each instruction's decoding chose among.
+    #[serde(default)]
+    nbest: Vec<Nbest>,
+}
+
+/// One instruction's hypotheses (`eval-nmt --nbest`).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Nbest {
+    chosen: usize,
+    hypotheses: Vec<NbestHypothesis>,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct NbestHypothesis {
+    words: Vec<String>,
+    log_prob: Option<f64>,
+    rescore: Option<f64>,
+}
+
+#[derive(serde::Serialize)]
+struct NbestRecord<'a> {
+    path_id: u64,
+    instr_idx: usize,
+    source: String,
+    /// The path's instructions, tokenised (`instr_idx` is the one the source was made from).
+    references: &'a [Vec<String>],
+    #[serde(flatten)]
+    nbest: &'a Nbest,
 }
 
 pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<()> {
@@ -252,6 +285,16 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         }
         t.config.decode.rescore_weight = w;
     }
+    if let Some(path) = &args.nbest {
+        // Checked before the decoding, which takes minutes.
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+        if parent.is_some_and(|p| !p.is_dir()) {
+            return Err(crate::Error::Invalid(format!(
+                "--nbest {}: its folder does not exist",
+                path.display()
+            )));
+        }
+    }
     let split = args.r2r.join(format!("R2R_{}.json", args.split));
     let entries = crate::nmt::r2r::read_split(&split)?;
     let tagger = crate::nmt::tagger::Tagger::load(&args.tagger)?;
@@ -268,9 +311,27 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         predictions: Vec::with_capacity(mine.sources.len()),
         nll_sum: 0.0,
         tokens: 0,
+        nbest: Vec::new(),
     };
     for chunk in mine.sources.chunks(64) {
-        part.predictions.extend(t.translate(chunk));
+        for d in t.decode(chunk) {
+            part.predictions
+                .push(t.words(&d.hypotheses[d.chosen].words));
+            if args.nbest.is_some() {
+                part.nbest.push(Nbest {
+                    chosen: d.chosen,
+                    hypotheses: d
+                        .hypotheses
+                        .iter()
+                        .map(|h| NbestHypothesis {
+                            words: t.words(&h.words),
+                            log_prob: h.log_prob,
+                            rescore: h.rescore,
+                        })
+                        .collect(),
+                });
+            }
+        }
         bars.advance(chunk.len() as u64);
     }
     bars.finish();
@@ -281,12 +342,13 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         super::shard_done("eval-nmt", ranks);
         return Ok(());
     };
-    let (mut predictions, mut nll_sum, mut tokens) = (Vec::new(), 0.0, 0);
+    let (mut predictions, mut nll_sum, mut tokens, mut nbest) = (Vec::new(), 0.0, 0, Vec::new());
     for (k, p) in parts.iter().enumerate() {
         let p: Part = serde_json::from_slice(p).map_err(|e| {
             crate::Error::format(&parts_dir, format!("part {k} of {}: {e}", parts.len()))
         })?;
         predictions.extend(p.predictions);
+        nbest.extend(p.nbest);
         nll_sum += p.nll_sum;
         tokens += p.tokens;
     }
@@ -312,6 +374,29 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
             })
             .collect();
         crate::io::write_json(out, &records)?;
+    }
+    if let Some(path) = &args.nbest {
+        if nbest.len() != predictions.len() {
+            return Err(crate::Error::Invalid(format!(
+                "--nbest {}: {} of {} instructions were decoded without --nbest (every shard needs it)",
+                path.display(),
+                predictions.len() - nbest.len().min(predictions.len()),
+                predictions.len()
+            )));
+        }
+        let records: Vec<NbestRecord> = data
+            .examples
+            .iter()
+            .zip(&nbest)
+            .map(|(e, n)| NbestRecord {
+                path_id: e.path_id,
+                instr_idx: e.instr_idx,
+                source: e.source.join(" "),
+                references: &refs[&e.path_id],
+                nbest: n,
+            })
+            .collect();
+        crate::io::write_json(path, &records)?;
     }
     let d = &t.config.decode;
     let alpha = if d.length_alpha == 1.0 {

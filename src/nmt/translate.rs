@@ -7,9 +7,7 @@ use std::path::Path;
 use burn::tensor::Device;
 
 use super::data::{ordered_batches, source_ids};
-use super::model::{
-    BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, best_hypothesis, ensemble_hypotheses,
-};
+use super::model::{BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, ensemble_hypotheses};
 use super::train::NmtConfig;
 use super::vocab::Vocab;
 use crate::error::{Error, Result};
@@ -73,9 +71,25 @@ impl Translator {
 
     /// Writes instructions for tokenised phrases with the configured decoding.
     pub fn translate(&self, phrases: &[Vec<usize>]) -> Vec<Vec<String>> {
+        self.decode(phrases)
+            .into_iter()
+            .map(|d| self.words(&d.hypotheses[d.chosen].words))
+            .collect()
+    }
+
+    /// The words of `ids`.
+    pub fn words(&self, ids: &[usize]) -> Vec<String> {
+        ids.iter().map(|&i| self.vocab.words[i].clone()).collect()
+    }
+
+    /// Decodes tokenised phrases with the configured decoding, keeping what it chose among: greedy
+    /// decoding's one hypothesis (unscored), or the beam's finished hypotheses with their
+    /// log-probabilities under the ensemble and, with `decode.rescore`, under the reranking model.
+    pub fn decode(&self, phrases: &[Vec<usize>]) -> Vec<Decoded> {
         let d = &self.config.decode;
-        let ids: Vec<Vec<usize>> = if self.greedy() {
-            ordered_batches(phrases.len(), 64)
+        if self.greedy() {
+            // Batches in order, so their outputs follow one another in the phrases' order.
+            return ordered_batches(phrases.len(), 64)
                 .into_iter()
                 .flat_map(|b| {
                     self.model.greedy(
@@ -83,38 +97,118 @@ impl Translator {
                         d.max_len,
                     )
                 })
-                .collect()
-        } else {
-            let end = self.vocab.get(".");
-            let models: Vec<&Seq2Seq> = std::iter::once(&self.model).chain(&self.members).collect();
-            let search = BeamSearch {
-                width: d.beam,
-                max_len: d.max_len,
-                end_after: end,
-                length_alpha: d.length_alpha,
-            };
-            phrases
-                .iter()
-                .map(|p| {
-                    let mut hyps = ensemble_hypotheses(&models, p, &search);
-                    // Minimum Bayes risk, when asked, chooses in place of the reranking.
-                    if d.mbr {
-                        match super::bleu::mbr_choice(&hyps) {
-                            Some(best) => hyps.swap_remove(best).0,
-                            None => Vec::new(),
-                        }
-                    } else if let Some(r) = &self.rescorer {
-                        rerank(r, p, hyps, &search, d.rescore_weight)
-                    } else {
-                        best_hypothesis(hyps, d.length_alpha)
-                    }
-                })
-                .collect()
+                .map(Decoded::unscored)
+                .collect();
+        }
+        let end = self.vocab.get(".");
+        let models: Vec<&Seq2Seq> = std::iter::once(&self.model).chain(&self.members).collect();
+        let search = BeamSearch {
+            width: d.beam,
+            max_len: d.max_len,
+            end_after: end,
+            length_alpha: d.length_alpha,
         };
-        ids.into_iter()
-            .map(|s| s.into_iter().map(|i| self.vocab.words[i].clone()).collect())
+        phrases
+            .iter()
+            .map(|p| {
+                let hyps = ensemble_hypotheses(&models, p, &search);
+                // Minimum Bayes risk, when asked, chooses in place of the reranking.
+                let (chosen, others) = if d.mbr {
+                    (super::bleu::mbr_choice(&hyps), None)
+                } else if let Some(r) = &self.rescorer {
+                    let others = rescore(r, p, &hyps, &search);
+                    (
+                        rerank_choice(&hyps, &others, d.length_alpha, d.rescore_weight),
+                        Some(others),
+                    )
+                } else {
+                    (best_index(&hyps, d.length_alpha), None)
+                };
+                let hypotheses: Vec<Hypothesis> = hyps
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, (words, lp))| Hypothesis {
+                        words,
+                        log_prob: Some(lp),
+                        rescore: others.as_ref().map(|o| o[k]),
+                    })
+                    .collect();
+                match chosen {
+                    Some(chosen) => Decoded { hypotheses, chosen },
+                    // A search that finished nothing writes nothing.
+                    None => Decoded::unscored(Vec::new()),
+                }
+            })
             .collect()
     }
+}
+
+/// One phrase decoded ([`Translator::decode`]): the hypotheses chosen among and which was chosen.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decoded {
+    pub hypotheses: Vec<Hypothesis>,
+    pub chosen: usize,
+}
+
+impl Decoded {
+    /// One unscored hypothesis, chosen: greedy decoding's.
+    fn unscored(words: Vec<usize>) -> Self {
+        Decoded {
+            hypotheses: vec![Hypothesis {
+                words,
+                log_prob: None,
+                rescore: None,
+            }],
+            chosen: 0,
+        }
+    }
+}
+
+/// A hypothesis of [`Translator::decode`]: its words (without the final `<EOS>`), its total
+/// log-probability under the ensemble (`None` for greedy decoding's) and under the reranking model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hypothesis {
+    pub words: Vec<usize>,
+    pub log_prob: Option<f64>,
+    pub rescore: Option<f64>,
+}
+
+/// The index of the hypothesis of the best [`beam_score`] (none of none).
+fn best_index(hyps: &[(Vec<usize>, f64)], length_alpha: f64) -> Option<usize> {
+    (0..hyps.len()).max_by(|&a, &b| {
+        beam_score(&hyps[a].0, hyps[a].1, length_alpha).total_cmp(&beam_score(
+            &hyps[b].0,
+            hyps[b].1,
+            length_alpha,
+        ))
+    })
+}
+
+/// Each hypothesis's total log-probability under `rescorer`, teacher-forced
+/// ([`Seq2Seq::sequence_log_probs`]).
+fn rescore(
+    rescorer: &Seq2Seq,
+    source: &[usize],
+    hyps: &[(Vec<usize>, f64)],
+    search: &BeamSearch,
+) -> Vec<f64> {
+    let words: Vec<Vec<usize>> = hyps.iter().map(|(w, _)| w.clone()).collect();
+    rescorer.sequence_log_probs(source, &words, search.max_len)
+}
+
+/// The index of the hypothesis whose [`beam_score`] plus `weight` times its [`beam_score`] under
+/// `others` (the reranking model's log-probabilities) is highest (none of none).
+fn rerank_choice(
+    hyps: &[(Vec<usize>, f64)],
+    others: &[f64],
+    length_alpha: f64,
+    weight: f64,
+) -> Option<usize> {
+    let score = |k: usize| {
+        let w = &hyps[k].0;
+        beam_score(w, hyps[k].1, length_alpha) + weight * beam_score(w, others[k], length_alpha)
+    };
+    (0..hyps.len()).max_by(|&a, &b| score(a).total_cmp(&score(b)))
 }
 
 /// The words of the hypothesis (of `hyps`, a search's of at most `search.max_len` words for
@@ -127,18 +221,11 @@ pub fn rerank(
     search: &BeamSearch,
     weight: f64,
 ) -> Vec<usize> {
-    let length_alpha = search.length_alpha;
-    let words: Vec<Vec<usize>> = hyps.iter().map(|(w, _)| w.clone()).collect();
-    let other = rescorer.sequence_log_probs(source, &words, search.max_len);
-    hyps.into_iter()
-        .zip(other)
-        .map(|((w, lp), o)| {
-            let score = beam_score(&w, lp, length_alpha) + weight * beam_score(&w, o, length_alpha);
-            (w, score)
-        })
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(w, _)| w)
-        .unwrap_or_default()
+    let others = rescore(rescorer, source, &hyps, search);
+    match rerank_choice(&hyps, &others, search.length_alpha, weight) {
+        Some(k) => hyps.into_iter().nth(k).map(|h| h.0).unwrap_or_default(),
+        None => Vec::new(),
+    }
 }
 
 /// A model of `config` with the parameters of `path`: a model folder's `model.safetensors` or a

@@ -177,7 +177,19 @@ fn tiny_model_and_eval(dir: &Path) -> Vec<String> {
 fn a_job_array_of_eval_nmt_and_eval_detector_merges_to_one_process_scores() {
     let dir = tempfile::tempdir().unwrap();
     let eval_args = tiny_model_and_eval(dir.path());
-    let eval = |out: &Path| with(&eval_args, &["--out", out.to_str().unwrap()]);
+    // Each run also writes what its decodings chose among (`--nbest`).
+    let eval = |out: &Path| {
+        let nbest = out.with_extension("nbest.json");
+        with(
+            &eval_args,
+            &[
+                "--out",
+                out.to_str().unwrap(),
+                "--nbest",
+                nbest.to_str().unwrap(),
+            ],
+        )
+    };
     let one = dir.path().join("one.json");
     let whole = run(&eval(&one));
     let merged = dir.path().join("merged.json");
@@ -191,6 +203,23 @@ fn a_job_array_of_eval_nmt_and_eval_detector_merges_to_one_process_scores() {
     let last = run(&with(&eval(&merged), &["--shard", "2/3"]));
     assert_eq!(last, whole, "the last shard prints one process's scores");
     assert!(std::fs::read(&one).unwrap() == std::fs::read(&merged).unwrap());
+    let nbest = |p: &Path| std::fs::read(p.with_extension("nbest.json")).unwrap();
+    assert!(
+        nbest(&one) == nbest(&merged),
+        "the shards' hypotheses are one process's"
+    );
+    // A shard decoded without --nbest leaves the merged file short: an error naming it.
+    let mixed = dir.path().join("mixed.json");
+    let plain = with(&eval_args, &["--out", mixed.to_str().unwrap()]);
+    run(&with(&plain, &["--shard", "0/2"]));
+    let args = with(&eval(&mixed), &["--shard", "1/2"]);
+    let out = wayfinder(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--nbest") && err.contains("every shard"),
+        "{err}"
+    );
     assert!(
         !dir.path().join("merged.json.parts").exists(),
         "the parts are removed"

@@ -664,26 +664,102 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         "bedroom",
     ]);
     assert_eq!(sentence.lines().count(), 1, "{sentence}");
-    // Reranked by a model the configuration names (here the model itself), the weight from the
-    // command line; on a model without one, `--rescore-weight` is an error naming it.
+    // Reranked by a model the configuration names (the same configuration trained from another
+    // seed), the weight from the command line; on a model without one, `--rescore-weight` is an
+    // error naming it.
+    let other_config = dir.path().join("seed1.json");
+    let mut c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&config).unwrap()).unwrap();
+    c["train"]["seed"] = 1.into();
+    std::fs::write(&other_config, c.to_string()).unwrap();
+    let other = dir.path().join("seed1");
+    train_nmt(&other_config, dir.path().join("r2r").as_path(), &other, &[]);
     let reranked = dir.path().join("reranked");
     std::fs::create_dir(&reranked).unwrap();
     for f in ["vocab.json", "model.safetensors"] {
         std::fs::copy(whole.join(f), reranked.join(f)).unwrap();
     }
+    std::fs::copy(
+        other.join("model.safetensors"),
+        reranked.join("other.safetensors"),
+    )
+    .unwrap();
     let mut c: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(whole.join("config.json")).unwrap()).unwrap();
     c["decode"]["beam"] = 3.into();
-    c["decode"]["rescore"] = "model.safetensors".into();
+    c["decode"]["rescore"] = "other.safetensors".into();
     c["decode"]["rescore_weight"] = 1.0.into();
     std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
     let reranked_path = reranked.to_str().unwrap();
     let r = eval(reranked_path, &["--rescore-weight", "0.5", "--json"]);
     assert_eq!(
-        r["decoding"], "beam 3, reranked by model.safetensors at weight 0.5",
+        r["decoding"], "beam 3, reranked by other.safetensors at weight 0.5",
         "{r}"
     );
     assert!(r["bleu4"].as_f64().unwrap().is_finite(), "{r}");
+    // `--nbest` keeps what each decoding chose among: the chosen hypothesis is the best by the
+    // ensemble's mean log-probability plus the weight times the reranking model's, and the
+    // scores are the same with and without it.
+    let nbest = |model: &str, extra: &[&str]| -> (serde_json::Value, Vec<serde_json::Value>) {
+        let path = dir.path().join("nbest.json");
+        let mut args = vec!["--nbest", path.to_str().unwrap(), "--json"];
+        args.extend_from_slice(extra);
+        let s = eval(model, &args);
+        let records = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        (s, records)
+    };
+    let (s, records) = nbest(reranked_path, &["--rescore-weight", "0.5"]);
+    assert_eq!(s["bleu4"], r["bleu4"], "{s}");
+    assert_eq!(records.len(), 9);
+    let mean = |h: &serde_json::Value, key: &str| {
+        h[key].as_f64().unwrap() / (h["words"].as_array().unwrap().len() + 1) as f64
+    };
+    let (mut several, mut moved) = (false, false);
+    for rec in &records {
+        let hyps = rec["hypotheses"].as_array().unwrap();
+        assert!(!hyps.is_empty(), "{rec}");
+        several |= hyps.len() > 1;
+        let alone = (0..hyps.len())
+            .max_by(|&a, &b| mean(&hyps[a], "log_prob").total_cmp(&mean(&hyps[b], "log_prob")))
+            .unwrap();
+        assert_eq!(rec["references"].as_array().unwrap().len(), 3, "{rec}");
+        let score = |h: &serde_json::Value| mean(h, "log_prob") + 0.5 * mean(h, "rescore");
+        let best = (0..hyps.len())
+            .max_by(|&a, &b| score(&hyps[a]).total_cmp(&score(&hyps[b])))
+            .unwrap();
+        assert_eq!(rec["chosen"].as_u64(), Some(best as u64), "{rec}");
+        moved |= best != alone;
+    }
+    assert!(
+        several && moved,
+        "the reranking changes some choice among several"
+    );
+    // A missing folder for the file is an error before any decoding.
+    let args = eval_args(reranked_path, &["--nbest", "/nonexistent-dir/nbest.json"]);
+    let out = wayfinder(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--nbest") && err.contains("nonexistent-dir"),
+        "{err}"
+    );
+    // Without a reranking model, the beam's best by its own score, and no reranking scores;
+    // greedy decoding keeps its one hypothesis, unscored.
+    let (_, records) = nbest(model, &["--beam", "3"]);
+    for rec in &records {
+        let hyps = rec["hypotheses"].as_array().unwrap();
+        assert!(hyps.iter().all(|h| h["rescore"].is_null()), "{rec}");
+        let best = (0..hyps.len())
+            .max_by(|&a, &b| mean(&hyps[a], "log_prob").total_cmp(&mean(&hyps[b], "log_prob")))
+            .unwrap();
+        assert_eq!(rec["chosen"].as_u64(), Some(best as u64), "{rec}");
+    }
+    let (_, records) = nbest(model, &["--beam", "1"]);
+    for rec in &records {
+        let hyps = rec["hypotheses"].as_array().unwrap();
+        assert_eq!(hyps.len(), 1, "{rec}");
+        assert!(hyps[0]["log_prob"].is_null() && rec["chosen"] == 0, "{rec}");
+    }
     // Asked for, minimum Bayes risk chooses instead.
     let m = eval(reranked_path, &["--mbr", "--json"]);
     assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
