@@ -42,6 +42,13 @@
 //! carry over. A channel whose mean reaches `clip_level` is only a lower bound of what that
 //! camera would have seen ([`unclip`]), and the transfer is fitted on the points none of whose
 //! channels clipped.
+//!
+//! A walk whose every tested point lies on an obstacle (a tall cupboard seen by one camera, the
+//! wall behind it by the other) gives the transfer nothing but the obstacle to fit, and a bounded
+//! transfer can carry one plain surface into another. Exposure and white balance belong to the
+//! two captures, not to the walk: [`pair_transfer`] fits them on the floor both cameras see around
+//! the walk, and a walk whose own transfer strays from it further than `pair_limit` fails
+//! ([`PAIR_PENALTY`]).
 
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -96,6 +103,12 @@ pub struct FloorSettings {
     /// Photometric only, when positive: a point's colour channel whose mean reaches this level (of
     /// 255) clipped in that capture, and is a lower bound of its colour ([`unclip`]).
     pub clip_level: f64,
+    /// Photometric only, when positive: the transfer fitted on a level walk's own points must
+    /// carry its colours within this (natural-log units, the median over the walk's points of the
+    /// largest channel's difference) of where the transfer fitted on the floor both cameras see
+    /// around the walk carries them ([`pair_transfer`]); otherwise every point of the walk
+    /// differs. Exposure and white balance belong to the two captures, not to the walk.
+    pub pair_limit: f64,
     /// The stairs test, when positive: a flight's slope (rise over run). A sloped walk flatter
     /// than that is judged along three surfaces, the straight ramp between the two floors and a
     /// flight of this slope at either end with the rest of the walk on the other floor
@@ -439,6 +452,10 @@ pub struct WalkTest {
     /// at every one of [`STANDING_HEIGHTS`] above the point ([`test_sloped_walk`]); empty for a
     /// level walk.
     pub standing: Vec<bool>,
+    /// Added to the share of differing points: [`PAIR_PENALTY`] where the walk's own transfer
+    /// strays from the pair's (`pair_limit`), 0 otherwise. The sum stays below 1, so such a walk
+    /// remains a candidate to join the graph's pieces.
+    pub penalty: f64,
 }
 
 /// The longest run of `flags` along any one of `lanes` lanes (flag `k * lanes + l` is step `k`,
@@ -464,12 +481,19 @@ fn longest_run_of(flags: &[bool], lanes: usize) -> usize {
 }
 
 impl WalkTest {
-    /// The share of differing points; 0 for a walk without points.
+    /// The share of differing points (0 for a walk without points), plus the walk's
+    /// [`penalty`](Self::penalty), then at most 0.999.
     pub fn mismatch(&self) -> f64 {
-        if self.points.is_empty() {
-            return 0.0;
+        let share = if self.points.is_empty() {
+            0.0
+        } else {
+            self.differs.iter().filter(|&&d| d).count() as f64 / self.points.len() as f64
+        };
+        if self.penalty > 0.0 {
+            (share + self.penalty).min(0.999)
+        } else {
+            share
         }
-        self.differs.iter().filter(|&&d| d).count() as f64 / self.points.len() as f64
     }
 
     /// The most differing points in a row along any one lane.
@@ -502,7 +526,89 @@ pub fn test_walk(
 ) -> WalkTest {
     let mut walk = test_points(ma, mb, a, b, walk_points(a, b, s), s);
     judge_texture(&mut walk, ma, mb, s);
+    if s.pair_limit > 0.0
+        && let Some(limits) = &s.photometric
+        && let Some(pair) = pair_transfer(ma, mb, a, b, s, limits)
+        && transfer_deviation(ma, mb, &walk, &pair, s).is_some_and(|d| d > s.pair_limit)
+    {
+        walk.penalty = PAIR_PENALTY;
+    }
     walk
+}
+
+/// With `pair_limit`, a walk whose own transfer strays from the pair's counts as if this share
+/// more of its points differed ([`WalkTest::penalty`]): it fails, and the joins rank it behind
+/// every walk that differs at less than this share (0.5 measured as well on the two-storey tuning
+/// houses and lost four routes on the one-storey ones, where such a walk was the true join).
+pub const PAIR_PENALTY: f64 = 0.3;
+
+/// Spacing of the points [`pair_transfer`] is fitted on (m).
+const PAIR_STEP: f64 = 0.1;
+/// How far from either camera [`pair_transfer`]'s points lie at most (m).
+const PAIR_REACH: f64 = 2.5;
+/// The fewest points [`pair_transfer`] fits on.
+const PAIR_MIN_POINTS: usize = 40;
+
+/// The transfer from `ma`'s colours to `mb`'s fitted as [`Transfer::fit`] fits a walk's, on the
+/// points every `PAIR_STEP` within `PAIR_REACH` of both cameras (at `a` and `b`) and beyond the
+/// floor under either's tripod (`margin`), neither of whose colours clipped; `None` when fewer
+/// than `PAIR_MIN_POINTS` are on both maps.
+pub fn pair_transfer(
+    ma: &FloorMap,
+    mb: &FloorMap,
+    a: [f64; 2],
+    b: [f64; 2],
+    s: &FloorSettings,
+    limits: &TransferLimits,
+) -> Option<Transfer> {
+    let distance = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    let (x0, x1) = (a[0].max(b[0]) - PAIR_REACH, a[0].min(b[0]) + PAIR_REACH);
+    let (y0, y1) = (a[1].max(b[1]) - PAIR_REACH, a[1].min(b[1]) + PAIR_REACH);
+    let (nx, ny) = (
+        ((x1 - x0) / PAIR_STEP).floor().max(0.0) as usize,
+        ((y1 - y0) / PAIR_STEP).floor().max(0.0) as usize,
+    );
+    let pairs: Vec<ColourPair> = (0..=ny)
+        .flat_map(|j| (0..=nx).map(move |i| [x0 + i as f64 * PAIR_STEP, y0 + j as f64 * PAIR_STEP]))
+        .filter(|&p| {
+            let (da, db) = (distance(p, a), distance(p, b));
+            da > s.margin && db > s.margin && da <= PAIR_REACH && db <= PAIR_REACH
+        })
+        .filter_map(|p| ma.patch_mean(p).zip(mb.patch_mean(p)))
+        .filter(|m| !clipped_channels(m, s.clip_level).iter().flatten().any(|&c| c))
+        .map(|(x, y)| (log_color(x), log_color(y)))
+        .collect();
+    (pairs.len() >= PAIR_MIN_POINTS).then(|| Transfer::fit(&pairs, s.tolerance, limits))
+}
+
+/// How far the walk's own transfer carries its points' colours from where `pair` carries them:
+/// the median over the points seen on both maps and unclipped of the largest channel's
+/// difference (log units); `None` without such points.
+fn transfer_deviation(
+    ma: &FloorMap,
+    mb: &FloorMap,
+    walk: &WalkTest,
+    pair: &Transfer,
+    s: &FloorSettings,
+) -> Option<f64> {
+    let t = &walk.transfer;
+    let mut d: Vec<f64> = walk
+        .points
+        .iter()
+        .filter_map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
+        .filter(|m| !clipped_channels(m, s.clip_level).iter().flatten().any(|&c| c))
+        .map(|(x, _)| {
+            let x = log_color(x);
+            (0..3)
+                .map(|c| ((t.slope - pair.slope) * x[c] + t.gain[c] - pair.gain[c]).abs())
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    if d.is_empty() {
+        return None;
+    }
+    d.sort_by(f64::total_cmp);
+    Some(d[d.len() / 2])
 }
 
 /// With `s.texture_std`, marks the points of `walk` (compared between `ma` and `mb`) whose
@@ -807,6 +913,7 @@ fn compare(
         lanes: s.lanes.max(1),
         transfer,
         standing: Vec::new(),
+        penalty: 0.0,
     }
 }
 
@@ -1038,6 +1145,7 @@ mod tests {
             texture_std: 0.0,
             texture_ncc: 0.0,
             clip_level: 0.0,
+            pair_limit: 0.0,
             flight_slope: 0.0,
         }
     }
@@ -1097,6 +1205,73 @@ mod tests {
             blocked.rgb.put_pixel(6, y, image::Rgb([190, 100, 100]));
         }
         (s, [0.25, 0.55], [0.85, 0.55], same, blocked)
+    }
+
+    /// Two 6 m x 6 m maps of 0.1 m cells, camera B's floor exposed 1.3 times camera A's (grey 100
+    /// and 130), cameras at (1.5, 3) and (4.5, 3), and along the walk between them (x from 1.6 to
+    /// 4.5, y from 2.7 to 3.3) a brown strip that B sees `gain` times brighter.
+    fn strip_pair(gain: f32) -> (FloorMap, FloorMap, [f64; 2], [f64; 2]) {
+        let brown = [90.0f32, 60.0, 40.0];
+        let on_strip = |x: u32, y: u32| (16..45).contains(&x) && (27..33).contains(&y);
+        let map = |floor: f32, strip: [f32; 3]| FloorMap {
+            i0: 0,
+            j0: 0,
+            cell: 0.1,
+            rgb: RgbImage::from_fn(60, 60, |x, y| {
+                let c = if on_strip(x, y) { strip } else { [floor; 3] };
+                image::Rgb(c.map(|v| v.round() as u8))
+            }),
+            camera: None,
+        };
+        (
+            map(100.0, brown),
+            map(130.0, brown.map(|v| v * gain)),
+            [1.5, 3.0],
+            [4.5, 3.0],
+        )
+    }
+
+    #[test]
+    fn a_walk_whose_own_transfer_strays_from_the_pairs_fails() {
+        let s = FloorSettings {
+            pair_limit: 0.4,
+            ..coarse_photometric()
+        };
+        let off = FloorSettings {
+            pair_limit: 0.0,
+            ..s
+        };
+        // The pair's transfer, fitted around the walk with the strip a quarter of its points,
+        // carries A's grey 100 to B's 130.
+        let (ma, mb, a, b) = strip_pair(2.4);
+        let t = pair_transfer(&ma, &mb, a, b, &s, &limits()).unwrap();
+        let y = t.slope * log_color([100.0; 3])[1] + t.gain[1];
+        assert!((y - log_color([130.0; 3])[1]).abs() < 0.01, "{t:?}");
+        // B sees the strip 2.4 times brighter, which the walk's own transfer carries over (every
+        // tested point lies on the strip); the pair's says 1.3, 0.5 away in log units.
+        let alone = test_walk(&ma, &mb, a, b, &off);
+        assert_eq!(alone.mismatch(), 0.0);
+        assert!(alone.clear(0.03, 3));
+        let judged = test_walk(&ma, &mb, a, b, &s);
+        assert_eq!(judged.penalty, PAIR_PENALTY);
+        assert!(!judged.clear(0.03, 3));
+        assert!((judged.mismatch() - PAIR_PENALTY).abs() < 1e-12, "still a join candidate");
+        // Seen under the captures' own exposure, the strip passes with the limit.
+        let (ma, mb, a, b) = strip_pair(1.3);
+        let w = test_walk(&ma, &mb, a, b, &s);
+        assert_eq!(w.penalty, 0.0);
+        assert!(w.clear(0.03, 3), "{}", w.mismatch());
+        // Without shared floor around the walk there is no pair's transfer to hold it to.
+        let tiny = |m: &FloorMap| FloorMap {
+            rgb: image::imageops::crop_imm(&m.rgb, 0, 0, 60, 40).to_image(),
+            ..m.clone()
+        };
+        let (ma, mb, a, b) = strip_pair(2.4);
+        let (ma, mb) = (tiny(&ma), tiny(&mb));
+        let (a, b) = ([a[0], 0.5], [b[0], 0.5]);
+        assert!(pair_transfer(&ma, &mb, a, b, &s, &limits()).is_some());
+        let s_far = FloorSettings { margin: 2.4, ..s };
+        assert_eq!(pair_transfer(&ma, &mb, a, b, &s_far, &limits()), None);
     }
 
     /// A 1.2 m square map with cell 0.04 m (30 x 30 cells) of planks: a dark joint (grey 60) in
@@ -1688,6 +1863,7 @@ mod tests {
             lanes: 3,
             transfer: Transfer::IDENTITY,
             standing: Vec::new(),
+            penalty: 0.0,
         };
         assert!((walk.mismatch() - 0.2).abs() < 1e-12);
         assert_eq!(walk.longest_run(), 3);

@@ -104,6 +104,11 @@ pub struct MapperConfig {
     /// A floor point's colour channel whose mean reaches this level (of 255) clipped in that
     /// capture (0: none judged so; `mapper::floor::FloorSettings::clip_level`).
     pub floor_clip_level: f64,
+    /// Photometric only, when positive: a level walk fails where the transfer fitted on its own
+    /// points carries its colours further than this (log units) from the transfer fitted on the
+    /// floor both cameras see around it; the joins then rank it as if `PAIR_PENALTY` more of its
+    /// points differed (`mapper::floor::FloorSettings::pair_limit`).
+    pub floor_pair_limit: f64,
     /// Half the width of the walking body (m): the lanes of test points span this far aside.
     pub floor_half_width: f64,
     /// Lanes of test points across the body (at least 1).
@@ -215,6 +220,7 @@ impl Default for MapperConfig {
             floor_texture_std: 0.0,
             floor_texture_ncc: 0.0,
             floor_clip_level: 0.0,
+            floor_pair_limit: 0.0,
             floor_half_width: 0.12,
             floor_lanes: 3,
             floor_max_run: 0,
@@ -260,7 +266,9 @@ impl MapperConfig {
     /// seed-100 two-storey houses), and a level walk's points also judged by their texture
     /// (`floor_texture_std` 10, `floor_texture_ncc` 0.2, chosen on seeds 100 to 900 of
     /// `storeys.sh` and the one-storey seed 100), a colour channel whose mean reaches 250 taken as
-    /// clipped (`floor_clip_level`, chosen on the same houses). The floor settings were tuned on the seed-100
+    /// clipped (`floor_clip_level`, chosen on the same houses), and a level walk whose own
+    /// transfer strays from the pair's failing (`floor_pair_limit` 0.4, on the same houses). The
+    /// floor settings were tuned on the seed-100
     /// `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
@@ -293,6 +301,7 @@ impl MapperConfig {
             floor_texture_std: 10.0,
             floor_texture_ncc: 0.2,
             floor_clip_level: 250.0,
+            floor_pair_limit: 0.4,
             ..Self::default()
         }
     }
@@ -331,6 +340,7 @@ impl MapperConfig {
             ("floor_highlight_tolerance", self.floor_highlight_tolerance),
             ("floor_texture_std", self.floor_texture_std),
             ("floor_clip_level", self.floor_clip_level),
+            ("floor_pair_limit", self.floor_pair_limit),
             ("floor_witness", self.floor_witness),
             ("join_sift_window", self.join_sift_window),
         ];
@@ -414,6 +424,7 @@ impl MapperConfig {
             texture_std: self.floor_texture_std,
             texture_ncc: self.floor_texture_ncc,
             clip_level: self.floor_clip_level,
+            pair_limit: self.floor_pair_limit,
             flight_slope: self.stairs_flight_slope,
         }
     }
