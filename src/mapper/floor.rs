@@ -575,7 +575,7 @@ pub fn pair_transfer(
             da > s.margin && db > s.margin && da <= PAIR_REACH && db <= PAIR_REACH
         })
         .filter_map(|p| ma.patch_mean(p).zip(mb.patch_mean(p)))
-        .filter(|m| !clipped_channels(m, s.clip_level).iter().flatten().any(|&c| c))
+        .filter(|m| !any_clipped(m, s.clip_level))
         .map(|(x, y)| (log_color(x), log_color(y)))
         .collect();
     (pairs.len() >= PAIR_MIN_POINTS).then(|| Transfer::fit(&pairs, s.tolerance, limits))
@@ -596,7 +596,7 @@ fn transfer_deviation(
         .points
         .iter()
         .filter_map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
-        .filter(|m| !clipped_channels(m, s.clip_level).iter().flatten().any(|&c| c))
+        .filter(|m| !any_clipped(m, s.clip_level))
         .map(|(x, _)| {
             let x = log_color(x);
             (0..3)
@@ -951,6 +951,11 @@ pub fn unclip(t: &Transfer, (mut x, mut y): ColourPair, clipped: [[bool; 3]; 2])
     (x, y)
 }
 
+/// True when a channel of either colour clipped ([`clipped_channels`]).
+fn any_clipped(means: &([f32; 3], [f32; 3]), level: f64) -> bool {
+    clipped_channels(means, level).iter().flatten().any(|&c| c)
+}
+
 /// The channels of a point's two mean colours that reach `level` (none when `level` is 0).
 fn clipped_channels((x, y): &([f32; 3], [f32; 3]), level: f64) -> [[bool; 3]; 2] {
     let at = |c: &[f32; 3]| c.map(|v| level > 0.0 && v as f64 >= level);
@@ -1255,7 +1260,10 @@ mod tests {
         let judged = test_walk(&ma, &mb, a, b, &s);
         assert_eq!(judged.penalty, PAIR_PENALTY);
         assert!(!judged.clear(0.03, 3));
-        assert!((judged.mismatch() - PAIR_PENALTY).abs() < 1e-12, "still a join candidate");
+        assert!(
+            (judged.mismatch() - PAIR_PENALTY).abs() < 1e-12,
+            "still a join candidate"
+        );
         // Seen under the captures' own exposure, the strip passes with the limit.
         let (ma, mb, a, b) = strip_pair(1.3);
         let w = test_walk(&ma, &mb, a, b, &s);
