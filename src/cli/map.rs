@@ -311,8 +311,16 @@ pub fn floor_pair(args: &FloorPairArgs) -> Result<()> {
     } else {
         String::new()
     };
+    let stray = if t.penalty > 0.0 {
+        format!(
+            " (with {:.0}% added: the walk's own colour transfer strays from the pair's)",
+            100.0 * t.penalty
+        )
+    } else {
+        String::new()
+    };
     println!(
-        "{} -> {}: {:.2} m, {} test points, {:.1}% differ ({} at most {:.1}%{run})",
+        "{} -> {}: {:.2} m, {} test points, {:.1}% differ{stray} ({} at most {:.1}%{run})",
         t.ids[0],
         t.ids[1],
         t.distance,

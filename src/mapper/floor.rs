@@ -453,8 +453,9 @@ pub struct WalkTest {
     /// level walk.
     pub standing: Vec<bool>,
     /// Added to the share of differing points: [`PAIR_PENALTY`] where the walk's own transfer
-    /// strays from the pair's (`pair_limit`), 0 otherwise. The sum stays below 1, so such a walk
-    /// remains a candidate to join the graph's pieces.
+    /// strays from the pair's (`pair_limit`), 0 otherwise. The sum stays below 1 unless every
+    /// point differs, so such a walk remains a candidate to join the graph's pieces. It fails the
+    /// walk where `floor_max_mismatch` is below it.
     pub penalty: f64,
 }
 
@@ -482,7 +483,8 @@ fn longest_run_of(flags: &[bool], lanes: usize) -> usize {
 
 impl WalkTest {
     /// The share of differing points (0 for a walk without points), plus the walk's
-    /// [`penalty`](Self::penalty), then at most 0.999.
+    /// [`penalty`](Self::penalty) up to 0.999; a walk whose every point differs stays at 1 (no
+    /// join candidate).
     pub fn mismatch(&self) -> f64 {
         let share = if self.points.is_empty() {
             0.0
@@ -490,7 +492,7 @@ impl WalkTest {
             self.differs.iter().filter(|&&d| d).count() as f64 / self.points.len() as f64
         };
         if self.penalty > 0.0 {
-            (share + self.penalty).min(0.999)
+            share.max((share + self.penalty).min(0.999))
         } else {
             share
         }
@@ -1269,17 +1271,33 @@ mod tests {
         let w = test_walk(&ma, &mb, a, b, &s);
         assert_eq!(w.penalty, 0.0);
         assert!(w.clear(0.03, 3), "{}", w.mismatch());
-        // Without shared floor around the walk there is no pair's transfer to hold it to.
-        let tiny = |m: &FloorMap| FloorMap {
-            rgb: image::imageops::crop_imm(&m.rgb, 0, 0, 60, 40).to_image(),
+        // With fewer than 40 points on both maps (a strip of 3 x 20 cells: 18 patches, the walk's)
+        // there is no pair's transfer to hold the walk to.
+        let (ma, mb, a, b) = strip_pair(2.4);
+        let strip = |m: &FloorMap| FloorMap {
+            i0: 20,
+            j0: 29,
+            rgb: image::imageops::crop_imm(&m.rgb, 20, 29, 20, 3).to_image(),
             ..m.clone()
         };
-        let (ma, mb, a, b) = strip_pair(2.4);
-        let (ma, mb) = (tiny(&ma), tiny(&mb));
-        let (a, b) = ([a[0], 0.5], [b[0], 0.5]);
-        assert!(pair_transfer(&ma, &mb, a, b, &s, &limits()).is_some());
-        let s_far = FloorSettings { margin: 2.4, ..s };
-        assert_eq!(pair_transfer(&ma, &mb, a, b, &s_far, &limits()), None);
+        assert_eq!(
+            pair_transfer(&strip(&ma), &strip(&mb), a, b, &s, &limits()),
+            None
+        );
+        assert_eq!(test_walk(&strip(&ma), &strip(&mb), a, b, &s).penalty, 0.0);
+        // The penalty adds to the share up to 0.999, and a walk whose every point differs stays
+        // at 1.
+        let of = |differing: usize| WalkTest {
+            points: vec![[0.0, 0.0]; 10],
+            differs: (0..10).map(|k| k < differing).collect(),
+            lanes: 1,
+            transfer: Transfer::IDENTITY,
+            standing: Vec::new(),
+            penalty: PAIR_PENALTY,
+        };
+        assert!((of(2).mismatch() - 0.5).abs() < 1e-12);
+        assert_eq!(of(8).mismatch(), 0.999);
+        assert_eq!(of(10).mismatch(), 1.0);
     }
 
     /// A 1.2 m square map with cell 0.04 m (30 x 30 cells) of planks: a dark joint (grey 60) in

@@ -106,8 +106,9 @@ pub struct MapperConfig {
     pub floor_clip_level: f64,
     /// Photometric only, when positive: a level walk fails where the transfer fitted on its own
     /// points carries its colours further than this (log units) from the transfer fitted on the
-    /// floor both cameras see around it; the joins then rank it as if `PAIR_PENALTY` more of its
-    /// points differed (`mapper::floor::FloorSettings::pair_limit`).
+    /// floor both cameras see around it; the joins then rank it as if `PAIR_PENALTY` (0.3) more of
+    /// its points differed, which fails it while `floor_max_mismatch` is below that
+    /// (`mapper::floor::FloorSettings::pair_limit`). Ignored by `floor_compare: absolute`.
     pub floor_pair_limit: f64,
     /// Half the width of the walking body (m): the lanes of test points span this far aside.
     pub floor_half_width: f64,
@@ -502,7 +503,8 @@ pub struct PairDecision {
     pub objects: [f64; 2],
     /// Good SIFT matches from A towards B and from B towards A.
     pub sift: [usize; 2],
-    /// The free-floor test's share of differing points, when the config uses it.
+    /// The free-floor test's share of differing points (with `floor_pair_limit`'s penalty added
+    /// where it applies), when the config uses it.
     pub floor: Option<f64>,
     /// The free-floor test's most differing points in a row along one lane.
     pub floor_run: Option<usize>,

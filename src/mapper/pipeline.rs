@@ -413,8 +413,10 @@ pub struct PairTest {
     pub distance: f64,
     /// Test points along the walk.
     pub points: usize,
-    /// The share of differing points (1 where the floors differ).
+    /// The share of differing points plus the walk's penalty (1 where the floors differ).
     pub mismatch: f64,
+    /// `floor_pair_limit`'s penalty in that share (the walk's own transfer strays from the pair's).
+    pub penalty: f64,
     /// The most differing points in a row along one lane.
     pub run: usize,
     /// The walk passes the free-floor test (`floor_max_mismatch`, `floor_max_run`).
@@ -479,6 +481,7 @@ pub fn floor_pair(
         distance: (a[0] - b[0]).hypot(a[1] - b[1]),
         points: walk.points.len(),
         mismatch,
+        penalty: walk.penalty,
         run,
         clear,
         same_floor,
