@@ -594,7 +594,7 @@ fn transfer_deviation(
     s: &FloorSettings,
 ) -> Option<f64> {
     let t = &walk.transfer;
-    let mut d: Vec<f64> = walk
+    let d: Vec<f64> = walk
         .points
         .iter()
         .filter_map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
@@ -606,11 +606,7 @@ fn transfer_deviation(
                 .fold(0.0, f64::max)
         })
         .collect();
-    if d.is_empty() {
-        return None;
-    }
-    d.sort_by(f64::total_cmp);
-    Some(d[d.len() / 2])
+    (!d.is_empty()).then(|| crate::stats::median(&d))
 }
 
 /// With `s.texture_std`, marks the points of `walk` (compared between `ma` and `mb`) whose

@@ -37,6 +37,13 @@ pub fn wayfinder(args: &[&str]) -> std::process::Output {
         .expect("runs")
 }
 
+/// Runs the `wayfinder` binary with owned `args`, which must fail; its standard error.
+pub fn fails(args: &[String]) -> String {
+    let out = wayfinder(&strs(args));
+    assert!(!out.status.success(), "{args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 /// Runs the `wayfinder` binary with `args` from the folder `dir` (outside the checkout).
 pub fn wayfinder_in(dir: &Path, args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_wayfinder"))

@@ -212,10 +212,7 @@ fn a_job_array_of_eval_nmt_and_eval_detector_merges_to_one_process_scores() {
     let mixed = dir.path().join("mixed.json");
     let plain = with(&eval_args, &["--out", mixed.to_str().unwrap()]);
     run(&with(&plain, &["--shard", "0/2"]));
-    let args = with(&eval(&mixed), &["--shard", "1/2"]);
-    let out = wayfinder(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = crate::common::fails(&with(&eval(&mixed), &["--shard", "1/2"]));
     assert!(
         err.contains("--nbest") && err.contains("every shard"),
         "{err}"

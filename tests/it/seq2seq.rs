@@ -735,10 +735,10 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         "the reranking changes some choice among several"
     );
     // A missing folder for the file is an error before any decoding.
-    let args = eval_args(reranked_path, &["--nbest", "/nonexistent-dir/nbest.json"]);
-    let out = wayfinder(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = crate::common::fails(&eval_args(
+        reranked_path,
+        &["--nbest", "/nonexistent-dir/nbest.json"],
+    ));
     assert!(
         err.contains("--nbest") && err.contains("nonexistent-dir"),
         "{err}"
@@ -764,10 +764,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     let m = eval(reranked_path, &["--mbr", "--json"]);
     assert_eq!(m["decoding"], "beam 3, MBR", "{m}");
     assert_eq!(m["bleu4"], mbr_scores["bleu4"], "{m}");
-    let args = eval_args(model, &["--rescore-weight", "1"]);
-    let out = wayfinder(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = crate::common::fails(&eval_args(model, &["--rescore-weight", "1"]));
     assert!(
         err.contains("--rescore-weight") && err.contains("decode.rescore"),
         "{err}"
