@@ -146,7 +146,8 @@ pub struct MapperConfig {
     pub stairs_min_judged: f64,
     /// When positive, the sloped walk also fails where one lane has this many points in a row
     /// with something standing across the walk (a rail or a wall that both cameras see at every
-    /// height above the point, `floor::WalkTest::standing`).
+    /// height above the point, `floor::WalkTest::standing`), and `connect_components` takes such
+    /// a climb only where no other candidate joins its pieces.
     pub stairs_max_standing: usize,
     /// Ours: a flight is entered from a floor below it at its foot, so of the climbs the stairs
     /// test keeps from a viewpoint down to one floor (partners within `floor_max_step` of each
@@ -430,6 +431,14 @@ impl MapperConfig {
         }
     }
 
+    /// What `connect_components` ranks its candidates by.
+    pub fn join_limits(&self) -> JoinLimits {
+        JoinLimits {
+            max_step: self.floor_max_step,
+            max_standing: self.stairs_max_standing,
+        }
+    }
+
     /// True when a pair `distance` apart (horizontally) whose floors differ by `climb` may be
     /// joined by a flight of stairs: it climbs more than a step, at most `stairs_max_climb` and
     /// at most `stairs_max_slope`.
@@ -623,7 +632,7 @@ pub fn join(
     connect_components(
         viewpoints.len(),
         decisions,
-        config.floor_max_step,
+        config.join_limits(),
         config.join_sift_window,
     );
 }
@@ -636,7 +645,7 @@ fn uncounted_window_pairs(
     config: &MapperConfig,
 ) -> Vec<usize> {
     if config.connect_components && config.join_sift_window > 0.0 && !config.use_sift {
-        join_windows(n, decisions, config.floor_max_step, config.join_sift_window)
+        join_windows(n, decisions, config.join_limits(), config.join_sift_window)
     } else {
         Vec::new()
     }
@@ -951,11 +960,55 @@ pub fn one_foot(
     }
 }
 
+/// What [`connect_components`] needs of the config to rank its candidate pairs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JoinLimits {
+    /// `floor_max_step`: a pair whose floors differ by more climbs.
+    pub max_step: f64,
+    /// `stairs_max_standing` (0: off): a judged climb with this many standing points in a row
+    /// has something across it.
+    pub max_standing: usize,
+}
+
+/// The kinds of join candidates, in the order [`connect_components`] takes them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum JoinKind {
+    /// Level pairs, and climbs the stairs test judged (and did not find stood across).
+    Judged,
+    /// Climbs the stairs test passed that `stairs_one_foot` or `stairs_one_head` took back.
+    Demoted,
+    /// Climbs too short to judge: no evidence either way.
+    Untested,
+    /// Climbs the stairs test found something standing across (a rail, a wall or the floor
+    /// above, seen alike by both cameras at every height): evidence against the walk, however
+    /// few of its points differ.
+    Stood,
+}
+
+impl JoinLimits {
+    /// The kind of a candidate pair.
+    pub fn kind(&self, d: &PairDecision) -> JoinKind {
+        let climbs = d.climb > self.max_step;
+        if climbs && d.floor.is_none() {
+            JoinKind::Untested
+        } else if climbs
+            && self.max_standing > 0
+            && d.standing_run.is_some_and(|r| r >= self.max_standing)
+        {
+            JoinKind::Stood
+        } else if d.demoted {
+            JoinKind::Demoted
+        } else {
+            JoinKind::Judged
+        }
+    }
+}
+
 /// The order in which `connect_components` tries the candidate pairs (indices into
-/// `decisions`), with each one's kind: untested climbs last, demoted climbs after the rest, then
-/// least mismatch, then least distance.
-fn join_order(decisions: &[PairDecision], max_step: f64) -> Vec<(usize, (bool, bool))> {
-    let kind = |d: &PairDecision| (d.climb > max_step && d.floor.is_none(), d.demoted);
+/// `decisions`), with each one's kind: by kind ([`JoinKind`]), then least mismatch, then least
+/// distance.
+fn join_order(decisions: &[PairDecision], limits: JoinLimits) -> Vec<(usize, JoinKind)> {
+    let kind = |d: &PairDecision| limits.kind(d);
     let mut order: Vec<usize> = (0..decisions.len())
         .filter(|&k| {
             let d = &decisions[k];
@@ -983,7 +1036,7 @@ fn join_order(decisions: &[PairDecision], max_step: f64) -> Vec<(usize, (bool, b
 fn kruskal_windows(
     n: usize,
     decisions: &[PairDecision],
-    order: &[(usize, (bool, bool))],
+    order: &[(usize, JoinKind)],
     window: f64,
     mut pick: impl FnMut(&[usize]),
 ) {
@@ -1021,10 +1074,10 @@ fn kruskal_windows(
 pub fn join_windows(
     n: usize,
     decisions: &[PairDecision],
-    max_step: f64,
+    limits: JoinLimits,
     window: f64,
 ) -> Vec<usize> {
-    let order = join_order(decisions, max_step);
+    let order = join_order(decisions, limits);
     let mut inside = Vec::new();
     kruskal_windows(n, decisions, &order, window, |members| {
         if members.len() > 1 {
@@ -1041,7 +1094,7 @@ pub fn join_windows(
 /// alone), become navigable (and `joined`) where they join two pieces, as Kruskal's algorithm
 /// grows a spanning forest; climbs taken back by `stairs_one_foot` or `stairs_one_head` (`demoted`)
 /// come after every other judged pair, and climbs too short to judge (untested, on different
-/// floors) after those. Pairs where every point differs (walled off) are never joined. With
+/// floors) after those, and climbs found stood across (`stairs_max_standing`) last. Pairs where every point differs (walled off) are never joined. With
 /// `sift_window` positive, the pair that joins two pieces is, of the candidates of the same kind
 /// that join the same two pieces within `sift_window` of the first one's mismatch, the one whose
 /// facing views share the most SIFT matches (`sift`, the fewer of the two directions'), then the
@@ -1049,10 +1102,10 @@ pub fn join_windows(
 pub fn connect_components(
     n: usize,
     decisions: &mut [PairDecision],
-    max_step: f64,
+    limits: JoinLimits,
     sift_window: f64,
 ) {
-    let order = join_order(decisions, max_step);
+    let order = join_order(decisions, limits);
     let matches = |d: &PairDecision| d.sift[0].min(d.sift[1]);
     let mut taken = Vec::new();
     kruskal_windows(n, decisions, &order, sift_window, |members| {
@@ -1114,6 +1167,12 @@ pub fn check_same_viewpoints(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The join limits of the tests: climbs above 0.25 m, stood across from 4 standing points.
+    const LIMITS: JoinLimits = JoinLimits {
+        max_step: 0.25,
+        max_standing: 4,
+    };
 
     #[test]
     fn the_shipped_configs_are_the_built_in_rules() {
@@ -1335,13 +1394,13 @@ mod tests {
             d(0, 2, 0.5, false),
             d(3, 4, 0.9, false),
         ];
-        connect_components(5, &mut ds, 0.25, 0.0);
+        connect_components(5, &mut ds, LIMITS, 0.0);
         assert_eq!(joined(&ds), vec![(0, 3), (3, 4)]);
         assert!(ds.iter().filter(|d| d.joined).all(|d| d.navigable));
         assert_eq!(ds.iter().filter(|d| d.navigable).count(), 4);
         // A connected graph gets nothing.
         let mut ds = vec![d(0, 1, 0.0, true), d(0, 1, 0.5, false)];
-        connect_components(2, &mut ds, 0.25, 0.0);
+        connect_components(2, &mut ds, LIMITS, 0.0);
         assert!(!ds[1].navigable);
         // Climbs: one too short to judge (untested), one judged though poorly, one not joinable.
         // The judged one joins first, however much nearer the untested one is; the untested one
@@ -1359,7 +1418,7 @@ mod tests {
             climb(2, 3, None, true),
             climb(3, 4, None, false),
         ];
-        connect_components(5, &mut ds, 0.25, 0.0);
+        connect_components(5, &mut ds, LIMITS, 0.0);
         assert_eq!(joined(&ds), vec![(0, 2), (2, 3)]);
         // A climb taken back by the one-climb rules joins after a worse level pair that joins the
         // same pieces (0-1 on the ground, 2 the stop that 1 already climbs to).
@@ -1372,8 +1431,40 @@ mod tests {
             d(0, 1, 0.2, false),
         ];
         ds[0].navigable = true;
-        connect_components(3, &mut ds, 0.25, 0.0);
+        connect_components(3, &mut ds, LIMITS, 0.0);
         assert_eq!(joined(&ds), vec![(0, 1)]);
+        // A climb found stood across (a rail both cameras see alike: 9 standing points in a row)
+        // joins after a worse level pair, and after a climb too short to judge, that join the
+        // same pieces, however few of its points differ; one standing 3 in a row is judged as
+        // any other. Seed 5100's `6iANEclXn0U` joined a storey's piece to the stairs' landing
+        // through the rail (35-61) instead of its level doorway (34-58, 3.7% differing).
+        let stood = |a, b, floor, run| PairDecision {
+            standing_run: Some(run),
+            ..climb(a, b, Some(floor), true)
+        };
+        let ds = |run| {
+            vec![
+                d(0, 1, 0.0, true),
+                stood(1, 2, 0.0, run),
+                d(0, 2, 0.04, false),
+                climb(2, 3, None, true),
+                stood(0, 3, 0.0, run),
+            ]
+        };
+        let mut railed = ds(9);
+        connect_components(4, &mut railed, LIMITS, 0.0);
+        assert_eq!(joined(&railed), vec![(0, 2), (2, 3)]);
+        let mut clear = ds(3);
+        connect_components(4, &mut clear, LIMITS, 0.0);
+        assert_eq!(joined(&clear), vec![(1, 2), (0, 3)]);
+        // With the standing check off, nothing is stood across.
+        let mut off = ds(9);
+        let limits = JoinLimits {
+            max_standing: 0,
+            ..LIMITS
+        };
+        connect_components(4, &mut off, limits, 0.0);
+        assert_eq!(joined(&off), vec![(1, 2), (0, 3)]);
     }
 
     /// A pair judged by the floor or stairs test (`floor` its mismatch) between viewpoints on
@@ -1432,7 +1523,7 @@ mod tests {
         };
         let join = |window| {
             let mut ds = ds();
-            connect_components(5, &mut ds, 0.25, window);
+            connect_components(5, &mut ds, LIMITS, window);
             joined(&ds)
         };
         assert_eq!(join(0.0), [(1, 2), (3, 4)]);
@@ -1440,9 +1531,9 @@ mod tests {
         assert_eq!(join(0.1), [(0, 3), (3, 4)]);
         assert_eq!(join(0.2), [(3, 4), (0, 2)]);
         // The pairs whose SIFT the window reads: those sharing it with another, nothing without.
-        assert_eq!(join_windows(5, &ds(), 0.25, 0.1), [2, 3]);
-        assert_eq!(join_windows(5, &ds(), 0.25, 0.2), [2, 3, 5]);
-        assert!(join_windows(5, &ds(), 0.25, 0.0).is_empty());
+        assert_eq!(join_windows(5, &ds(), LIMITS, 0.1), [2, 3]);
+        assert_eq!(join_windows(5, &ds(), LIMITS, 0.2), [2, 3, 5]);
+        assert!(join_windows(5, &ds(), LIMITS, 0.0).is_empty());
         // A demoted climb is of another kind: however many its matches, it does not outrank a
         // level pair inside the window.
         let mut ds = vec![
@@ -1454,7 +1545,7 @@ mod tests {
                 ..d(0, 2, 0.11, [90, 90], false)
             },
         ];
-        connect_components(3, &mut ds, 0.25, 0.1);
+        connect_components(3, &mut ds, LIMITS, 0.1);
         assert_eq!(joined(&ds), [(1, 2)]);
     }
 
