@@ -1008,7 +1008,6 @@ impl JoinLimits {
 /// `decisions`), with each one's kind: by kind ([`JoinKind`]), then least mismatch, then least
 /// distance.
 fn join_order(decisions: &[PairDecision], limits: JoinLimits) -> Vec<(usize, JoinKind)> {
-    let kind = |d: &PairDecision| limits.kind(d);
     let mut order: Vec<usize> = (0..decisions.len())
         .filter(|&k| {
             let d = &decisions[k];
@@ -1017,14 +1016,15 @@ fn join_order(decisions: &[PairDecision], limits: JoinLimits) -> Vec<(usize, Joi
         .collect();
     order.sort_by(|&x, &y| {
         let (p, q) = (&decisions[x], &decisions[y]);
-        kind(p)
-            .cmp(&kind(q))
+        limits
+            .kind(p)
+            .cmp(&limits.kind(q))
             .then(p.mismatch().total_cmp(&q.mismatch()))
             .then(p.distance.total_cmp(&q.distance))
     });
     order
         .into_iter()
-        .map(|k| (k, kind(&decisions[k])))
+        .map(|k| (k, limits.kind(&decisions[k])))
         .collect()
 }
 
@@ -1094,11 +1094,11 @@ pub fn join_windows(
 /// alone), become navigable (and `joined`) where they join two pieces, as Kruskal's algorithm
 /// grows a spanning forest; climbs taken back by `stairs_one_foot` or `stairs_one_head` (`demoted`)
 /// come after every other judged pair, and climbs too short to judge (untested, on different
-/// floors) after those, and climbs found stood across (`stairs_max_standing`) last. Pairs where every point differs (walled off) are never joined. With
-/// `sift_window` positive, the pair that joins two pieces is, of the candidates of the same kind
-/// that join the same two pieces within `sift_window` of the first one's mismatch, the one whose
-/// facing views share the most SIFT matches (`sift`, the fewer of the two directions'), then the
-/// first.
+/// floors) after those, and climbs found stood across (`stairs_max_standing`) last. Pairs where
+/// every point differs (walled off) are never joined. With `sift_window` positive, the pair that
+/// joins two pieces is, of the candidates of the same kind that join the same two pieces within
+/// `sift_window` of the first one's mismatch, the one whose facing views share the most SIFT
+/// matches (`sift`, the fewer of the two directions'), then the first.
 pub fn connect_components(
     n: usize,
     decisions: &mut [PairDecision],
