@@ -8,8 +8,11 @@
 # instructions, 4 epochs of the tripled pairs, seed 0; rescore-cross.safetensors, decode.rescore
 # naming it at decode.rescore_weight 2.0). Each run keeps the epoch of its best val_seen BLEU-4
 # (greedy). About 25 minutes on 2 cores for the two (an AMD EPYC, 2026-12-23), then about 25 on one
-# thread for the third (2026-12-24). Then scores the shipped model on val_unseen with its own
-# decoding.
+# thread for the third (2026-12-24). Then the learned reranker that chooses among the beam
+# (decode.reranker, reranker.json): the shipped model's beams of the first 12,000 R2R training
+# instructions and of val_seen and val_unseen (`eval-nmt --nbest`, about 45 minutes on 2 cores),
+# fitted by scripts/train/train_nmt_reranker.py (its settings chosen on val_seen; about 10
+# minutes). Then scores the shipped model on val_unseen with its own decoding.
 #   scripts/train/train_nmt.sh [R2R_DIR] [RUN_DIR_PREFIX]
 # A killed run continues where its last epoch ended: run the script again.
 set -euo pipefail
@@ -60,4 +63,15 @@ cp "$prefix-cross/metrics.csv" models/nmt/metrics-rescore-cross.csv
 json_set models/nmt/config.json models/nmt/config.json decode.ensemble '["member-2.safetensors"]'
 json_set models/nmt/config.json models/nmt/config.json decode.rescore '"rescore-cross.safetensors"'
 json_set models/nmt/config.json models/nmt/config.json decode.rescore_weight 2.0
+beams="$prefix-beams"
+mkdir -p "$beams"
+for split in train val_seen val_unseen; do
+  limit=()
+  [ "$split" = train ] && limit=(--limit 12000)
+  [ -s "$beams/$split.json" ] || "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split "$split" \
+    "${limit[@]}" --no-reranker --nbest "$beams/$split.json"
+done
+python3 scripts/train/train_nmt_reranker.py "$beams/train.json" "$beams/val_seen.json" \
+  "$beams/val_unseen.json" models/nmt/reranker.json
+json_set models/nmt/config.json models/nmt/config.json decode.reranker '"reranker.json"'
 "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split val_unseen

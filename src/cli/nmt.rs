@@ -141,6 +141,10 @@ pub struct EvalNmtArgs {
     /// only with `decode.rescore`).
     #[arg(long)]
     pub rescore_weight: Option<f64>,
+    /// Choose by the log-probabilities' sum (`decode.rescore_weight`) even where the configuration
+    /// names a learned reranker (`decode.reranker`).
+    #[arg(long)]
+    pub no_reranker: bool,
     /// Score only the first N instructions.
     #[arg(long)]
     pub limit: Option<usize>,
@@ -276,7 +280,17 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
     if let Some(a) = args.length_alpha {
         t.config.decode.length_alpha = a;
     }
+    if args.no_reranker {
+        t.reranker = None;
+        t.config.decode.reranker = None;
+    }
     if let Some(w) = args.rescore_weight {
+        if t.reranker.is_some() {
+            return Err(crate::Error::Invalid(format!(
+                "--rescore-weight {w}: the learned reranker of {} chooses in its place (add --no-reranker)",
+                args.model.display()
+            )));
+        }
         if t.rescorer.is_none() || !w.is_finite() {
             return Err(crate::Error::Invalid(format!(
                 "--rescore-weight {w}: needs a finite weight and a model whose config names decode.rescore ({})",
@@ -413,7 +427,10 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         decoding += &format!(", an ensemble of {}", t.members.len() + 1);
     }
     if let Some(r) = d.rescore.as_ref().filter(|_| !d.mbr && !t.greedy()) {
-        decoding += &format!(", reranked by {r} at weight {}", d.rescore_weight);
+        match &d.reranker {
+            Some(learned) => decoding += &format!(", rescored by {r}, chosen by {learned}"),
+            None => decoding += &format!(", reranked by {r} at weight {}", d.rescore_weight),
+        }
     }
     if args.json {
         println!(

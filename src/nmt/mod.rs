@@ -9,6 +9,7 @@ pub mod gru;
 mod host;
 pub mod model;
 pub mod r2r;
+pub mod rerank;
 pub mod tagger;
 pub mod train;
 pub mod translate;

@@ -86,6 +86,11 @@ pub struct DecodeConfig {
     pub rescore: Option<String>,
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rescore_weight: f64,
+    /// With `rescore`, a file in the model folder of a learned linear reranker
+    /// ([`super::rerank::Reranker`]) that chooses among the beam's finished hypotheses in place
+    /// of the log-probabilities' sum.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reranker: Option<String>,
 }
 
 fn is_zero(v: &f64) -> bool {

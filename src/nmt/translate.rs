@@ -8,6 +8,7 @@ use burn::tensor::Device;
 
 use super::data::{ordered_batches, source_ids};
 use super::model::{BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, ensemble_hypotheses};
+use super::rerank::Reranker;
 use super::train::NmtConfig;
 use super::vocab::Vocab;
 use crate::error::{Error, Result};
@@ -22,6 +23,8 @@ pub struct Translator {
     pub members: Vec<Seq2Seq>,
     /// The model that reranks the beam's hypotheses (`decode.rescore`).
     pub rescorer: Option<Seq2Seq>,
+    /// The learned reranker that chooses among them (`decode.reranker`, with `decode.rescore`).
+    pub reranker: Option<Reranker>,
 }
 
 impl Translator {
@@ -42,12 +45,23 @@ impl Translator {
             .map(|name| load(name))
             .collect::<Result<_>>()?;
         let rescorer = config.decode.rescore.as_deref().map(load).transpose()?;
+        let reranker = match (&config.decode.reranker, &rescorer) {
+            (None, _) => None,
+            (Some(name), Some(_)) => Some(Reranker::load(&dir.join(name))?),
+            (Some(_), None) => {
+                return Err(Error::format(
+                    dir.join("config.json"),
+                    "decode.reranker needs decode.rescore (its features include the reranking model's log-probability)",
+                ));
+            }
+        };
         Ok(Self {
             config,
             vocab,
             model,
             members,
             rescorer,
+            reranker,
         })
     }
 
@@ -117,10 +131,11 @@ impl Translator {
                     (super::bleu::mbr_choice(&hyps), None)
                 } else if let Some(r) = &self.rescorer {
                     let others = rescore(r, p, &hyps, &search);
-                    (
-                        rerank_choice(&hyps, &others, d.length_alpha, d.rescore_weight),
-                        Some(others),
-                    )
+                    let chosen = match &self.reranker {
+                        Some(learned) => self.learned_choice(learned, p, &hyps, &others),
+                        None => rerank_choice(&hyps, &others, d.length_alpha, d.rescore_weight),
+                    };
+                    (chosen, Some(others))
                 } else {
                     (best_index(&hyps, d.length_alpha), None)
                 };
@@ -140,6 +155,27 @@ impl Translator {
                 }
             })
             .collect()
+    }
+}
+
+impl Translator {
+    /// The hypothesis `learned` scores highest, on the words of the source's ids and of each
+    /// hypothesis (none of none).
+    fn learned_choice(
+        &self,
+        learned: &Reranker,
+        source: &[usize],
+        hyps: &[(Vec<usize>, f64)],
+        others: &[f64],
+    ) -> Option<usize> {
+        let word = |&i: &usize| self.vocab.words[i].as_str();
+        let source: Vec<&str> = source.iter().map(word).collect();
+        let scored: Vec<(Vec<&str>, f64, f64)> = hyps
+            .iter()
+            .zip(others)
+            .map(|((w, lp), rs)| (w.iter().map(word).collect(), *lp, *rs))
+            .collect();
+        learned.choose(&scored, &source)
     }
 }
 

@@ -11,6 +11,7 @@ use wayfinder::nmt::model::{
     BeamSearch, ModelConfig, Padded, Seq2Seq, TorchTensor, beam_score, best_hypothesis,
     ensemble_hypotheses,
 };
+use wayfinder::nmt::rerank::Reranker;
 use wayfinder::nmt::translate::rerank;
 use wayfinder_ops::dispatch::with_tensor_ops;
 
@@ -769,6 +770,107 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         err.contains("--rescore-weight") && err.contains("decode.rescore"),
         "{err}"
     );
+    // A learned reranker (`decode.reranker`) chooses in place of the weighted sum: on every
+    // record, the hypothesis it scores highest from the file's words, source and scores. One
+    // weighing only the ensemble's mean log-probability chooses as the ensemble alone would; one
+    // with a large weight on a word that a hypothesis the ensemble did not prefer contains moves
+    // that choice.
+    let mut with_reranker = |reranker: &Reranker| {
+        std::fs::write(
+            reranked.join("reranker.json"),
+            serde_json::to_string(reranker).unwrap(),
+        )
+        .unwrap();
+        c["decode"]["reranker"] = "reranker.json".into();
+        std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
+        let (s, records) = nbest(reranked_path, &[]);
+        let words = |v: &serde_json::Value| -> Vec<String> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|w| w.as_str().unwrap().to_string())
+                .collect()
+        };
+        let mut moved = false;
+        for rec in &records {
+            let hyps = rec["hypotheses"].as_array().unwrap();
+            let source: Vec<&str> = rec["source"].as_str().unwrap().split(' ').collect();
+            let scored: Vec<(Vec<String>, f64, f64)> = hyps
+                .iter()
+                .map(|h| {
+                    let lp = h["log_prob"].as_f64().unwrap();
+                    (words(&h["words"]), lp, h["rescore"].as_f64().unwrap())
+                })
+                .collect();
+            let refs: Vec<(Vec<&str>, f64, f64)> = scored
+                .iter()
+                .map(|(w, lp, rs)| (w.iter().map(String::as_str).collect(), *lp, *rs))
+                .collect();
+            let best = reranker.choose(&refs, &source).unwrap();
+            assert_eq!(rec["chosen"].as_u64(), Some(best as u64), "{rec}");
+            let alone = (0..hyps.len())
+                .max_by(|&a, &b| mean(&hyps[a], "log_prob").total_cmp(&mean(&hyps[b], "log_prob")))
+                .unwrap();
+            moved |= best != alone;
+        }
+        (s, records, moved)
+    };
+    let mut only_lp = Reranker {
+        dense: [0.0; wayfinder::nmt::rerank::DENSE],
+        ngrams: Default::default(),
+    };
+    only_lp.dense[0] = 1.0;
+    let (s, records, moved) = with_reranker(&only_lp);
+    assert!(
+        !moved,
+        "weighing the log-probability alone chooses as the ensemble"
+    );
+    assert_eq!(
+        s["decoding"], "beam 3, rescored by other.safetensors, chosen by reranker.json",
+        "{s}"
+    );
+    // A word of some hypothesis the ensemble did not prefer.
+    let word = records
+        .iter()
+        .find_map(|rec| {
+            let hyps = rec["hypotheses"].as_array().unwrap();
+            let chosen = rec["chosen"].as_u64().unwrap() as usize;
+            let own: Vec<&serde_json::Value> =
+                hyps[chosen]["words"].as_array().unwrap().iter().collect();
+            hyps.iter()
+                .flat_map(|h| h["words"].as_array().unwrap())
+                .find(|w| !own.contains(w))
+                .map(|w| w.as_str().unwrap().to_string())
+        })
+        .expect("some hypothesis has a word the chosen one lacks");
+    let mut pulled = only_lp.clone();
+    pulled.ngrams.insert(word.clone(), 100.0);
+    let (_, _, moved) = with_reranker(&pulled);
+    assert!(moved, "a weight of 100 on `{word}` moves a choice");
+    // `--no-reranker` chooses by the weighted sum again; `--rescore-weight` alone is an error.
+    let again = eval(
+        reranked_path,
+        &["--no-reranker", "--rescore-weight", "0.5", "--json"],
+    );
+    assert_eq!(again["bleu4"], r["bleu4"], "{again}");
+    let err = crate::common::fails(&eval_args(reranked_path, &["--rescore-weight", "0.5"]));
+    assert!(
+        err.contains("--rescore-weight") && err.contains("--no-reranker"),
+        "{err}"
+    );
+    // A reranker without a reranking model, or a broken file, is an error naming the file.
+    let mut bare = c.clone();
+    bare["decode"].as_object_mut().unwrap().remove("rescore");
+    std::fs::write(reranked.join("config.json"), bare.to_string()).unwrap();
+    let err = crate::common::fails(&eval_args(reranked_path, &[]));
+    assert!(
+        err.contains("config.json") && err.contains("decode.rescore"),
+        "{err}"
+    );
+    std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
+    std::fs::write(reranked.join("reranker.json"), "{\"dense\": [1]}").unwrap();
+    let err = crate::common::fails(&eval_args(reranked_path, &[]));
+    assert!(err.contains("reranker.json"), "{err}");
 }
 
 #[test]
