@@ -11,7 +11,7 @@
 # thread for the third (2026-12-24). Then the learned reranker that chooses among the beam
 # (decode.reranker, reranker.json): the shipped model's beams of the first 12,000 R2R training
 # instructions and of val_seen and val_unseen (`eval-nmt --nbest`, about 45 minutes on 2 cores),
-# fitted by scripts/train/train_nmt_reranker.py (its settings chosen on val_seen; about 10
+# fitted by scripts/train/train_nmt_reranker.py (its settings chosen on val_seen; about 2
 # minutes). Then scores the shipped model on val_unseen with its own decoding.
 #   scripts/train/train_nmt.sh [R2R_DIR] [RUN_DIR_PREFIX]
 # A killed run continues where its last epoch ended: run the script again.
@@ -65,6 +65,12 @@ json_set models/nmt/config.json models/nmt/config.json decode.rescore '"rescore-
 json_set models/nmt/config.json models/nmt/config.json decode.rescore_weight 2.0
 beams="$prefix-beams"
 mkdir -p "$beams"
+# Beams of other weights (a model retrained) are made again.
+sums=$(cd models/nmt && sha256sum model.safetensors member-2.safetensors rescore-cross.safetensors)
+if [ "$(cat "$beams/models.sha256" 2>/dev/null)" != "$sums" ]; then
+  rm -f "$beams"/*.json
+  echo "$sums" > "$beams/models.sha256"
+fi
 for split in train val_seen val_unseen; do
   limit=()
   [ "$split" = train ] && limit=(--limit 12000)

@@ -11,6 +11,8 @@ contain, whether the hypothesis contains it. The fit is ridge regression, within
 instruction's beam (features and targets centred per beam), of a mixture of two sentence BLEU-4s
 (add-one smoothing): against the path's other instructions (weight ALPHA) and against all of
 them (1 - ALPHA). The dense weights are regularised a hundred times less than the word weights.
+The source is cut to the model's `train.max_source_len` words, read from NMT_CONFIG
+(models/nmt/config.json by default), as the model reads it.
 
 ALPHA and the ridge weight LAMBDA are chosen on val_seen from a grid: the highest leave-own-out
 BLEU-4 whose BLEU-4 against all references stays within 0.01 of the weighted sum's choice
@@ -36,7 +38,9 @@ MIN_COUNT = 30
 ALPHAS = (0.5, 0.7, 0.85, 1.0)
 LAMBDAS = (10.0, 100.0, 1000.0, 3000.0, 10000.0)
 RESCORE_WEIGHT = 2.0
-MAX_SOURCE_LEN = 50
+# The source as the model reads it: its first train.max_source_len words (`nmt::data::source_ids`).
+CONFIG = os.environ.get("NMT_CONFIG", os.path.join(os.path.dirname(__file__), "..", "..", "models", "nmt", "config.json"))
+MAX_SOURCE_LEN = json.load(open(CONFIG))["train"]["max_source_len"] if os.path.exists(CONFIG) else 50
 DENSE = 6
 
 
@@ -158,7 +162,7 @@ def main():
            "ngrams": {g: float(w[DENSE + vocab[g]]) for g in names}}
     tmp = sys.argv[4] + ".tmp"
     with open(tmp, "w") as f:
-        json.dump(out, f, indent=0, sort_keys=True)
+        json.dump(out, f, indent=0, sort_keys=True, allow_nan=False)
     os.replace(tmp, sys.argv[4])
     print(f"reranker -> {sys.argv[4]}")
 

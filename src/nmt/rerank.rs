@@ -5,7 +5,7 @@
 //! by `scripts/train/train_nmt_reranker.py` on the beams of R2R training instructions against
 //! sentence BLEU with the path's other instructions (what another annotator would write).
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -64,7 +64,8 @@ impl Reranker {
     /// The score of a hypothesis ([`features`]' arguments).
     pub fn score(&self, words: &[&str], source: &[&str], log_prob: f64, rescore: f64) -> f64 {
         let dense = features(words, source, log_prob, rescore);
-        let mut grams: HashSet<String> = words.iter().map(|w| w.to_string()).collect();
+        // In a fixed order, so that the sum (and a near tie) is the same in every process.
+        let mut grams: BTreeSet<String> = words.iter().map(|w| w.to_string()).collect();
         grams.extend(words.windows(2).map(|p| format!("{} {}", p[0], p[1])));
         let sparse: f64 = grams.iter().filter_map(|g| self.ngrams.get(g)).sum();
         dense
@@ -158,7 +159,8 @@ mod tests {
             "/tests/fixtures/reranker_reference.json"
         );
         let f: Fixture = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-        assert_eq!(f.cases.len(), 2);
+        assert_eq!(f.cases.len(), 3);
+        assert_eq!(f.cases[2].chosen, 1, "a tie goes to the last");
         for case in &f.cases {
             let source: Vec<&str> = case.source.iter().map(String::as_str).collect();
             let hyps: Vec<(Vec<&str>, f64, f64)> = case
@@ -200,9 +202,13 @@ mod tests {
         std::fs::write(&bad, r#"{"dense": [1, 2], "ngrams": {}}"#).unwrap();
         let e = Reranker::load(&bad).unwrap_err().to_string();
         assert!(e.contains("reranker.json"), "{e}");
-        std::fs::write(&bad, r#"{"dense": [0, 0, 0, 0, 0, 1e999], "ngrams": {}}"#).unwrap();
+        std::fs::write(
+            &bad,
+            r#"{"dense": [0, 0, 0, 0, 0, 1], "ngrams": {}, "bias": 1}"#,
+        )
+        .unwrap();
         let e = Reranker::load(&bad).unwrap_err().to_string();
-        assert!(e.contains("reranker.json"), "{e}");
+        assert!(e.contains("reranker.json") && e.contains("bias"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
