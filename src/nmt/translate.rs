@@ -156,9 +156,7 @@ impl Translator {
             })
             .collect()
     }
-}
 
-impl Translator {
     /// The hypothesis `learned` scores highest, on the words of the source's ids and of each
     /// hypothesis (none of none).
     fn learned_choice(
