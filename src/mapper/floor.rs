@@ -106,8 +106,9 @@ pub struct FloorSettings {
     /// Photometric only, when positive: the transfer fitted on a level walk's own points must
     /// carry its colours within this (natural-log units, the median over the walk's points of the
     /// largest channel's difference) of where the transfer fitted on the floor both cameras see
-    /// around the walk carries them ([`pair_transfer`]); otherwise every point of the walk
-    /// differs. Exposure and white balance belong to the two captures, not to the walk.
+    /// around the walk carries them ([`pair_transfer`]); otherwise the walk fails and counts
+    /// [`PAIR_PENALTY`] more of its points as differing. Exposure and white balance belong to the
+    /// two captures, not to the walk.
     pub pair_limit: f64,
     /// The stairs test, when positive: a flight's slope (rise over run). A sloped walk flatter
     /// than that is judged along three surfaces, the straight ramp between the two floors and a
@@ -576,8 +577,7 @@ pub fn pair_transfer(
             let (da, db) = (distance(p, a), distance(p, b));
             da > s.margin && db > s.margin && da <= PAIR_REACH && db <= PAIR_REACH
         })
-        .filter_map(|p| ma.patch_mean(p).zip(mb.patch_mean(p)))
-        .filter(|m| !any_clipped(m, s.clip_level))
+        .filter_map(|p| unclipped_means(ma, mb, p, s.clip_level))
         .map(|(x, y)| (log_color(x), log_color(y)))
         .collect();
     (pairs.len() >= PAIR_MIN_POINTS).then(|| Transfer::fit(&pairs, s.tolerance, limits))
@@ -597,8 +597,7 @@ fn transfer_deviation(
     let d: Vec<f64> = walk
         .points
         .iter()
-        .filter_map(|&p| ma.patch_mean(p).zip(mb.patch_mean(p)))
-        .filter(|m| !any_clipped(m, s.clip_level))
+        .filter_map(|&p| unclipped_means(ma, mb, p, s.clip_level))
         .map(|(x, _)| {
             let x = log_color(x);
             (0..3)
@@ -949,9 +948,17 @@ pub fn unclip(t: &Transfer, (mut x, mut y): ColourPair, clipped: [[bool; 3]; 2])
     (x, y)
 }
 
-/// True when a channel of either colour clipped ([`clipped_channels`]).
-fn any_clipped(means: &([f32; 3], [f32; 3]), level: f64) -> bool {
-    clipped_channels(means, level).iter().flatten().any(|&c| c)
+/// Both maps' mean colours around `p`, where both see it and no channel of either clipped
+/// ([`clipped_channels`]).
+fn unclipped_means(
+    ma: &FloorMap,
+    mb: &FloorMap,
+    p: [f64; 2],
+    level: f64,
+) -> Option<([f32; 3], [f32; 3])> {
+    ma.patch_mean(p)
+        .zip(mb.patch_mean(p))
+        .filter(|m| !clipped_channels(m, level).iter().flatten().any(|&c| c))
 }
 
 /// The channels of a point's two mean colours that reach `level` (none when `level` is 0).

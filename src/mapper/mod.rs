@@ -453,7 +453,7 @@ impl MapperConfig {
     /// and nothing stands across it (`stairs_max_standing`).
     pub fn stairs_clear(&self, walk: &floor::WalkTest) -> bool {
         walk.clear(self.stairs_max_mismatch, self.stairs_max_run)
-            && (self.stairs_max_standing == 0 || walk.longest_standing() < self.stairs_max_standing)
+            && !stood_across(walk.longest_standing(), self.stairs_max_standing)
     }
 
     /// True when such a pair is judged by the stairs test: at least `stairs_min_judged` of its
@@ -970,6 +970,12 @@ pub struct JoinLimits {
     pub max_standing: usize,
 }
 
+/// True when a sloped walk with `standing_run` standing points in a row on a lane has something
+/// across it (`stairs_max_standing`, `max_standing`; 0 turns the check off).
+fn stood_across(standing_run: usize, max_standing: usize) -> bool {
+    max_standing > 0 && standing_run >= max_standing
+}
+
 /// The kinds of join candidates, in the order [`connect_components`] takes them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum JoinKind {
@@ -992,8 +998,8 @@ impl JoinLimits {
         if climbs && d.floor.is_none() {
             JoinKind::Untested
         } else if climbs
-            && self.max_standing > 0
-            && d.standing_run.is_some_and(|r| r >= self.max_standing)
+            && d.standing_run
+                .is_some_and(|r| stood_across(r, self.max_standing))
         {
             JoinKind::Stood
         } else if d.demoted {

@@ -596,11 +596,20 @@ pub fn ensemble_hypotheses(
 
 /// The words of the hypothesis of the best [`beam_score`] (none of none).
 pub fn best_hypothesis(hyps: Vec<(Vec<usize>, f64)>, length_alpha: f64) -> Vec<usize> {
-    let score = |h: &(Vec<usize>, f64)| beam_score(&h.0, h.1, length_alpha);
-    hyps.into_iter()
-        .max_by(|a, b| score(a).total_cmp(&score(b)))
-        .map(|(w, _)| w)
-        .unwrap_or_default()
+    let scores: Vec<f64> = hyps
+        .iter()
+        .map(|(w, lp)| beam_score(w, *lp, length_alpha))
+        .collect();
+    match best_of(&scores) {
+        Some(k) => hyps.into_iter().nth(k).map(|h| h.0).unwrap_or_default(),
+        None => Vec::new(),
+    }
+}
+
+/// The index of the highest of `scores`, the last of equals (none of none): how every choice
+/// among a beam's hypotheses is made.
+pub fn best_of(scores: &[f64]) -> Option<usize> {
+    (0..scores.len()).max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
 }
 
 /// A beam hypothesis's score: its log-probability over its length (the final `<EOS>` counted) to

@@ -82,7 +82,7 @@ impl Reranker {
             .iter()
             .map(|(w, lp, rs)| self.score(w, source, *lp, *rs))
             .collect();
-        (0..scores.len()).max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+        super::model::best_of(&scores)
     }
 }
 

@@ -7,7 +7,9 @@ use std::path::Path;
 use burn::tensor::Device;
 
 use super::data::{ordered_batches, source_ids};
-use super::model::{BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, ensemble_hypotheses};
+use super::model::{
+    BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, best_of, ensemble_hypotheses,
+};
 use super::rerank::Reranker;
 use super::train::NmtConfig;
 use super::vocab::Vocab;
@@ -209,13 +211,11 @@ pub struct Hypothesis {
 
 /// The index of the hypothesis of the best [`beam_score`] (none of none).
 fn best_index(hyps: &[(Vec<usize>, f64)], length_alpha: f64) -> Option<usize> {
-    (0..hyps.len()).max_by(|&a, &b| {
-        beam_score(&hyps[a].0, hyps[a].1, length_alpha).total_cmp(&beam_score(
-            &hyps[b].0,
-            hyps[b].1,
-            length_alpha,
-        ))
-    })
+    let scores: Vec<f64> = hyps
+        .iter()
+        .map(|(w, lp)| beam_score(w, *lp, length_alpha))
+        .collect();
+    best_of(&scores)
 }
 
 /// Each hypothesis's total log-probability under `rescorer`, teacher-forced
@@ -238,11 +238,14 @@ fn rerank_choice(
     length_alpha: f64,
     weight: f64,
 ) -> Option<usize> {
-    let score = |k: usize| {
-        let w = &hyps[k].0;
-        beam_score(w, hyps[k].1, length_alpha) + weight * beam_score(w, others[k], length_alpha)
-    };
-    (0..hyps.len()).max_by(|&a, &b| score(a).total_cmp(&score(b)))
+    let scores: Vec<f64> = hyps
+        .iter()
+        .zip(others)
+        .map(|((w, lp), o)| {
+            beam_score(w, *lp, length_alpha) + weight * beam_score(w, *o, length_alpha)
+        })
+        .collect();
+    best_of(&scores)
 }
 
 /// The words of the hypothesis (of `hyps`, a search's of at most `search.max_len` words for
