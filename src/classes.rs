@@ -95,6 +95,39 @@ pub fn spoken_name(id: u32) -> Option<&'static str> {
     })
 }
 
+/// The class ids whose spoken names (all their words, in order) a tokenised sentence contains. A
+/// name's words are one mention: "the dining table" names a dining table, not also a table (longer
+/// names are matched first and their words taken).
+pub fn named_classes<S: AsRef<str>>(sentence: &[S]) -> Vec<u32> {
+    let mut names: Vec<(u32, Vec<&str>)> = (1..=CLASSES.len() as u32)
+        .filter_map(|id| Some((id, spoken_name(id)?.split_whitespace().collect())))
+        .collect();
+    // Longest first; a stable sort keeps the class order among names of one length.
+    names.sort_by_key(|(_, words)| std::cmp::Reverse(words.len()));
+    let mut taken = vec![false; sentence.len()];
+    let mut found = Vec::new();
+    for (id, words) in &names {
+        let mut named = false;
+        for start in 0..(sentence.len() + 1).saturating_sub(words.len()) {
+            let span = start..start + words.len();
+            if !taken[span.clone()].iter().any(|&t| t)
+                && sentence[span.clone()]
+                    .iter()
+                    .zip(words)
+                    .all(|(a, b)| a.as_ref() == *b)
+            {
+                taken[span].iter_mut().for_each(|t| *t = true);
+                named = true;
+            }
+        }
+        if named {
+            found.push(*id);
+        }
+    }
+    found.sort_unstable();
+    found
+}
+
 #[cfg(test)]
 mod spoken_tests {
     use super::*;
@@ -109,5 +142,27 @@ mod spoken_tests {
         assert_eq!(spoken_name(class_id("couch").unwrap()), Some("couch"));
         assert_eq!(spoken_name(0), None);
         assert!((1..=43).all(|i| !spoken_name(i).unwrap().contains('-')));
+    }
+
+    #[test]
+    fn classes_are_named_by_all_their_words() {
+        let words = |s: &str| -> Vec<String> { s.split_whitespace().map(String::from).collect() };
+        let id = |name: &str| {
+            (1..=CLASSES.len() as u32)
+                .find(|&c| spoken_name(c) == Some(name))
+                .unwrap()
+        };
+        let found = named_classes(&words("walk past the chair and stop at the dining table"));
+        assert!(found.contains(&id("chair")), "{found:?}");
+        assert!(found.contains(&id("dining table")), "{found:?}");
+        assert!(!named_classes(&words("stop at the dining")).contains(&id("dining table")));
+        // "dining table" is one mention, not also a table; a table of its own is.
+        assert!(!found.contains(&id("table")), "{found:?}");
+        let both = named_classes(&words("pass the table and stop at the dining table"));
+        assert!(both.contains(&id("table")) && both.contains(&id("dining table")));
+        assert_eq!(
+            named_classes(&words("the dining table then the table")),
+            named_classes(&words("the table then the dining table"))
+        );
     }
 }

@@ -8,11 +8,14 @@
 # instructions, 4 epochs of the tripled pairs, seed 0; rescore-cross.safetensors, decode.rescore
 # naming it at decode.rescore_weight 2.0). Each run keeps the epoch of its best val_seen BLEU-4
 # (greedy). About 25 minutes on 2 cores for the two (an AMD EPYC, 2026-12-23), then about 25 on one
-# thread for the third (2026-12-24). Then the learned reranker that chooses among the beam
-# (decode.reranker, reranker.json): the shipped model's beams of the first 12,000 R2R training
-# instructions and of val_seen and val_unseen (`eval-nmt --nbest`, about 45 minutes on 2 cores),
-# fitted by scripts/train/train_nmt_reranker.py (its settings chosen on val_seen; about 2
-# minutes). Then scores the shipped model on val_unseen with its own decoding.
+# thread for the third (2026-12-24). Then the reranking model's own beam of 10 joins the
+# ensemble's (decode.rescore_beam), and the learned reranker chooses among both
+# (decode.reranker, reranker.json): the ensemble's beams of the first 12,000 R2R training
+# instructions (33 minutes on 2 cores) and both beams of val_seen and val_unseen (`eval-nmt
+# --nbest`, about 6 and 13 minutes), fitted by scripts/train/train_nmt_reranker.py (its words'
+# weights on the training beams, the rest on val_seen; about 10 minutes); it chooses only among the
+# hypotheses that name no object class the source does not name (decode.faithful), where any does.
+# Then scores the shipped model on val_unseen with its own decoding.
 #   scripts/train/train_nmt.sh [R2R_DIR] [RUN_DIR_PREFIX]
 # A killed run continues where its last epoch ended: run the script again.
 set -euo pipefail
@@ -65,18 +68,24 @@ json_set models/nmt/config.json models/nmt/config.json decode.rescore '"rescore-
 json_set models/nmt/config.json models/nmt/config.json decode.rescore_weight 2.0
 beams="$prefix-beams"
 mkdir -p "$beams"
-# Beams of other weights (a model retrained) are made again.
-sums=$(cd models/nmt && sha256sum model.safetensors member-2.safetensors rescore-cross.safetensors)
+# Beams of other weights (a model retrained) or of another decoding are made again.
+sums="$(cd models/nmt && sha256sum model.safetensors member-2.safetensors rescore-cross.safetensors) rescore_beam 10 names_only"
 if [ "$(cat "$beams/models.sha256" 2>/dev/null)" != "$sums" ]; then
   rm -f "$beams"/*.json
   echo "$sums" > "$beams/models.sha256"
 fi
+json_set models/nmt/config.json models/nmt/config.json decode.rescore_beam 10
+# The training beams are the ensemble's alone (the reranking model was trained on those
+# instructions' other annotators); val_seen's and val_unseen's are joined by its own beam of 10.
 for split in train val_seen val_unseen; do
-  limit=()
-  [ "$split" = train ] && limit=(--limit 12000)
+  extra=()
+  [ "$split" = train ] && extra=(--limit 12000 --rescore-beam 0)
   [ -s "$beams/$split.json" ] || "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split "$split" \
-    "${limit[@]}" --no-reranker --nbest "$beams/$split.json"
+    "${extra[@]}" --no-reranker --nbest "$beams/$split.json"
 done
+# The guide's instructions name only their keywords' objects: the reranker is fitted to choose
+# among those that do (decode.faithful, read by the script).
+json_set models/nmt/config.json models/nmt/config.json decode.faithful true
 python3 scripts/train/train_nmt_reranker.py "$beams/train.json" "$beams/val_seen.json" \
   "$beams/val_unseen.json" models/nmt/reranker.json
 json_set models/nmt/config.json models/nmt/config.json decode.reranker '"reranker.json"'

@@ -145,6 +145,14 @@ pub struct EvalNmtArgs {
     /// names a learned reranker (`decode.reranker`).
     #[arg(long)]
     pub no_reranker: bool,
+    /// The width of the reranking model's own beam, whose hypotheses join the ensemble's (default:
+    /// the configuration's `decode.rescore_beam`; 0 for none; only with `decode.rescore`).
+    #[arg(long)]
+    pub rescore_beam: Option<usize>,
+    /// Choose among every hypothesis, also where the configuration's `decode.faithful` keeps
+    /// only those naming no object the source does not name.
+    #[arg(long)]
+    pub unfaithful: bool,
     /// Score only the first N instructions.
     #[arg(long)]
     pub limit: Option<usize>,
@@ -252,6 +260,11 @@ struct NbestHypothesis {
     words: Vec<String>,
     log_prob: Option<f64>,
     rescore: Option<f64>,
+    /// Found by the ensemble's search, and by the reranking model's own beam.
+    in_beam: bool,
+    in_rescore_beam: bool,
+    /// Names no object class the source does not name (`decode.faithful` chooses among these).
+    names_only: bool,
 }
 
 #[derive(serde::Serialize)]
@@ -299,6 +312,18 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         }
         t.config.decode.rescore_weight = w;
     }
+    if let Some(k) = args.rescore_beam {
+        if t.rescorer.is_none() {
+            return Err(crate::Error::Invalid(format!(
+                "--rescore-beam {k}: needs a model whose config names decode.rescore ({})",
+                args.model.display()
+            )));
+        }
+        t.config.decode.rescore_beam = k;
+    }
+    if args.unfaithful {
+        t.config.decode.faithful = false;
+    }
     if let Some(path) = &args.nbest {
         // Checked before the decoding, which takes minutes.
         let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
@@ -328,10 +353,11 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         nbest: Vec::new(),
     };
     for chunk in mine.sources.chunks(64) {
-        for d in t.decode(chunk) {
+        for (d, source) in t.decode(chunk).into_iter().zip(chunk) {
             part.predictions
                 .push(t.words(&d.hypotheses[d.chosen].words));
             if args.nbest.is_some() {
+                let named = crate::classes::named_classes(&t.words(source));
                 part.nbest.push(Nbest {
                     chosen: d.chosen,
                     hypotheses: d
@@ -341,6 +367,12 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
                             words: t.words(&h.words),
                             log_prob: h.log_prob,
                             rescore: h.rescore,
+                            in_beam: h.in_beam,
+                            in_rescore_beam: h.in_rescore_beam,
+                            names_only: crate::nmt::translate::names_only(
+                                &t.words(&h.words),
+                                &named,
+                            ),
                         })
                         .collect(),
                 });
@@ -427,10 +459,16 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         decoding += &format!(", an ensemble of {}", t.members.len() + 1);
     }
     if let Some(r) = d.rescore.as_ref().filter(|_| !d.mbr && !t.greedy()) {
+        if d.rescore_beam > 0 {
+            decoding += &format!(" joined by the beam of {} of {r}", d.rescore_beam);
+        }
         match &d.reranker {
             Some(learned) => decoding += &format!(", rescored by {r}, chosen by {learned}"),
             None => decoding += &format!(", reranked by {r} at weight {}", d.rescore_weight),
         }
+    }
+    if d.faithful && !d.mbr && !t.greedy() {
+        decoding += ", among those naming only the source's objects";
     }
     if args.json {
         println!(

@@ -86,6 +86,16 @@ pub struct DecodeConfig {
     pub rescore: Option<String>,
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rescore_weight: f64,
+    /// With `rescore`, the width of a beam the reranking model searches on its own (0: none): its
+    /// finished hypotheses the ensemble's beam did not find join those chosen among, each with its
+    /// log-probability under the ensemble (teacher-forced, the mean of the members').
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    pub rescore_beam: usize,
+    /// Chooses only among the hypotheses that name no object class the source does not name
+    /// ([`super::translate::names_only`]), where any does: a guide's instruction then names only
+    /// the objects of its keywords. Not under `mbr`.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub faithful: bool,
     /// With `rescore`, a file in the model folder of a learned linear reranker
     /// ([`super::rerank::Reranker`]) that chooses among the beam's finished hypotheses in place
     /// of the log-probabilities' sum.
@@ -95,6 +105,14 @@ pub struct DecodeConfig {
 
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
+}
+
+fn is_zero_usize(v: &usize) -> bool {
+    *v == 0
 }
 
 fn one() -> f64 {

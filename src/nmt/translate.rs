@@ -10,7 +10,7 @@ use super::data::{ordered_batches, source_ids};
 use super::model::{
     BeamSearch, ModelConfig, Padded, Seq2Seq, beam_score, best_of, ensemble_hypotheses,
 };
-use super::rerank::Reranker;
+use super::rerank::{Candidate, Reranker};
 use super::train::NmtConfig;
 use super::vocab::Vocab;
 use crate::error::{Error, Result};
@@ -47,6 +47,12 @@ impl Translator {
             .map(|name| load(name))
             .collect::<Result<_>>()?;
         let rescorer = config.decode.rescore.as_deref().map(load).transpose()?;
+        if config.decode.rescore_beam > 0 && rescorer.is_none() {
+            return Err(Error::format(
+                dir.join("config.json"),
+                "decode.rescore_beam needs decode.rescore (the model whose own beam it is)",
+            ));
+        }
         let reranker = match (&config.decode.reranker, &rescorer) {
             (None, _) => None,
             (Some(name), Some(_)) => Some(Reranker::load(&dir.join(name))?),
@@ -127,19 +133,48 @@ impl Translator {
         phrases
             .iter()
             .map(|p| {
-                let hyps = ensemble_hypotheses(&models, p, &search);
+                let mut hyps = ensemble_hypotheses(&models, p, &search);
+                let from_beam = hyps.len();
+                let mut in_rescore_beam = vec![false; from_beam];
                 // Minimum Bayes risk, when asked, chooses in place of the reranking.
                 let (chosen, others) = if d.mbr {
                     (super::bleu::mbr_choice(&hyps), None)
                 } else if let Some(r) = &self.rescorer {
-                    let others = rescore(r, p, &hyps, &search);
-                    let chosen = match &self.reranker {
-                        Some(learned) => self.learned_choice(learned, p, &hyps, &others),
-                        None => rerank_choice(&hyps, &others, d.length_alpha, d.rescore_weight),
+                    let mut others = rescore(r, p, &hyps, &search);
+                    if d.rescore_beam > 0 {
+                        let own = BeamSearch {
+                            width: d.rescore_beam,
+                            ..search
+                        };
+                        let joined = self.join_rescore_beam(r, &models, p, &own, &mut hyps);
+                        for (k, rs) in joined {
+                            match rs {
+                                // Found by both searches.
+                                None => in_rescore_beam[k] = true,
+                                Some(rs) => {
+                                    others.push(rs);
+                                    in_rescore_beam.push(true);
+                                }
+                            }
+                        }
+                    }
+                    let scores = match &self.reranker {
+                        Some(learned) => self.learned_scores(
+                            learned,
+                            p,
+                            &hyps,
+                            &others,
+                            from_beam,
+                            &in_rescore_beam,
+                        ),
+                        None => rerank_scores(&hyps, &others, d.length_alpha, d.rescore_weight),
                     };
-                    (chosen, Some(others))
+                    (self.best(p, &hyps, &scores), Some(others))
                 } else {
-                    (best_index(&hyps, d.length_alpha), None)
+                    (
+                        self.best(p, &hyps, &beam_scores(&hyps, d.length_alpha)),
+                        None,
+                    )
                 };
                 let hypotheses: Vec<Hypothesis> = hyps
                     .into_iter()
@@ -148,6 +183,8 @@ impl Translator {
                         words,
                         log_prob: Some(lp),
                         rescore: others.as_ref().map(|o| o[k]),
+                        in_beam: k < from_beam,
+                        in_rescore_beam: in_rescore_beam.get(k).copied().unwrap_or(false),
                     })
                     .collect();
                 match chosen {
@@ -159,23 +196,89 @@ impl Translator {
             .collect()
     }
 
-    /// The hypothesis `learned` scores highest, on the words of the source's ids and of each
-    /// hypothesis (none of none).
-    fn learned_choice(
+    /// The index of the best of `scores` (one per hypothesis of `hyps`, for `source`), among
+    /// those that name no object class the source does not name under `decode.faithful` (none of
+    /// none).
+    fn best(&self, source: &[usize], hyps: &[(Vec<usize>, f64)], scores: &[f64]) -> Option<usize> {
+        if !self.config.decode.faithful {
+            return best_of(scores);
+        }
+        let named = crate::classes::named_classes(&self.words(source));
+        let allowed: Vec<bool> = hyps
+            .iter()
+            .map(|(w, _)| names_only(&self.words(w), &named))
+            .collect();
+        best_allowed(scores, &allowed)
+    }
+
+    /// The reranking model's own beam (`decode.rescore_beam`) joined to the ensemble's `hyps`:
+    /// each of its hypotheses the ensemble's beam did not find is appended to `hyps` with its
+    /// log-probability under the ensemble (the mean of the members' teacher-forced ones, as the
+    /// ensemble's beam averages them at each step). Per hypothesis of the reranking model's beam,
+    /// its index in `hyps` and, for an appended one, its log-probability under the reranking model
+    /// (`None` for one the ensemble's beam had found).
+    fn join_rescore_beam(
+        &self,
+        rescorer: &Seq2Seq,
+        models: &[&Seq2Seq],
+        source: &[usize],
+        search: &BeamSearch,
+        hyps: &mut Vec<(Vec<usize>, f64)>,
+    ) -> Vec<(usize, Option<f64>)> {
+        let mut joined = Vec::new();
+        let mut new: Vec<(Vec<usize>, f64)> = Vec::new();
+        for (words, rs) in ensemble_hypotheses(&[rescorer], source, search) {
+            match hyps.iter().position(|h| h.0 == words) {
+                Some(k) => joined.push((k, None)),
+                None if new.iter().any(|h| h.0 == words) => {}
+                None => new.push((words, rs)),
+            }
+        }
+        let words: Vec<Vec<usize>> = new.iter().map(|h| h.0.clone()).collect();
+        let mut ensemble = vec![0.0; words.len()];
+        for m in models {
+            for (e, lp) in
+                ensemble
+                    .iter_mut()
+                    .zip(m.sequence_log_probs(source, &words, search.max_len))
+            {
+                *e += lp / models.len() as f64;
+            }
+        }
+        for ((words, rs), lp) in new.into_iter().zip(ensemble) {
+            joined.push((hyps.len(), Some(rs)));
+            hyps.push((words, lp));
+        }
+        joined
+    }
+
+    /// Each hypothesis's score by `learned`, on the words of the source's ids and of each
+    /// hypothesis: the first `from_beam` of `hyps` found by the ensemble's beam, the rest by the
+    /// reranking model's alone; `in_rescore_beam` per hypothesis.
+    fn learned_scores(
         &self,
         learned: &Reranker,
         source: &[usize],
         hyps: &[(Vec<usize>, f64)],
         others: &[f64],
-    ) -> Option<usize> {
+        from_beam: usize,
+        in_rescore_beam: &[bool],
+    ) -> Vec<f64> {
         let word = |&i: &usize| self.vocab.words[i].as_str();
         let source: Vec<&str> = source.iter().map(word).collect();
-        let scored: Vec<(Vec<&str>, f64, f64)> = hyps
+        let pool: Vec<Candidate> = hyps
             .iter()
             .zip(others)
-            .map(|((w, lp), rs)| (w.iter().map(word).collect(), *lp, *rs))
+            .enumerate()
+            .map(|(k, ((w, lp), rs))| Candidate {
+                words: w.iter().map(word).collect(),
+                log_prob: *lp,
+                rescore: *rs,
+                in_beam: k < from_beam,
+                in_rescore_beam: in_rescore_beam.get(k).copied().unwrap_or(false),
+            })
             .collect();
-        learned.choose(&scored, &source)
+        learned.scores(&pool, &source)
     }
 }
 
@@ -194,6 +297,8 @@ impl Decoded {
                 words,
                 log_prob: None,
                 rescore: None,
+                in_beam: true,
+                in_rescore_beam: false,
             }],
             chosen: 0,
         }
@@ -207,15 +312,39 @@ pub struct Hypothesis {
     pub words: Vec<usize>,
     pub log_prob: Option<f64>,
     pub rescore: Option<f64>,
+    /// Found by the ensemble's search (greedy decoding's or the beam's).
+    pub in_beam: bool,
+    /// Found by the reranking model's own beam (`decode.rescore_beam`).
+    pub in_rescore_beam: bool,
 }
 
-/// The index of the hypothesis of the best [`beam_score`] (none of none).
-fn best_index(hyps: &[(Vec<usize>, f64)], length_alpha: f64) -> Option<usize> {
-    let scores: Vec<f64> = hyps
-        .iter()
+/// Each hypothesis's [`beam_score`].
+fn beam_scores(hyps: &[(Vec<usize>, f64)], length_alpha: f64) -> Vec<f64> {
+    hyps.iter()
         .map(|(w, lp)| beam_score(w, *lp, length_alpha))
+        .collect()
+}
+
+/// Whether a sentence names no object class beyond `named` (the source's classes, sorted; as
+/// [`crate::classes::named_classes`] reads both).
+pub fn names_only(sentence: &[String], named: &[u32]) -> bool {
+    crate::classes::named_classes(sentence)
+        .iter()
+        .all(|c| named.binary_search(c).is_ok())
+}
+
+/// The index of the best of `scores` among those `allowed`, or of all of them where none is
+/// (none of none).
+pub fn best_allowed(scores: &[f64], allowed: &[bool]) -> Option<usize> {
+    let masked: Vec<f64> = scores
+        .iter()
+        .zip(allowed)
+        .map(|(&s, &a)| if a { s } else { f64::NEG_INFINITY })
         .collect();
-    best_of(&scores)
+    match allowed.iter().any(|&a| a) {
+        true => best_of(&masked),
+        false => best_of(scores),
+    }
 }
 
 /// Each hypothesis's total log-probability under `rescorer`, teacher-forced
@@ -230,22 +359,20 @@ fn rescore(
     rescorer.sequence_log_probs(source, &words, search.max_len)
 }
 
-/// The index of the hypothesis whose [`beam_score`] plus `weight` times its [`beam_score`] under
-/// `others` (the reranking model's log-probabilities) is highest (none of none).
-fn rerank_choice(
+/// Each hypothesis's [`beam_score`] plus `weight` times its [`beam_score`] under `others` (the
+/// reranking model's log-probabilities).
+fn rerank_scores(
     hyps: &[(Vec<usize>, f64)],
     others: &[f64],
     length_alpha: f64,
     weight: f64,
-) -> Option<usize> {
-    let scores: Vec<f64> = hyps
-        .iter()
+) -> Vec<f64> {
+    hyps.iter()
         .zip(others)
         .map(|((w, lp), o)| {
             beam_score(w, *lp, length_alpha) + weight * beam_score(w, *o, length_alpha)
         })
-        .collect();
-    best_of(&scores)
+        .collect()
 }
 
 /// The words of the hypothesis (of `hyps`, a search's of at most `search.max_len` words for
@@ -259,7 +386,7 @@ pub fn rerank(
     weight: f64,
 ) -> Vec<usize> {
     let others = rescore(rescorer, source, &hyps, search);
-    match rerank_choice(&hyps, &others, search.length_alpha, weight) {
+    match best_of(&rerank_scores(&hyps, &others, search.length_alpha, weight)) {
         Some(k) => hyps.into_iter().nth(k).map(|h| h.0).unwrap_or_default(),
         None => Vec::new(),
     }
@@ -295,4 +422,43 @@ pub(crate) fn read_vocab(dir: &Path) -> Result<Vocab> {
         ));
     }
     Ok(Vocab::from_words(words))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_hypotheses_naming_the_sources_objects_are_chosen_where_any_is() {
+        let words = |s: &str| -> Vec<String> { s.split_whitespace().map(String::from).collect() };
+        let named = crate::classes::named_classes(&words("door ahead plant left dining table"));
+        assert!(names_only(
+            &words("enter the door and stop at the plant"),
+            &named
+        ));
+        // The dining table is named, a table of its own is not.
+        assert!(names_only(&words("stop at the dining table"), &named));
+        assert!(!names_only(&words("stop at the table"), &named));
+        assert!(!names_only(
+            &words("enter the door and stop at the sink"),
+            &named
+        ));
+        // Words that name no class (rooms) are not checked; stairs are a class.
+        assert!(names_only(
+            &words("walk into the hallway and turn left"),
+            &named
+        ));
+        assert!(!names_only(&words("walk up the stairs"), &named));
+        assert_eq!(
+            best_allowed(&[3.0, 2.0, 1.0], &[false, true, true]),
+            Some(1)
+        );
+        assert_eq!(
+            best_allowed(&[3.0, 2.0, 1.0], &[false, false, true]),
+            Some(2)
+        );
+        // None allowed: the best of all.
+        assert_eq!(best_allowed(&[1.0, 3.0], &[false, false]), Some(1));
+        assert_eq!(best_allowed(&[], &[]), None);
+    }
 }

@@ -6,13 +6,14 @@ use std::collections::BTreeMap;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::Deserialize;
+use wayfinder::classes::named_classes;
 use wayfinder::nmt::gru::{Gru, TorchGruWeights};
 use wayfinder::nmt::model::{
-    BeamSearch, ModelConfig, Padded, Seq2Seq, TorchTensor, beam_score, best_hypothesis,
+    BeamSearch, ModelConfig, Padded, Seq2Seq, TorchTensor, beam_score, best_hypothesis, best_of,
     ensemble_hypotheses,
 };
-use wayfinder::nmt::rerank::Reranker;
-use wayfinder::nmt::translate::rerank;
+use wayfinder::nmt::rerank::{Candidate, Reranker};
+use wayfinder::nmt::translate::{Translator, best_allowed, names_only, rerank};
 use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
@@ -783,29 +784,10 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         c["decode"]["reranker"] = "reranker.json".into();
         std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
         let (s, records) = nbest(reranked_path, &[]);
-        let words = |v: &serde_json::Value| -> Vec<String> {
-            v.as_array()
-                .unwrap()
-                .iter()
-                .map(|w| w.as_str().unwrap().to_string())
-                .collect()
-        };
         let mut moved = false;
         for rec in &records {
             let hyps = rec["hypotheses"].as_array().unwrap();
-            let source: Vec<&str> = rec["source"].as_str().unwrap().split(' ').collect();
-            let scored: Vec<(Vec<String>, f64, f64)> = hyps
-                .iter()
-                .map(|h| {
-                    let lp = h["log_prob"].as_f64().unwrap();
-                    (words(&h["words"]), lp, h["rescore"].as_f64().unwrap())
-                })
-                .collect();
-            let refs: Vec<(Vec<&str>, f64, f64)> = scored
-                .iter()
-                .map(|(w, lp, rs)| (w.iter().map(String::as_str).collect(), *lp, *rs))
-                .collect();
-            let best = reranker.choose(&refs, &source).unwrap();
+            let best = learned_choice(reranker, rec);
             assert_eq!(rec["chosen"].as_u64(), Some(best as u64), "{rec}");
             let alone = (0..hyps.len())
                 .max_by(|&a, &b| mean(&hyps[a], "log_prob").total_cmp(&mean(&hyps[b], "log_prob")))
@@ -843,6 +825,112 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     pulled.ngrams.insert(word.clone(), 100.0);
     let (_, _, moved) = with_reranker(&pulled);
     assert!(moved, "a weight of 100 on `{word}` moves a choice");
+    // The reranking model's own beam (`--rescore-beam`, `decode.rescore_beam`) joins the
+    // ensemble's: its hypotheses come after the ensemble's, each once, marked by the beams that
+    // found them; one the ensemble's beam did not find scores the same pair of log-probabilities
+    // as in the beam of the two models' roles swapped (beam totals against teacher-forced ones);
+    // a reranker weighing that beam alone chooses from it.
+    let mut from_own = only_lp.clone();
+    from_own.dense[7] = 100.0;
+    with_reranker(&from_own);
+    let (joined, records) = nbest(reranked_path, &["--rescore-beam", "3"]);
+    assert_eq!(
+        joined["decoding"],
+        "beam 3 joined by the beam of 3 of other.safetensors, rescored by other.safetensors, chosen by reranker.json",
+        "{joined}"
+    );
+    let swapped = dir.path().join("swapped");
+    std::fs::create_dir(&swapped).unwrap();
+    std::fs::copy(whole.join("vocab.json"), swapped.join("vocab.json")).unwrap();
+    std::fs::copy(
+        other.join("model.safetensors"),
+        swapped.join("model.safetensors"),
+    )
+    .unwrap();
+    std::fs::copy(
+        whole.join("model.safetensors"),
+        swapped.join("other.safetensors"),
+    )
+    .unwrap();
+    let mut sc = c.clone();
+    sc["decode"].as_object_mut().unwrap().remove("reranker");
+    std::fs::write(swapped.join("config.json"), sc.to_string()).unwrap();
+    let (_, swapped_records) = nbest(swapped.to_str().unwrap(), &[]);
+    let mut only_own = 0;
+    for (rec, other_rec) in records.iter().zip(&swapped_records) {
+        let hyps = rec["hypotheses"].as_array().unwrap();
+        let texts: Vec<&serde_json::Value> = hyps.iter().map(|h| &h["words"]).collect();
+        for (i, t) in texts.iter().enumerate() {
+            assert!(!texts[..i].contains(t), "each hypothesis once: {rec}");
+        }
+        // `names_only`: the hypothesis names no class its source does not name.
+        let named = named_classes(
+            &rec["source"]
+                .as_str()
+                .unwrap()
+                .split(' ')
+                .collect::<Vec<_>>(),
+        );
+        for h in hyps {
+            let words: Vec<String> = h["words"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|w| w.as_str().unwrap().to_string())
+                .collect();
+            assert_eq!(h["names_only"], names_only(&words, &named), "{rec}");
+        }
+        let first_own = hyps.iter().position(|h| h["in_beam"] == false);
+        if let Some(k) = first_own {
+            assert!(hyps[k..].iter().all(|h| h["in_beam"] == false), "{rec}");
+        }
+        for h in hyps.iter().filter(|h| h["in_beam"] == false) {
+            only_own += 1;
+            assert_eq!(h["in_rescore_beam"], true, "{rec}");
+            let twin = other_rec["hypotheses"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|o| o["words"] == h["words"])
+                .expect("found by the swapped beam too");
+            for (a, b) in [("log_prob", "rescore"), ("rescore", "log_prob")] {
+                let (x, y) = (h[a].as_f64().unwrap(), twin[b].as_f64().unwrap());
+                assert!((x - y).abs() < 1e-3, "{a} {x} against {y}: {rec}");
+            }
+        }
+        let chosen = &hyps[rec["chosen"].as_u64().unwrap() as usize];
+        assert_eq!(chosen["in_rescore_beam"], true, "{rec}");
+        assert_eq!(
+            rec["chosen"].as_u64(),
+            Some(learned_choice(&from_own, rec) as u64)
+        );
+    }
+    assert!(only_own > 0, "the reranking model's beam adds hypotheses");
+    let (_, records) = nbest(reranked_path, &["--rescore-beam", "0"]);
+    assert!(records.iter().all(|r| {
+        r["hypotheses"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|h| h["in_beam"] == true && h["in_rescore_beam"] == false)
+    }));
+    let err = crate::common::fails(&eval_args(model, &["--rescore-beam", "3"]));
+    assert!(
+        err.contains("--rescore-beam") && err.contains("decode.rescore"),
+        "{err}"
+    );
+    let mut no_model = sc.clone();
+    no_model["decode"]
+        .as_object_mut()
+        .unwrap()
+        .remove("rescore");
+    no_model["decode"]["rescore_beam"] = 3.into();
+    std::fs::write(swapped.join("config.json"), no_model.to_string()).unwrap();
+    let err = crate::common::fails(&eval_args(swapped.to_str().unwrap(), &[]));
+    assert!(
+        err.contains("config.json") && err.contains("decode.rescore_beam"),
+        "{err}"
+    );
     // `--no-reranker` chooses by the weighted sum again; `--rescore-weight` alone is an error.
     let again = eval(
         reranked_path,
@@ -867,6 +955,33 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
     std::fs::write(reranked.join("reranker.json"), "{\"dense\": [1]}").unwrap();
     let err = crate::common::fails(&eval_args(reranked_path, &[]));
     assert!(err.contains("reranker.json"), "{err}");
+}
+
+/// The hypothesis `reranker` chooses among an `eval-nmt --nbest` record's.
+fn learned_choice(reranker: &Reranker, rec: &serde_json::Value) -> usize {
+    best_of(&learned_scores(reranker, rec)).unwrap()
+}
+
+/// The scores `reranker` gives an `eval-nmt --nbest` record's hypotheses.
+fn learned_scores(reranker: &Reranker, rec: &serde_json::Value) -> Vec<f64> {
+    let hyps = rec["hypotheses"].as_array().unwrap();
+    let source: Vec<&str> = rec["source"].as_str().unwrap().split(' ').collect();
+    let pool: Vec<Candidate> = hyps
+        .iter()
+        .map(|h| Candidate {
+            words: h["words"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|w| w.as_str().unwrap())
+                .collect(),
+            log_prob: h["log_prob"].as_f64().unwrap(),
+            rescore: h["rescore"].as_f64().unwrap(),
+            in_beam: h["in_beam"].as_bool().unwrap(),
+            in_rescore_beam: h["in_rescore_beam"].as_bool().unwrap(),
+        })
+        .collect();
+    reranker.scores(&pool, &source)
 }
 
 #[test]
@@ -900,4 +1015,64 @@ fn bad_nmt_inputs_are_clear_errors() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.json") && err.contains("dropuot"), "{err}");
+}
+
+/// The shipped model's own decoding (`models/nmt`, `decode.faithful`) names only the objects of its
+/// keywords: for phrases where its choice among every hypothesis names another (the guide's "door
+/// ahead" and "plant ahead", from `eval-guide` on mapping_5_1.sh's houses: a sink, a table), the
+/// faithful choice is the best of the pool by the learned reranker among those that name none.
+#[test]
+fn the_shipped_decoding_names_only_the_keywords_objects() {
+    let device = wayfinder::device::DeviceChoice::default().device().unwrap();
+    let mut t = Translator::load(std::path::Path::new("models/nmt"), &device).unwrap();
+    assert!(
+        t.config.decode.faithful,
+        "models/nmt/config.json keeps decode.faithful"
+    );
+    let phrases: Vec<Vec<String>> = ["door ahead", "plant ahead"]
+        .iter()
+        .map(|p| p.split(' ').map(String::from).collect())
+        .collect();
+    let ids: Vec<Vec<usize>> = phrases.iter().map(|p| t.phrase_ids(p).unwrap()).collect();
+    let reranker = Reranker::load(std::path::Path::new("models/nmt/reranker.json")).unwrap();
+    let faithful = t.decode(&ids);
+    t.config.decode.faithful = false;
+    let every = t.decode(&ids);
+    for ((phrase, f), e) in phrases.iter().zip(&faithful).zip(&every) {
+        let named = named_classes(phrase);
+        let words =
+            |d: &wayfinder::nmt::translate::Decoded, k: usize| t.words(&d.hypotheses[k].words);
+        // The same pool either way; only the choice differs.
+        assert_eq!(f.hypotheses.len(), e.hypotheses.len());
+        let unfaithful = words(e, e.chosen);
+        assert!(
+            !names_only(&unfaithful, &named),
+            "{phrase:?}: {unfaithful:?}"
+        );
+        let chosen = words(f, f.chosen);
+        assert!(names_only(&chosen, &named), "{phrase:?}: {chosen:?}");
+        let texts: Vec<Vec<String>> = (0..f.hypotheses.len()).map(|k| words(f, k)).collect();
+        let pool: Vec<Candidate> = f
+            .hypotheses
+            .iter()
+            .zip(&texts)
+            .map(|(h, w)| Candidate {
+                words: w.iter().map(String::as_str).collect(),
+                log_prob: h.log_prob.unwrap(),
+                rescore: h.rescore.unwrap(),
+                in_beam: h.in_beam,
+                in_rescore_beam: h.in_rescore_beam,
+            })
+            .collect();
+        let source = t.words(&t.phrase_ids(phrase).unwrap());
+        let source: Vec<&str> = source.iter().map(String::as_str).collect();
+        let scores = reranker.scores(&pool, &source);
+        let allowed: Vec<bool> = texts.iter().map(|w| names_only(w, &named)).collect();
+        assert_eq!(
+            Some(f.chosen),
+            best_allowed(&scores, &allowed),
+            "{phrase:?}"
+        );
+        assert_eq!(Some(e.chosen), best_of(&scores), "{phrase:?}");
+    }
 }
