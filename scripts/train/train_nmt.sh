@@ -15,6 +15,8 @@
 # --nbest`, about 6 and 13 minutes), fitted by scripts/train/train_nmt_reranker.py (its words'
 # weights on the training beams, the rest on val_seen; about 10 minutes); it chooses only among the
 # hypotheses that name no object class the source does not name (decode.faithful), where any does.
+# A bonus for each of the source's object classes a hypothesis names (decode.coverage_bonus) is
+# chosen on val_seen by scripts/train/choose_coverage_bonus.py (a minute).
 # Then scores the shipped model on val_unseen with its own decoding.
 #   scripts/train/train_nmt.sh [R2R_DIR] [RUN_DIR_PREFIX]
 # A killed run continues where its last epoch ended: run the script again.
@@ -33,7 +35,9 @@ src, dst, key, value = sys.argv[1:]
 c = json.load(open(src))
 section, name = key.split(".")
 c[section][name] = json.loads(value)
-json.dump(c, open(dst, "w"), indent=2)
+with open(dst, "w") as f:
+    json.dump(c, f, indent=2)
+    f.write("\n")
 EOF
 }
 
@@ -89,4 +93,8 @@ json_set models/nmt/config.json models/nmt/config.json decode.faithful true
 python3 scripts/train/train_nmt_reranker.py "$beams/train.json" "$beams/val_seen.json" \
   "$beams/val_unseen.json" models/nmt/reranker.json
 json_set models/nmt/config.json models/nmt/config.json decode.reranker '"reranker.json"'
+# A bonus for each of the source's objects a choice names, chosen on val_seen.
+bonus=$(python3 scripts/train/choose_coverage_bonus.py "$beams/val_seen.json" "$beams/val_unseen.json" \
+  models/nmt/reranker.json | tail -1)
+json_set models/nmt/config.json models/nmt/config.json decode.coverage_bonus "$bonus"
 "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split val_unseen

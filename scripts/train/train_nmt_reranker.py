@@ -27,11 +27,12 @@ against all of them (1 - alpha).
    whose smallest relative margin over the issue's goals (BLEU-1 0.86, BLEU-4 0.55, leave-own-out
    0.62 / 0.20) is largest. The chosen point is then fitted on all of val_seen.
 
-With `decode.faithful` in NMT_CONFIG (or FAITHFUL=1; FAITHFUL=0 turns it off), each pool is
-fitted and chosen among as the decoding chooses: among the hypotheses that name no object class
-the source does not name (`names_only` in the dumps), where any does. STAGE1_FROM=reranker.json
-takes the words' weights from an earlier fit's file (its `ngrams`, as stage 1 wrote them) in
-place of stage 1, which then reads no training beams (pass - for train.json).
+With `decode.faithful` in NMT_CONFIG (or FAITHFUL=1; FAITHFUL=0 turns it off), stage 2 fits and
+chooses among each pool's hypotheses as the decoding chooses: among those that name no object
+class the source does not name (`names_only` in the dumps), where any does (stage 1 fits on the
+training beams whole). STAGE1_FROM=reranker.json takes the words' weights from an earlier fit's
+file (its `ngrams`: stage 1's times stage 2's scale, which stage 2 fits again, so the scale does not
+matter) in place of stage 1, which then reads no training beams (pass - for train.json).
 
 The table prints every grid point's cross-validated val_seen scores and, for the record, the
 val_unseen scores of its weights fitted on all of val_seen; val_unseen decides nothing. The source
@@ -84,13 +85,16 @@ def load(path, ensemble_only=False):
                 for h in hyps]
         if ensemble_only:
             hyps = [h for h in hyps if h["in_beam"]]
+        if FAITHFUL and not ensemble_only and any("names_only" not in h for h in hyps):
+            sys.exit(f"{path}: FAITHFUL needs each hypothesis's names_only (an eval-nmt --nbest of this "
+                     "release); FAITHFUL=0 fits without it")
         rows.append({
             "hyps": [h["words"] for h in hyps],
             "lp": [h["log_prob"] for h in hyps],
             "rs": [h["rescore"] for h in hyps],
             "in_beam": [h["in_beam"] for h in hyps],
             "in_rescore_beam": [h["in_rescore_beam"] for h in hyps],
-            "names_only": [h.get("names_only", True) for h in hyps],
+            "names_only": [h.get("names_only") for h in hyps],
             "source": rec["source"].split(" ")[:MAX_SOURCE_LEN],
             "refs": refs,
             "others": others,

@@ -467,8 +467,11 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
             None => decoding += &format!(", reranked by {r} at weight {}", d.rescore_weight),
         }
     }
-    if d.faithful && !d.mbr && !t.greedy() {
+    if d.faithful && !t.greedy() {
         decoding += ", among those naming only the source's objects";
+    }
+    if d.coverage_bonus != 0.0 && !d.mbr && !t.greedy() {
+        decoding += &format!(", {} for each of its objects named", d.coverage_bonus);
     }
     if args.json {
         println!(

@@ -93,12 +93,18 @@ pub struct DecodeConfig {
     pub rescore_beam: usize,
     /// Chooses only among the hypotheses that name no object class the source does not name
     /// ([`super::translate::names_only`]), where any does: a guide's instruction then names only
-    /// the objects of its keywords. Not under `mbr`.
+    /// the objects of its keywords (minimum Bayes risk too chooses among them). Greedy decoding
+    /// has one hypothesis and nothing to choose.
     #[serde(default, skip_serializing_if = "is_false")]
     pub faithful: bool,
+    /// Added to a hypothesis's score (the beam's, the weighted sum's or the learned reranker's) for
+    /// each object class of the source it names ([`super::translate::keywords_named`]): a choice
+    /// that names more of the keywords (not under `mbr`; 0 by default).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub coverage_bonus: f64,
     /// With `rescore`, a file in the model folder of a learned linear reranker
-    /// ([`super::rerank::Reranker`]) that chooses among the beam's finished hypotheses in place
-    /// of the log-probabilities' sum.
+    /// ([`super::rerank::Reranker`]) that chooses among the beam's finished hypotheses (and
+    /// those of `rescore_beam`) in place of the log-probabilities' sum.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reranker: Option<String>,
 }

@@ -105,8 +105,11 @@ impl Translator {
     }
 
     /// Decodes tokenised phrases with the configured decoding, keeping what it chose among: greedy
-    /// decoding's one hypothesis (unscored), or the beam's finished hypotheses with their
-    /// log-probabilities under the ensemble and, with `decode.rescore`, under the reranking model.
+    /// decoding's one hypothesis (unscored), or the beam's finished hypotheses (joined by those of
+    /// the reranking model's own beam, `decode.rescore_beam`) with their log-probabilities under
+    /// the ensemble and, with `decode.rescore`, under the reranking model. Under
+    /// `decode.faithful` the choice is among those that name no object class the source does not
+    /// name, where any does.
     pub fn decode(&self, phrases: &[Vec<usize>]) -> Vec<Decoded> {
         let d = &self.config.decode;
         if self.greedy() {
@@ -138,7 +141,7 @@ impl Translator {
                 let mut in_rescore_beam = vec![false; from_beam];
                 // Minimum Bayes risk, when asked, chooses in place of the reranking.
                 let (chosen, others) = if d.mbr {
-                    (super::bleu::mbr_choice(&hyps), None)
+                    (self.mbr(p, &hyps), None)
                 } else if let Some(r) = &self.rescorer {
                     let mut others = rescore(r, p, &hyps, &search);
                     if d.rescore_beam > 0 {
@@ -200,15 +203,39 @@ impl Translator {
     /// those that name no object class the source does not name under `decode.faithful` (none of
     /// none).
     fn best(&self, source: &[usize], hyps: &[(Vec<usize>, f64)], scores: &[f64]) -> Option<usize> {
-        if !self.config.decode.faithful {
-            return best_of(scores);
+        let d = &self.config.decode;
+        let mut scores = scores.to_vec();
+        if d.coverage_bonus != 0.0 {
+            let named = crate::classes::named_classes(&self.words(source));
+            for (s, (w, _)) in scores.iter_mut().zip(hyps) {
+                *s += d.coverage_bonus * keywords_named(&self.words(w), &named) as f64;
+            }
         }
+        match d.faithful {
+            true => best_allowed(&scores, &self.allowed(source, hyps)),
+            false => best_of(&scores),
+        }
+    }
+
+    /// Minimum Bayes risk's choice ([`super::bleu::mbr_choice`]), among the hypotheses that name
+    /// no object class the source does not name under `decode.faithful`, where any does.
+    fn mbr(&self, source: &[usize], hyps: &[(Vec<usize>, f64)]) -> Option<usize> {
+        let allowed = self.allowed(source, hyps);
+        if !self.config.decode.faithful || !allowed.contains(&true) {
+            return super::bleu::mbr_choice(hyps);
+        }
+        let keep: Vec<usize> = (0..hyps.len()).filter(|&k| allowed[k]).collect();
+        let kept: Vec<(Vec<usize>, f64)> = keep.iter().map(|&k| hyps[k].clone()).collect();
+        super::bleu::mbr_choice(&kept).map(|k| keep[k])
+    }
+
+    /// Per hypothesis of `hyps`, whether it names no object class the source does not name
+    /// ([`names_only`]).
+    fn allowed(&self, source: &[usize], hyps: &[(Vec<usize>, f64)]) -> Vec<bool> {
         let named = crate::classes::named_classes(&self.words(source));
-        let allowed: Vec<bool> = hyps
-            .iter()
+        hyps.iter()
             .map(|(w, _)| names_only(&self.words(w), &named))
-            .collect();
-        best_allowed(scores, &allowed)
+            .collect()
     }
 
     /// The reranking model's own beam (`decode.rescore_beam`) joined to the ensemble's `hyps`:
@@ -333,18 +360,25 @@ pub fn names_only(sentence: &[String], named: &[u32]) -> bool {
         .all(|c| named.binary_search(c).is_ok())
 }
 
+/// How many of `named` (the source's classes, sorted) a sentence names
+/// ([`crate::classes::named_classes`]).
+pub fn keywords_named(sentence: &[String], named: &[u32]) -> usize {
+    crate::classes::named_classes(sentence)
+        .iter()
+        .filter(|c| named.binary_search(c).is_ok())
+        .count()
+}
+
 /// The index of the best of `scores` among those `allowed`, or of all of them where none is
 /// (none of none).
 pub fn best_allowed(scores: &[f64], allowed: &[bool]) -> Option<usize> {
-    let masked: Vec<f64> = scores
-        .iter()
-        .zip(allowed)
-        .map(|(&s, &a)| if a { s } else { f64::NEG_INFINITY })
-        .collect();
-    match allowed.iter().any(|&a| a) {
-        true => best_of(&masked),
-        false => best_of(scores),
+    if !allowed.contains(&true) {
+        return best_of(scores);
     }
+    // The last of equals, as `best_of` takes it.
+    (0..scores.len())
+        .filter(|&k| allowed[k])
+        .max_by(|&a, &b| scores[a].total_cmp(&scores[b]))
 }
 
 /// Each hypothesis's total log-probability under `rescorer`, teacher-forced
@@ -449,6 +483,12 @@ mod tests {
             &named
         ));
         assert!(!names_only(&words("walk up the stairs"), &named));
+        // The door and the plant of the three; the sink is not the source's.
+        assert_eq!(
+            keywords_named(&words("pass the door and the plant to the sink"), &named),
+            2
+        );
+        assert_eq!(keywords_named(&words("turn left"), &named), 0);
         assert_eq!(
             best_allowed(&[3.0, 2.0, 1.0], &[false, true, true]),
             Some(1)
@@ -460,5 +500,14 @@ mod tests {
         // None allowed: the best of all.
         assert_eq!(best_allowed(&[1.0, 3.0], &[false, false]), Some(1));
         assert_eq!(best_allowed(&[], &[]), None);
+        // Ties go to the last, as `best_of`'s; a disallowed one never wins, even against -inf.
+        assert_eq!(
+            best_allowed(&[2.0, 5.0, 2.0, 1.0], &[true, false, true, true]),
+            Some(2)
+        );
+        assert_eq!(
+            best_allowed(&[f64::NEG_INFINITY, f64::NEG_INFINITY], &[true, false]),
+            Some(0)
+        );
     }
 }

@@ -13,7 +13,7 @@ use wayfinder::nmt::model::{
     ensemble_hypotheses,
 };
 use wayfinder::nmt::rerank::{Candidate, Reranker};
-use wayfinder::nmt::translate::{Translator, best_allowed, names_only, rerank};
+use wayfinder::nmt::translate::{Translator, best_allowed, keywords_named, names_only, rerank};
 use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
@@ -931,6 +931,41 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         err.contains("config.json") && err.contains("decode.rescore_beam"),
         "{err}"
     );
+    // `decode.faithful` chooses the reranker's best among the hypotheses marked `names_only`
+    // (all of them here: the tiny models name no class), says so, and `--unfaithful` drops it.
+    let mut fc = c.clone();
+    fc["decode"]["faithful"] = true.into();
+    std::fs::write(reranked.join("config.json"), fc.to_string()).unwrap();
+    let (f, records) = nbest(reranked_path, &[]);
+    assert!(
+        f["decoding"]
+            .as_str()
+            .unwrap()
+            .ends_with(", among those naming only the source's objects"),
+        "{f}"
+    );
+    for rec in &records {
+        let allowed: Vec<bool> = rec["hypotheses"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|h| h["names_only"].as_bool().unwrap())
+            .collect();
+        assert_eq!(
+            rec["chosen"].as_u64().map(|k| k as usize),
+            best_allowed(&learned_scores(&from_own, rec), &allowed),
+            "{rec}"
+        );
+    }
+    let (u, _) = nbest(reranked_path, &["--unfaithful"]);
+    assert!(
+        !u["decoding"]
+            .as_str()
+            .unwrap()
+            .contains("among those naming"),
+        "{u}"
+    );
+    std::fs::write(reranked.join("config.json"), c.to_string()).unwrap();
     // `--no-reranker` chooses by the weighted sum again; `--rescore-weight` alone is an error.
     let again = eval(
         reranked_path,
@@ -1029,6 +1064,7 @@ fn the_shipped_decoding_names_only_the_keywords_objects() {
         t.config.decode.faithful,
         "models/nmt/config.json keeps decode.faithful"
     );
+    assert!(t.config.decode.coverage_bonus > 0.0, "and a coverage bonus");
     let phrases: Vec<Vec<String>> = ["door ahead", "plant ahead"]
         .iter()
         .map(|p| p.split(' ').map(String::from).collect())
@@ -1066,7 +1102,13 @@ fn the_shipped_decoding_names_only_the_keywords_objects() {
             .collect();
         let source = t.words(&t.phrase_ids(phrase).unwrap());
         let source: Vec<&str> = source.iter().map(String::as_str).collect();
-        let scores = reranker.scores(&pool, &source);
+        // The configuration's bonus for each of the source's objects named.
+        let scores: Vec<f64> = reranker
+            .scores(&pool, &source)
+            .iter()
+            .zip(&texts)
+            .map(|(s, w)| s + t.config.decode.coverage_bonus * keywords_named(w, &named) as f64)
+            .collect();
         let allowed: Vec<bool> = texts.iter().map(|w| names_only(w, &named)).collect();
         assert_eq!(
             Some(f.chosen),
