@@ -353,11 +353,10 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
         nbest: Vec::new(),
     };
     for chunk in mine.sources.chunks(64) {
-        for (d, source) in t.decode(chunk).into_iter().zip(chunk) {
+        for d in t.decode(chunk) {
             part.predictions
                 .push(t.words(&d.hypotheses[d.chosen].words));
             if args.nbest.is_some() {
-                let named = crate::classes::named_classes(&t.words(source));
                 part.nbest.push(Nbest {
                     chosen: d.chosen,
                     hypotheses: d
@@ -369,10 +368,7 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
                             rescore: h.rescore,
                             in_beam: h.in_beam,
                             in_rescore_beam: h.in_rescore_beam,
-                            names_only: crate::nmt::translate::names_only(
-                                &t.words(&h.words),
-                                &named,
-                            ),
+                            names_only: h.names_only,
                         })
                         .collect(),
                 });

@@ -92,13 +92,13 @@ pub struct DecodeConfig {
     #[serde(default, skip_serializing_if = "is_zero_usize")]
     pub rescore_beam: usize,
     /// Chooses only among the hypotheses that name no object class the source does not name
-    /// ([`super::translate::names_only`]), where any does: a guide's instruction then names only
+    /// ([`super::translate::named_against`]), where any does: a guide's instruction then names only
     /// the objects of its keywords (minimum Bayes risk too chooses among them). Greedy decoding
     /// has one hypothesis and nothing to choose.
     #[serde(default, skip_serializing_if = "is_false")]
     pub faithful: bool,
     /// Added to a hypothesis's score (the beam's, the weighted sum's or the learned reranker's) for
-    /// each object class of the source it names ([`super::translate::keywords_named`]): a choice
+    /// each object class of the source it names ([`super::translate::named_against`]): a choice
     /// that names more of the keywords (not under `mbr`; 0 by default).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub coverage_bonus: f64,

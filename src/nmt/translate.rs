@@ -122,7 +122,11 @@ impl Translator {
                         d.max_len,
                     )
                 })
-                .map(Decoded::unscored)
+                .zip(phrases)
+                .map(|(words, p)| {
+                    let only = self.judge(p, [&words])[0].only;
+                    Decoded::unscored(words, only)
+                })
                 .collect();
         }
         let end = self.vocab.get(".");
@@ -139,45 +143,51 @@ impl Translator {
                 let mut hyps = ensemble_hypotheses(&models, p, &search);
                 let from_beam = hyps.len();
                 let mut in_rescore_beam = vec![false; from_beam];
-                // Minimum Bayes risk, when asked, chooses in place of the reranking.
-                let (chosen, others) = if d.mbr {
-                    (self.mbr(p, &hyps), None)
-                } else if let Some(r) = &self.rescorer {
-                    let mut others = rescore(r, p, &hyps, &search);
-                    if d.rescore_beam > 0 {
-                        let own = BeamSearch {
-                            width: d.rescore_beam,
-                            ..search
-                        };
-                        let joined = self.join_rescore_beam(r, &models, p, &own, &mut hyps);
-                        for (k, rs) in joined {
-                            match rs {
-                                // Found by both searches.
-                                None => in_rescore_beam[k] = true,
-                                Some(rs) => {
-                                    others.push(rs);
-                                    in_rescore_beam.push(true);
+                // The reranking model's scores, and its own beam joined; none under minimum Bayes
+                // risk, which chooses in place of the reranking.
+                let others = match &self.rescorer {
+                    Some(r) if !d.mbr => {
+                        let mut others = rescore(r, p, &hyps, &search);
+                        if d.rescore_beam > 0 {
+                            let own = BeamSearch {
+                                width: d.rescore_beam,
+                                ..search
+                            };
+                            let joined = self.join_rescore_beam(r, &models, p, &own, &mut hyps);
+                            for (k, rs) in joined {
+                                match rs {
+                                    // Found by both searches.
+                                    None => in_rescore_beam[k] = true,
+                                    Some(rs) => {
+                                        others.push(rs);
+                                        in_rescore_beam.push(true);
+                                    }
                                 }
                             }
                         }
+                        Some(others)
                     }
-                    let scores = match &self.reranker {
-                        Some(learned) => self.learned_scores(
+                    _ => None,
+                };
+                let named = self.judge(p, hyps.iter().map(|h| &h.0));
+                let chosen = if d.mbr {
+                    self.mbr(&hyps, &named)
+                } else {
+                    let scores = match (&others, &self.reranker) {
+                        (Some(others), Some(learned)) => self.learned_scores(
                             learned,
                             p,
                             &hyps,
-                            &others,
+                            others,
                             from_beam,
                             &in_rescore_beam,
                         ),
-                        None => rerank_scores(&hyps, &others, d.length_alpha, d.rescore_weight),
+                        (Some(others), None) => {
+                            rerank_scores(&hyps, others, d.length_alpha, d.rescore_weight)
+                        }
+                        (None, _) => beam_scores(&hyps, d.length_alpha),
                     };
-                    (self.best(p, &hyps, &scores), Some(others))
-                } else {
-                    (
-                        self.best(p, &hyps, &beam_scores(&hyps, d.length_alpha)),
-                        None,
-                    )
+                    self.best(&scores, &named)
                 };
                 let hypotheses: Vec<Hypothesis> = hyps
                     .into_iter()
@@ -187,54 +197,56 @@ impl Translator {
                         log_prob: Some(lp),
                         rescore: others.as_ref().map(|o| o[k]),
                         in_beam: k < from_beam,
-                        in_rescore_beam: in_rescore_beam.get(k).copied().unwrap_or(false),
+                        in_rescore_beam: in_rescore_beam[k],
+                        names_only: named[k].only,
                     })
                     .collect();
                 match chosen {
                     Some(chosen) => Decoded { hypotheses, chosen },
                     // A search that finished nothing writes nothing.
-                    None => Decoded::unscored(Vec::new()),
+                    None => Decoded::unscored(Vec::new(), true),
                 }
             })
             .collect()
     }
 
-    /// The index of the best of `scores` (one per hypothesis of `hyps`, for `source`), among
-    /// those that name no object class the source does not name under `decode.faithful` (none of
-    /// none).
-    fn best(&self, source: &[usize], hyps: &[(Vec<usize>, f64)], scores: &[f64]) -> Option<usize> {
+    /// The index of the best of `scores` (one per hypothesis, `named` what each names of the
+    /// source's object classes) with `decode.coverage_bonus` for each of the source's it names,
+    /// among those that name no other under `decode.faithful` (none of none).
+    fn best(&self, scores: &[f64], named: &[Named]) -> Option<usize> {
         let d = &self.config.decode;
         let mut scores = scores.to_vec();
         if d.coverage_bonus != 0.0 {
-            let named = crate::classes::named_classes(&self.words(source));
-            for (s, (w, _)) in scores.iter_mut().zip(hyps) {
-                *s += d.coverage_bonus * keywords_named(&self.words(w), &named) as f64;
+            for (s, n) in scores.iter_mut().zip(named) {
+                *s += d.coverage_bonus * n.keywords as f64;
             }
         }
         match d.faithful {
-            true => best_allowed(&scores, &self.allowed(source, hyps)),
+            true => best_allowed(&scores, &named.iter().map(|n| n.only).collect::<Vec<_>>()),
             false => best_of(&scores),
         }
     }
 
     /// Minimum Bayes risk's choice ([`super::bleu::mbr_choice`]), among the hypotheses that name
-    /// no object class the source does not name under `decode.faithful`, where any does.
-    fn mbr(&self, source: &[usize], hyps: &[(Vec<usize>, f64)]) -> Option<usize> {
-        let allowed = self.allowed(source, hyps);
-        if !self.config.decode.faithful || !allowed.contains(&true) {
+    /// no object class the source does not name (`named`) under `decode.faithful`, where any does.
+    fn mbr(&self, hyps: &[(Vec<usize>, f64)], named: &[Named]) -> Option<usize> {
+        let keep: Vec<usize> = (0..hyps.len()).filter(|&k| named[k].only).collect();
+        if !self.config.decode.faithful || keep.is_empty() {
             return super::bleu::mbr_choice(hyps);
         }
-        let keep: Vec<usize> = (0..hyps.len()).filter(|&k| allowed[k]).collect();
         let kept: Vec<(Vec<usize>, f64)> = keep.iter().map(|&k| hyps[k].clone()).collect();
         super::bleu::mbr_choice(&kept).map(|k| keep[k])
     }
 
-    /// Per hypothesis of `hyps`, whether it names no object class the source does not name
-    /// ([`names_only`]).
-    fn allowed(&self, source: &[usize], hyps: &[(Vec<usize>, f64)]) -> Vec<bool> {
+    /// What each hypothesis names of the source's object classes ([`named_against`]).
+    fn judge<'a>(
+        &self,
+        source: &[usize],
+        hyps: impl IntoIterator<Item = &'a Vec<usize>>,
+    ) -> Vec<Named> {
         let named = crate::classes::named_classes(&self.words(source));
-        hyps.iter()
-            .map(|(w, _)| names_only(&self.words(w), &named))
+        hyps.into_iter()
+            .map(|w| named_against(&self.words(w), &named))
             .collect()
     }
 
@@ -302,7 +314,7 @@ impl Translator {
                 log_prob: *lp,
                 rescore: *rs,
                 in_beam: k < from_beam,
-                in_rescore_beam: in_rescore_beam.get(k).copied().unwrap_or(false),
+                in_rescore_beam: in_rescore_beam[k],
             })
             .collect();
         learned.scores(&pool, &source)
@@ -318,7 +330,7 @@ pub struct Decoded {
 
 impl Decoded {
     /// One unscored hypothesis, chosen: greedy decoding's.
-    fn unscored(words: Vec<usize>) -> Self {
+    fn unscored(words: Vec<usize>, names_only: bool) -> Self {
         Decoded {
             hypotheses: vec![Hypothesis {
                 words,
@@ -326,6 +338,7 @@ impl Decoded {
                 rescore: None,
                 in_beam: true,
                 in_rescore_beam: false,
+                names_only,
             }],
             chosen: 0,
         }
@@ -343,6 +356,8 @@ pub struct Hypothesis {
     pub in_beam: bool,
     /// Found by the reranking model's own beam (`decode.rescore_beam`).
     pub in_rescore_beam: bool,
+    /// Names no object class the source does not name (`decode.faithful` chooses among these).
+    pub names_only: bool,
 }
 
 /// Each hypothesis's [`beam_score`].
@@ -352,21 +367,27 @@ fn beam_scores(hyps: &[(Vec<usize>, f64)], length_alpha: f64) -> Vec<f64> {
         .collect()
 }
 
-/// Whether a sentence names no object class beyond `named` (the source's classes, sorted; as
-/// [`crate::classes::named_classes`] reads both).
-pub fn names_only(sentence: &[String], named: &[u32]) -> bool {
-    crate::classes::named_classes(sentence)
-        .iter()
-        .all(|c| named.binary_search(c).is_ok())
+/// What a sentence names of its source's object classes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Named {
+    /// It names no class beyond the source's.
+    pub only: bool,
+    /// How many of the source's it names.
+    pub keywords: usize,
 }
 
-/// How many of `named` (the source's classes, sorted) a sentence names
-/// ([`crate::classes::named_classes`]).
-pub fn keywords_named(sentence: &[String], named: &[u32]) -> usize {
-    crate::classes::named_classes(sentence)
+/// What a sentence names of `named` (the source's classes, sorted), both read by
+/// [`crate::classes::named_classes`].
+pub fn named_against(sentence: &[String], named: &[u32]) -> Named {
+    let found = crate::classes::named_classes(sentence);
+    let keywords = found
         .iter()
         .filter(|c| named.binary_search(c).is_ok())
-        .count()
+        .count();
+    Named {
+        only: keywords == found.len(),
+        keywords,
+    }
 }
 
 /// The index of the best of `scores` among those `allowed`, or of all of them where none is
@@ -461,6 +482,14 @@ pub(crate) fn read_vocab(dir: &Path) -> Result<Vocab> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn names_only(sentence: &[String], named: &[u32]) -> bool {
+        named_against(sentence, named).only
+    }
+
+    fn keywords_named(sentence: &[String], named: &[u32]) -> usize {
+        named_against(sentence, named).keywords
+    }
 
     #[test]
     fn only_hypotheses_naming_the_sources_objects_are_chosen_where_any_is() {

@@ -13,7 +13,7 @@ use wayfinder::nmt::model::{
     ensemble_hypotheses,
 };
 use wayfinder::nmt::rerank::{Candidate, Reranker};
-use wayfinder::nmt::translate::{Translator, best_allowed, keywords_named, names_only, rerank};
+use wayfinder::nmt::translate::{Translator, best_allowed, named_against, rerank};
 use wayfinder_ops::dispatch::with_tensor_ops;
 
 use crate::common::{fixture, wayfinder};
@@ -878,7 +878,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
                 .iter()
                 .map(|w| w.as_str().unwrap().to_string())
                 .collect();
-            assert_eq!(h["names_only"], names_only(&words, &named), "{rec}");
+            assert_eq!(h["names_only"], named_against(&words, &named).only, "{rec}");
         }
         let first_own = hyps.iter().position(|h| h["in_beam"] == false);
         if let Some(k) = first_own {
@@ -1082,11 +1082,14 @@ fn the_shipped_decoding_names_only_the_keywords_objects() {
         assert_eq!(f.hypotheses.len(), e.hypotheses.len());
         let unfaithful = words(e, e.chosen);
         assert!(
-            !names_only(&unfaithful, &named),
+            !named_against(&unfaithful, &named).only,
             "{phrase:?}: {unfaithful:?}"
         );
         let chosen = words(f, f.chosen);
-        assert!(names_only(&chosen, &named), "{phrase:?}: {chosen:?}");
+        assert!(
+            named_against(&chosen, &named).only,
+            "{phrase:?}: {chosen:?}"
+        );
         let texts: Vec<Vec<String>> = (0..f.hypotheses.len()).map(|k| words(f, k)).collect();
         let pool: Vec<Candidate> = f
             .hypotheses
@@ -1107,9 +1110,14 @@ fn the_shipped_decoding_names_only_the_keywords_objects() {
             .scores(&pool, &source)
             .iter()
             .zip(&texts)
-            .map(|(s, w)| s + t.config.decode.coverage_bonus * keywords_named(w, &named) as f64)
+            .map(|(s, w)| {
+                s + t.config.decode.coverage_bonus * named_against(w, &named).keywords as f64
+            })
             .collect();
-        let allowed: Vec<bool> = texts.iter().map(|w| names_only(w, &named)).collect();
+        let allowed: Vec<bool> = texts
+            .iter()
+            .map(|w| named_against(w, &named).only)
+            .collect();
         assert_eq!(
             Some(f.chosen),
             best_allowed(&scores, &allowed),
