@@ -51,24 +51,20 @@ def walls(L, rooms):
                 if kind=='h': ws.append(('wall',(p0,c-0.05,p1,c+0.05)))
                 else: ws.append(('wall',(c-0.05,p0,c+0.05,p1)))
     return ws
-w, s = sys.argv[1], sys.argv[2]
-rule = sys.argv[3] if len(sys.argv) > 3 else 'ours'
-L=json.load(open(f'{w}/{s}/layout.json'))
-pairs=json.load(open(f'{w}/{s}.{rule}.pairs.json'))
-truth=json.load(open(f'{w}/connectivity/{s}_connectivity.json'))
-T=set((i,j) for i,v in enumerate(truth) for j,u in enumerate(v['unobstructed']) if u and j>i)
-ids=[v['image_id'] for v in truth]
-vst=L.get('viewpoint_storeys',{})
-pos=[(v['pose'][3],v['pose'][7]) for v in truth]
-obst={0:walls(L,L['rooms'])}
-for k,u in enumerate(L.get('upper_storeys',[])): obst[k+1]=walls(L,u['rooms'])
-for o in L['objects']:
-    f=o['footprint']; st=o.get('storey',0)
-    if f is None: continue
-    obst.setdefault(st,[]).append((o['class'],(f['x0'],f['y0'],f['x1'],f['y1'])))
-for p in pairs:
-    a,b=p['a'],p['b']
-    if not p['navigable'] or (a,b) in T: continue
+def obstacles(L):
+    """The obstacles of each storey: walls (0.1 m slabs, doorways cut out) and object footprints."""
+    obst={0:walls(L,L['rooms'])}
+    for k,u in enumerate(L.get('upper_storeys',[])): obst[k+1]=walls(L,u['rooms'])
+    for o in L['objects']:
+        f=o['footprint']; st=o.get('storey',0)
+        if f is None: continue
+        obst.setdefault(st,[]).append((o['class'],(f['x0'],f['y0'],f['x1'],f['y1'])))
+    return obst
+def meets(L, truth, obst, a, b):
+    """What the walk from viewpoint a to b meets: obstacle names, `(graze)` where only the body does."""
+    ids=[v['image_id'] for v in truth]
+    vst=L.get('viewpoint_storeys',{})
+    pos=[(v['pose'][3],v['pose'][7]) for v in truth]
     sa,sb=vst.get(ids[a],0),vst.get(ids[b],0)
     hits=[]
     for st in {sa,sb}:
@@ -78,4 +74,19 @@ for p in pairs:
                 # how deep: does it hit the uninflated rect?
                 core=seg_hits_rect(pos[a],pos[b],r)
                 hits.append(f"{name}{'' if core else '(graze)'}")
-    print(s, a,b, f"d={p['distance']:.2f} climb={p['climb']:.2f} storeys {sa}/{sb} floor={p['floor'] and round(p['floor'],3)} ->", ', '.join(hits) or 'NOTHING FOUND')
+    return (sa,sb),hits
+def main():
+    w, s = sys.argv[1], sys.argv[2]
+    rule = sys.argv[3] if len(sys.argv) > 3 else 'ours'
+    L=json.load(open(f'{w}/{s}/layout.json'))
+    pairs=json.load(open(f'{w}/{s}.{rule}.pairs.json'))
+    truth=json.load(open(f'{w}/connectivity/{s}_connectivity.json'))
+    T=set((i,j) for i,v in enumerate(truth) for j,u in enumerate(v['unobstructed']) if u and j>i)
+    obst=obstacles(L)
+    for p in pairs:
+        a,b=p['a'],p['b']
+        if not p['navigable'] or (a,b) in T: continue
+        (sa,sb),hits=meets(L,truth,obst,a,b)
+        print(s, a,b, f"d={p['distance']:.2f} climb={p['climb']:.2f} storeys {sa}/{sb} floor={p['floor'] and round(p['floor'],3)} ->", ', '.join(hits) or 'NOTHING FOUND')
+if __name__ == '__main__':
+    main()
