@@ -3,7 +3,7 @@
 
 For every house of the storeys run's worlds whose `eval-map` scores walk fewer than 27 of 30 routes
 or fewer than 8 of 10 between storeys, the predicted graph's fewest-edge path (the thesis's unit
-weights, as `eval-map` takes it) is followed between every two included viewpoints that the truth
+weights, as `eval-map` takes it; ties may break another way) is followed between every two included viewpoints that the truth
 connects, and each false edge is charged with the share of those paths it lies on. The false edges
 carrying at least 5% are listed with their floor test (`map --decisions`), what the straight walk
 meets in `layout.json` (`why_false.py`) and, for a join (`connect_components`), the true candidate
