@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Why each false edge of a predicted map is false: the obstacles of the house's `layout.json` that the
-straight walk between its two viewpoints meets, grown by the body's 0.1 m as the ground truth grows
-them (`src/world/nav.rs`). `graze` marks an obstacle the walk misses itself and meets only within the
-body's 0.1 m. Walls are approximated by 0.1 m slabs on the rooms' sides with the doorways cut out,
-per storey; objects by their footprints, on their storey. A diagnostic for the mapper's false edges
-(issue 25), not a measurement.
+straight walk between its two viewpoints meets, grown by the body's 0.1 m (square corners: the
+ground truth's round body, `src/world/nav.rs`, clears some corners that this names). `graze` marks
+an obstacle the walk misses itself and meets only within the body's 0.1 m. Walls are approximated
+by 0.1 m slabs on the rooms' sides with the doorways cut out, per storey; objects by their
+footprints, on their storey; the stairwell by its flight's rectangle on the storey above (its
+railings are not in `layout.json`). A diagnostic for the mapper's false edges (issue 25), not a
+measurement.
 
     python3 scripts/reproduce/why_false.py WORLD SCAN [RULE]
 reads WORLD/SCAN.RULE.pairs.json (`map --decisions`, RULE default `ours`), WORLD/connectivity and
@@ -52,13 +54,18 @@ def walls(L, rooms):
                 else: ws.append(('wall',(c-0.05,p0,c+0.05,p1)))
     return ws
 def obstacles(L):
-    """The obstacles of each storey: walls (0.1 m slabs, doorways cut out) and object footprints."""
+    """The obstacles of each storey: walls (0.1 m slabs, doorways cut out), object footprints and
+    the stairwell over each flight."""
     obst={0:walls(L,L['rooms'])}
     for k,u in enumerate(L.get('upper_storeys',[])): obst[k+1]=walls(L,u['rooms'])
     for o in L['objects']:
         f=o['footprint']; st=o.get('storey',0)
         if f is None: continue
         obst.setdefault(st,[]).append((o['class'],(f['x0'],f['y0'],f['x1'],f['y1'])))
+    # The storey above a flight has no floor over it (the stairwell).
+    for f in L.get('stairs',[]):
+        r=f['rect']
+        obst.setdefault(f['from']+1,[]).append(('stairwell',(r['x0'],r['y0'],r['x1'],r['y1'])))
     return obst
 def meets(L, truth, obst, a, b):
     """What the walk from viewpoint a to b meets: obstacle names, `(graze)` where only the body does."""
