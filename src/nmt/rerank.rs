@@ -253,7 +253,9 @@ mod tests {
     }
 
     /// `tests/fixtures/reranker_reference.json` (`scripts/fixtures/make_reranker_fixture.py`):
-    /// the training script's features, scores and choice, case by case.
+    /// the training script's features, scores and choice, case by case, and its choice among the
+    /// hypotheses that name only the source's objects (`decode.faithful`: its `among`, against
+    /// [`best_allowed`](crate::nmt::translate::best_allowed)).
     #[test]
     fn features_scores_and_choice_match_the_training_script() {
         #[derive(Deserialize)]
@@ -261,6 +263,7 @@ mod tests {
             source: Vec<String>,
             hypotheses: Vec<Hyp>,
             chosen: usize,
+            chosen_faithful: usize,
         }
         #[derive(Deserialize)]
         struct Hyp {
@@ -269,6 +272,7 @@ mod tests {
             rescore: f64,
             in_beam: bool,
             in_rescore_beam: bool,
+            names_only: bool,
             features: Vec<f64>,
             score: f64,
         }
@@ -284,6 +288,10 @@ mod tests {
         let f: Fixture = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
         assert_eq!(f.cases.len(), 4);
         assert_eq!(f.cases[2].chosen, 1, "a tie goes to the last");
+        assert_ne!(
+            f.cases[0].chosen, f.cases[0].chosen_faithful,
+            "the first case's best names an object the source lacks"
+        );
         for case in &f.cases {
             let source: Vec<&str> = case.source.iter().map(String::as_str).collect();
             let pool: Vec<Candidate> = case
@@ -317,6 +325,13 @@ mod tests {
                 );
             }
             assert_eq!(f.weights.choose(&pool, &source), Some(case.chosen));
+            let names_only: Vec<bool> = case.hypotheses.iter().map(|h| h.names_only).collect();
+            assert_eq!(
+                crate::nmt::translate::best_allowed(&scores, &names_only),
+                Some(case.chosen_faithful),
+                "{:?}",
+                case.source
+            );
         }
     }
 
