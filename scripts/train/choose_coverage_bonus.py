@@ -3,22 +3,20 @@
 
 The bonus is added to the learned reranker's score of a hypothesis for each object class of the
 source it names, so that the choice names more of the guide's keywords. Reads `eval-nmt --nbest`
-dumps of val_seen and val_unseen (`decode.rescore_beam`, with `names_only`) and the fitted
+dumps of val_seen and val_unseen (`decode.rescore_beam`, with `names_only` and `keywords`) and the fitted
 reranker, scores every bonus of GRID with the reranker's choice (among the hypotheses that name no
 class the source does not name, as `decode.faithful` chooses), and prints a table of both splits:
 val_seen decides, by the largest smallest relative margin over the goals, as
 train_nmt_reranker.py chooses; val_unseen is printed for the record. The last line is the chosen
 bonus alone.
 
-The classes' spoken names are read from src/classes.rs (`CLASSES`, `spoken_name`) and matched as
-`classes::named_classes` matches them; every hypothesis's `names_only` in the dumps is checked
-against this reading, so a drift between the two is an error.
+Each hypothesis's count of the source's classes it names is the dump's `keywords`, as the
+decoding counts them (`nmt::translate::named_against`); a dump without it is an error.
 
     scripts/train/choose_coverage_bonus.py seen.json unseen.json models/nmt/reranker.json
 """
 import json
 import os
-import re
 import sys
 
 import numpy as np
@@ -27,36 +25,12 @@ sys.path.insert(0, os.path.dirname(__file__))
 import train_nmt_reranker as t  # noqa: E402
 
 GRID = (0.0, 0.005, 0.01, 0.02, 0.04, 0.08)
-CLASSES_RS = os.path.join(os.path.dirname(__file__), "..", "..", "src", "classes.rs")
-
-
-def class_names():
-    src = open(CLASSES_RS).read()
-    listed = re.search(r"pub const CLASSES: \[&str; \d+\] = \[(.*?)\];", src, re.S).group(1)
-    classes = re.findall(r'"([^"]+)"', listed)
-    body = src.split("pub fn spoken_name")[1].split("\n}\n")[0]
-    spoken = dict(re.findall(r'"([^"]+)" => "([^"]+)"', body))
-    names = [(i + 1, spoken.get(c, c).split()) for i, c in enumerate(classes)]
-    # Longest first, the class order kept among names of one length.
-    return sorted(names, key=lambda n: -len(n[1]))
-
-
-def named_classes(names, sentence):
-    taken = [False] * len(sentence)
-    found = set()
-    for cid, words in names:
-        for s in range(len(sentence) - len(words) + 1):
-            if not any(taken[s:s + len(words)]) and sentence[s:s + len(words)] == words:
-                taken[s:s + len(words)] = [True] * len(words)
-                found.add(cid)
-    return found
 
 
 def main():
     if len(sys.argv) != 4:
         sys.exit(__doc__)
     t.FAITHFUL = True
-    names = class_names()
     rr = json.load(open(sys.argv[3]))
     grams = sorted(rr["ngrams"])
     vocab = {g: j for j, g in enumerate(grams)}
@@ -68,11 +42,10 @@ def main():
         t.targets(rows)
         t.stage2_features(rows, vocab, words)
         for r in rows:
-            source = named_classes(names, r["source"])
-            found = [named_classes(names, h) for h in r["hyps"]]
-            if [f <= source for f in found] != r["names_only"]:
-                sys.exit(f"{path}: src/classes.rs read here disagrees with the dump's names_only")
-            r["covered"] = np.array([len(f & source) for f in found], dtype=float)
+            if any(k is None for k in r["keywords"]):
+                sys.exit(f"{path}: every hypothesis needs its keywords (an eval-nmt --nbest of this "
+                         "release)")
+            r["covered"] = np.array(r["keywords"], dtype=float)
             r["score"] = r["x"] @ w
         splits.append(rows)
 

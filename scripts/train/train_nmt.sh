@@ -73,7 +73,7 @@ json_set models/nmt/config.json models/nmt/config.json decode.rescore_weight 2.0
 beams="$prefix-beams"
 mkdir -p "$beams"
 # Beams of other weights (a model retrained) or of another decoding are made again.
-sums="$(cd models/nmt && sha256sum model.safetensors member-2.safetensors rescore-cross.safetensors) rescore_beam 10 names_only"
+sums="$(cd models/nmt && sha256sum model.safetensors member-2.safetensors rescore-cross.safetensors) rescore_beam 10 names_only keywords"
 if [ "$(cat "$beams/models.sha256" 2>/dev/null)" != "$sums" ]; then
   rm -f "$beams"/*.json
   echo "$sums" > "$beams/models.sha256"

@@ -95,6 +95,7 @@ def load(path, ensemble_only=False):
             "in_beam": [h["in_beam"] for h in hyps],
             "in_rescore_beam": [h["in_rescore_beam"] for h in hyps],
             "names_only": [h.get("names_only") for h in hyps],
+            "keywords": [h.get("keywords") for h in hyps],
             "source": rec["source"].split(" ")[:MAX_SOURCE_LEN],
             "refs": refs,
             "others": others,

@@ -265,6 +265,8 @@ struct NbestHypothesis {
     in_rescore_beam: bool,
     /// Names no object class the source does not name (`decode.faithful` chooses among these).
     names_only: bool,
+    /// How many of the source's object classes it names (`decode.coverage_bonus` counts these).
+    keywords: usize,
 }
 
 #[derive(serde::Serialize)]
@@ -369,6 +371,7 @@ pub fn eval(args: &EvalNmtArgs, device: DeviceChoice, ranks: &Ranks) -> Result<(
                             in_beam: h.in_beam,
                             in_rescore_beam: h.in_rescore_beam,
                             names_only: h.names_only,
+                            keywords: h.keywords,
                         })
                         .collect(),
                 });

@@ -124,8 +124,8 @@ impl Translator {
                 })
                 .zip(phrases)
                 .map(|(words, p)| {
-                    let only = self.judge(p, [&words])[0].only;
-                    Decoded::unscored(words, only)
+                    let named = self.judge(p, [&words])[0];
+                    Decoded::unscored(words, named)
                 })
                 .collect();
         }
@@ -199,12 +199,19 @@ impl Translator {
                         in_beam: k < from_beam,
                         in_rescore_beam: in_rescore_beam[k],
                         names_only: named[k].only,
+                        keywords: named[k].keywords,
                     })
                     .collect();
                 match chosen {
                     Some(chosen) => Decoded { hypotheses, chosen },
                     // A search that finished nothing writes nothing.
-                    None => Decoded::unscored(Vec::new(), true),
+                    None => Decoded::unscored(
+                        Vec::new(),
+                        Named {
+                            only: true,
+                            keywords: 0,
+                        },
+                    ),
                 }
             })
             .collect()
@@ -330,7 +337,7 @@ pub struct Decoded {
 
 impl Decoded {
     /// One unscored hypothesis, chosen: greedy decoding's.
-    fn unscored(words: Vec<usize>, names_only: bool) -> Self {
+    fn unscored(words: Vec<usize>, named: Named) -> Self {
         Decoded {
             hypotheses: vec![Hypothesis {
                 words,
@@ -338,7 +345,8 @@ impl Decoded {
                 rescore: None,
                 in_beam: true,
                 in_rescore_beam: false,
-                names_only,
+                names_only: named.only,
+                keywords: named.keywords,
             }],
             chosen: 0,
         }
@@ -358,6 +366,8 @@ pub struct Hypothesis {
     pub in_rescore_beam: bool,
     /// Names no object class the source does not name (`decode.faithful` chooses among these).
     pub names_only: bool,
+    /// How many of the source's object classes it names (`decode.coverage_bonus` counts these).
+    pub keywords: usize,
 }
 
 /// Each hypothesis's [`beam_score`].

@@ -1091,6 +1091,15 @@ fn the_shipped_decoding_names_only_the_keywords_objects() {
             "{phrase:?}: {chosen:?}"
         );
         let texts: Vec<Vec<String>> = (0..f.hypotheses.len()).map(|k| words(f, k)).collect();
+        // What each hypothesis names, as `--nbest` writes it.
+        for (h, w) in f.hypotheses.iter().zip(&texts) {
+            let n = named_against(w, &named);
+            assert_eq!((h.names_only, h.keywords), (n.only, n.keywords), "{w:?}");
+        }
+        assert!(
+            f.hypotheses.iter().any(|h| h.keywords > 0),
+            "{phrase:?}: some hypothesis names its object"
+        );
         let pool: Vec<Candidate> = f
             .hypotheses
             .iter()
