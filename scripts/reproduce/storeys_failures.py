@@ -66,10 +66,16 @@ def house(world, scan):
     ta = [{j for j, u in enumerate(v["unobstructed"]) if u} for v in truth]
     by_pair = {(min(d["a"], d["b"]), max(d["a"], d["b"])): d for d in decisions}
     cand = [i for i in range(n) if truth[i]["included"] and ta[i]]
+    # The truth's components: only pairs it connects are routes.
+    component = {}
+    for src, reach in fewest_edge_paths([sorted(t) for t in ta], cand):
+        if src not in component:
+            for x in reach:
+                component[x] = src
     carry, total = collections.Counter(), 0
     for src, prev in fewest_edge_paths(pa, cand):
         for goal in cand:
-            if goal == src or goal not in prev:
+            if goal == src or goal not in prev or component[goal] != component[src]:
                 continue
             total += 1
             false, x = set(), goal

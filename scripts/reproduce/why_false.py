@@ -76,6 +76,8 @@ def meets(L, truth, obst, a, b):
     hits=[]
     for st in {sa,sb}:
         for name,r in obst.get(st,[]):
+            # A climb between storeys passes over the stairwell on its way up the flight.
+            if name=='stairwell' and sa!=sb: continue
             rr=(r[0]-B,r[1]-B,r[2]+B,r[3]+B)
             if seg_hits_rect(pos[a],pos[b],rr):
                 # how deep: does it hit the uninflated rect?

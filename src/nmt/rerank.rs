@@ -325,6 +325,12 @@ mod tests {
                 );
             }
             assert_eq!(f.weights.choose(&pool, &source), Some(case.chosen));
+            // The fixture's `names_only` is what the decoding reads of each hypothesis.
+            let named = crate::classes::named_classes(&case.source);
+            for h in &case.hypotheses {
+                let n = crate::nmt::translate::named_against(&h.words, &named);
+                assert_eq!(h.names_only, n.only, "{:?}", h.words);
+            }
             let names_only: Vec<bool> = case.hypotheses.iter().map(|h| h.names_only).collect();
             assert_eq!(
                 crate::nmt::translate::best_allowed(&scores, &names_only),

@@ -863,7 +863,8 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         for (i, t) in texts.iter().enumerate() {
             assert!(!texts[..i].contains(t), "each hypothesis once: {rec}");
         }
-        // `names_only`: the hypothesis names no class its source does not name.
+        // `names_only`: the hypothesis names no class its source does not name; `keywords`: how
+        // many of the source's it names.
         let named = named_classes(
             &rec["source"]
                 .as_str()
@@ -878,7 +879,9 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
                 .iter()
                 .map(|w| w.as_str().unwrap().to_string())
                 .collect();
-            assert_eq!(h["names_only"], named_against(&words, &named).only, "{rec}");
+            let n = named_against(&words, &named);
+            assert_eq!(h["names_only"], n.only, "{rec}");
+            assert_eq!(h["keywords"], n.keywords, "{rec}");
         }
         let first_own = hyps.iter().position(|h| h["in_beam"] == false);
         if let Some(k) = first_own {
@@ -1050,6 +1053,52 @@ fn bad_nmt_inputs_are_clear_errors() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.json") && err.contains("dropuot"), "{err}");
+}
+
+/// `eval-nmt --nbest` with the shipped model on three R2R instructions: each hypothesis's
+/// `names_only` and `keywords` are what `named_against` reads of its words against the source's
+/// classes, and some hypotheses name the source's objects (the count the coverage bonus and
+/// `scripts/train/choose_coverage_bonus.py` read).
+#[test]
+fn the_nbest_dump_counts_the_sources_objects_each_hypothesis_names() {
+    let dir = tempfile::tempdir().unwrap();
+    let (r2r, _) = tiny_r2r(dir.path(), 1);
+    let nbest = dir.path().join("nbest.json");
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/nmt");
+    run_ok(&[
+        "eval-nmt",
+        "--model",
+        model.to_str().unwrap(),
+        "--r2r",
+        r2r.to_str().unwrap(),
+        "--split",
+        "val_seen",
+        "--limit",
+        "3",
+        "--nbest",
+        nbest.to_str().unwrap(),
+    ]);
+    let records: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&nbest).unwrap()).unwrap();
+    assert_eq!(records.len(), 3);
+    let mut naming = 0;
+    for rec in &records {
+        let source: Vec<&str> = rec["source"].as_str().unwrap().split(' ').collect();
+        let named = named_classes(&source);
+        for h in rec["hypotheses"].as_array().unwrap() {
+            let words: Vec<String> = h["words"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|w| w.as_str().unwrap().to_string())
+                .collect();
+            let n = named_against(&words, &named);
+            assert_eq!(h["names_only"], n.only, "{rec}");
+            assert_eq!(h["keywords"], n.keywords, "{rec}");
+            naming += (n.keywords > 0) as usize;
+        }
+    }
+    assert!(naming > 0, "some hypothesis names a keyword's object");
 }
 
 /// The shipped model's own decoding (`models/nmt`, `decode.faithful`) names only the objects of its
