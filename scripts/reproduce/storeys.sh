@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Two-storey houses: HOUSES houses of each seed of SEEDS (tuning 100; held out 300, 700, 900, 1500, 2100, 2700, 3900, 4500, 5100, 5700, 6300), each
+# Two-storey houses: HOUSES houses of each seed of SEEDS (tuning 100; held out 300, 700, 900, 1500, 2100, 2700, 3900, 4500, 5100, 5700, 6300, 6900, 7500), each
 # `world --storeys 2` (real capture), mapped by our rule (configs/mapper_ours.json) and the thesis's
 # (configs/mapper.json), objects from the views' annotations, and scored by eval-map (30 random
 # routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
@@ -25,8 +25,10 @@ storeys="${STOREYS:-2}"
 # 2700 were then looked into, which led to the texture test); 3900: drawn in the eleventh session,
 # after the texture test was chosen, and never looked into before it was scored; 4500: drawn in the
 # twelfth session, after `floor_clip_level` was chosen, and likewise scored before it was looked into;
-# 5100: drawn in the thirteenth session, after `floor_pair_limit` was chosen, scored the same way.
-seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500 5100 5700 6300}"
+# 5100: drawn in the thirteenth session, after `floor_pair_limit` was chosen, scored the same way;
+# 5700 and 6300: drawn in the fourteenth, after the stood climbs' place in the joins; 6900 and 7500:
+# drawn in the seventeenth (which changed no setting), scored before they were looked into.
+seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500 5100 5700 6300 6900 7500}"
 mkdir -p "$out"
 cp configs/mapper_ours.json "$out/ours.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
