@@ -67,9 +67,10 @@ def house(world, scan):
     by_pair = {(min(d["a"], d["b"]), max(d["a"], d["b"])): d for d in decisions}
     cand = [i for i in range(n) if truth[i]["included"] and ta[i]]
     # The truth's components: only pairs it connects are routes.
-    component = {}
-    for src, reach in fewest_edge_paths([sorted(t) for t in ta], cand):
+    component, tadj = {}, [sorted(t) for t in ta]
+    for src in cand:
         if src not in component:
+            _, reach = next(fewest_edge_paths(tadj, [src]))
             for x in reach:
                 component[x] = src
     carry, total = collections.Counter(), 0

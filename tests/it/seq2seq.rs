@@ -863,26 +863,7 @@ fn train_nmt_resumes_to_the_same_curve_and_the_model_translates() {
         for (i, t) in texts.iter().enumerate() {
             assert!(!texts[..i].contains(t), "each hypothesis once: {rec}");
         }
-        // `names_only`: the hypothesis names no class its source does not name; `keywords`: how
-        // many of the source's it names.
-        let named = named_classes(
-            &rec["source"]
-                .as_str()
-                .unwrap()
-                .split(' ')
-                .collect::<Vec<_>>(),
-        );
-        for h in hyps {
-            let words: Vec<String> = h["words"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|w| w.as_str().unwrap().to_string())
-                .collect();
-            let n = named_against(&words, &named);
-            assert_eq!(h["names_only"], n.only, "{rec}");
-            assert_eq!(h["keywords"], n.keywords, "{rec}");
-        }
+        check_named(rec);
         let first_own = hyps.iter().position(|h| h["in_beam"] == false);
         if let Some(k) = first_own {
             assert!(hyps[k..].iter().all(|h| h["in_beam"] == false), "{rec}");
@@ -1081,24 +1062,30 @@ fn the_nbest_dump_counts_the_sources_objects_each_hypothesis_names() {
     let records: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(&nbest).unwrap()).unwrap();
     assert_eq!(records.len(), 3);
-    let mut naming = 0;
-    for rec in &records {
-        let source: Vec<&str> = rec["source"].as_str().unwrap().split(' ').collect();
-        let named = named_classes(&source);
-        for h in rec["hypotheses"].as_array().unwrap() {
-            let words: Vec<String> = h["words"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|w| w.as_str().unwrap().to_string())
-                .collect();
-            let n = named_against(&words, &named);
-            assert_eq!(h["names_only"], n.only, "{rec}");
-            assert_eq!(h["keywords"], n.keywords, "{rec}");
-            naming += (n.keywords > 0) as usize;
-        }
-    }
+    let naming: usize = records.iter().map(check_named).sum();
     assert!(naming > 0, "some hypothesis names a keyword's object");
+}
+
+/// Checks each hypothesis of an `eval-nmt --nbest` record: `names_only` (it names no class its
+/// source does not name) and `keywords` (how many of the source's it names) are what
+/// `named_against` reads of its words. Returns how many name at least one of the source's.
+fn check_named(rec: &serde_json::Value) -> usize {
+    let source: Vec<&str> = rec["source"].as_str().unwrap().split(' ').collect();
+    let named = named_classes(&source);
+    let mut naming = 0;
+    for h in rec["hypotheses"].as_array().unwrap() {
+        let words: Vec<String> = h["words"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_str().unwrap().to_string())
+            .collect();
+        let n = named_against(&words, &named);
+        assert_eq!(h["names_only"], n.only, "{rec}");
+        assert_eq!(h["keywords"], n.keywords, "{rec}");
+        naming += (n.keywords > 0) as usize;
+    }
+    naming
 }
 
 /// The shipped model's own decoding (`models/nmt`, `decode.faithful`) names only the objects of its
