@@ -1,5 +1,7 @@
 //! The command line's renderer of the library's progress events: a bar per stage on a terminal,
-//! and where stderr is not a terminal (a log file) no bars, but the periodic `detail` lines.
+//! and where stderr is not a terminal (a log file) no bars, but lines: the stage's own periodic
+//! `detail` lines, or for a stage that sends none, its count at every tenth of the way and at its
+//! end.
 
 use std::io::IsTerminal;
 use std::sync::Mutex;
@@ -12,6 +14,54 @@ use crate::progress::Progress;
 pub struct Bars {
     bar: Mutex<Option<ProgressBar>>,
     terminal: bool,
+    /// Where stderr is not a terminal, the lines that stand for the bar.
+    lines: Mutex<Option<Tenths>>,
+}
+
+/// A stage's progress as lines for a log: "decoding 235/2349" at every tenth of the way and at
+/// its end, until the stage reports its own `detail` lines.
+#[derive(Debug)]
+struct Tenths {
+    what: String,
+    total: u64,
+    done: u64,
+    /// The count at or past which the next line is due.
+    next: u64,
+    /// The stage sends `detail` lines of its own, so these stay quiet.
+    own: bool,
+}
+
+impl Tenths {
+    fn new(what: &str, total: u64) -> Self {
+        Self {
+            what: what.to_string(),
+            total,
+            done: 0,
+            next: Self::step(total),
+            own: false,
+        }
+    }
+
+    fn step(total: u64) -> u64 {
+        total.div_ceil(10).max(1)
+    }
+
+    /// `n` more units done: the line due, if any (one line however many tenths `n` covers).
+    fn advance(&mut self, n: u64) -> Option<String> {
+        self.done = (self.done + n).min(self.total);
+        if self.own || self.total == 0 || self.done < self.next {
+            return None;
+        }
+        let step = Self::step(self.total);
+        while self.next <= self.done {
+            self.next += step;
+        }
+        // The last line is the whole count.
+        if self.next > self.total && self.done < self.total {
+            self.next = self.total;
+        }
+        Some(format!("{} {}/{}", self.what, self.done, self.total))
+    }
 }
 
 impl Default for Bars {
@@ -25,6 +75,7 @@ impl Bars {
         Self {
             bar: Mutex::new(None),
             terminal: std::io::stderr().is_terminal(),
+            lines: Mutex::new(None),
         }
     }
 
@@ -56,10 +107,24 @@ impl Progress for Bars {
             old.finish_and_clear();
         }
         *slot = Some(bar(total, what));
+        if !self.terminal {
+            *self.lines.lock().unwrap_or_else(|e| e.into_inner()) = Some(Tenths::new(what, total));
+        }
     }
 
     fn advance(&self, n: u64) {
         self.with_bar(|b| b.inc(n));
+        if !self.terminal {
+            let line = self
+                .lines
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .as_mut()
+                .and_then(|t| t.advance(n));
+            if let Some(line) = line {
+                eprintln!("{line}");
+            }
+        }
     }
 
     fn status(&self, status: &str) {
@@ -70,6 +135,7 @@ impl Progress for Bars {
         if let Some(b) = self.bar.lock().unwrap_or_else(|e| e.into_inner()).take() {
             b.finish_and_clear();
         }
+        *self.lines.lock().unwrap_or_else(|e| e.into_inner()) = None;
     }
 
     fn info(&self, line: &str) {
@@ -83,6 +149,14 @@ impl Progress for Bars {
 
     fn detail(&self, line: &str) {
         if !self.terminal {
+            if let Some(t) = self
+                .lines
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .as_mut()
+            {
+                t.own = true;
+            }
             self.info(line);
         }
     }
@@ -95,5 +169,46 @@ pub fn for_rank(ranks: &crate::parallel::Ranks) -> Box<dyn Progress> {
         Box::new(Bars::new())
     } else {
         Box::new(crate::progress::Silent)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Tenths;
+
+    #[test]
+    fn a_stage_without_its_own_lines_is_logged_at_every_tenth() {
+        let mut t = Tenths::new("decoding", 100);
+        let lines: Vec<String> = (0..15).filter_map(|_| t.advance(7)).collect();
+        // 7, 14, ... 105 capped at 100: a line on first reaching 10, 20, ..., 100.
+        let want: Vec<String> = [14, 21, 35, 42, 56, 63, 70, 84, 91, 100]
+            .iter()
+            .map(|n| format!("decoding {n}/100"))
+            .collect();
+        assert_eq!(lines, want);
+        // One line for a jump over several tenths.
+        let mut t = Tenths::new("views", 30);
+        assert_eq!(t.advance(2), None);
+        assert_eq!(t.advance(25).as_deref(), Some("views 27/30"));
+        assert_eq!(t.advance(2), None);
+        assert_eq!(t.advance(1).as_deref(), Some("views 30/30"));
+        // A count that the tenths do not divide still ends on its whole.
+        let mut t = Tenths::new("features", 46);
+        let lines: Vec<String> = (0..46).filter_map(|_| t.advance(1)).collect();
+        assert_eq!(lines.len(), 10);
+        assert_eq!(lines[8], "features 45/46");
+        assert_eq!(lines[9], "features 46/46");
+        // Fewer than ten units: a line for each.
+        let mut t = Tenths::new("x", 3);
+        assert_eq!(t.advance(1).as_deref(), Some("x 1/3"));
+    }
+
+    #[test]
+    fn a_stage_with_its_own_lines_or_no_total_logs_none() {
+        let mut t = Tenths::new("training", 100);
+        t.own = true;
+        assert!((0..20).all(|_| t.advance(10).is_none()));
+        let mut t = Tenths::new("empty", 0);
+        assert_eq!(t.advance(5), None);
     }
 }
