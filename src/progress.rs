@@ -7,6 +7,11 @@
 pub trait Progress: Sync {
     /// A stage of `total` units named `what` begins (it replaces any unfinished one).
     fn start(&self, _what: &str, _total: u64) {}
+    /// The same for a stage that sends [`detail`](Self::detail) lines of its own (a trainer's
+    /// step lines), so a log needs no other lines of its progress.
+    fn start_detailed(&self, what: &str, total: u64) {
+        self.start(what, total);
+    }
     /// `n` more units of the current stage are done.
     fn advance(&self, _n: u64) {}
     /// A short status of the current stage (a running loss), shown beside its progress.

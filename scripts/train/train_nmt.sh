@@ -17,8 +17,8 @@
 # hypotheses that name no object class the source does not name (decode.faithful), where any does.
 # A bonus for each of the source's object classes a hypothesis names (decode.coverage_bonus) is
 # chosen on val_seen by scripts/train/choose_coverage_bonus.py (a minute).
-# Then scores the shipped model on val_unseen with its own decoding. Run end to end from nothing it
-# took 114 minutes (2026-12-25; results/nmt/train_nmt_end_to_end_2026-12-25.txt).
+# Then scores the shipped model on val_unseen with its own decoding. End to end from nothing it
+# takes about two hours on 2 cores (results/nmt/train_nmt_end_to_end_2026-12-25.txt).
 #   scripts/train/train_nmt.sh [R2R_DIR] [RUN_DIR_PREFIX]
 # A killed run continues where its last epoch ended: run the script again.
 set -euo pipefail
@@ -96,7 +96,9 @@ python3 scripts/train/train_nmt_reranker.py "$beams/train.json" "$beams/val_seen
 json_set models/nmt/config.json models/nmt/config.json decode.reranker '"reranker.json"'
 # A bonus for each of the source's objects a choice names, chosen on val_seen (its table into the
 # log, its last line the choice).
-bonus=$(python3 scripts/train/choose_coverage_bonus.py "$beams/val_seen.json" "$beams/val_unseen.json" \
-  models/nmt/reranker.json | tee /dev/stderr | tail -1)
+table=$(python3 scripts/train/choose_coverage_bonus.py "$beams/val_seen.json" "$beams/val_unseen.json" \
+  models/nmt/reranker.json)
+printf '%s\n' "$table" >&2
+bonus=$(tail -1 <<<"$table")
 json_set models/nmt/config.json models/nmt/config.json decode.coverage_bonus "$bonus"
 "$bin" eval-nmt --model models/nmt --r2r "$r2r" --split val_unseen

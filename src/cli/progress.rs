@@ -19,7 +19,8 @@ pub struct Bars {
 }
 
 /// A stage's progress as lines for a log: "decoding 235/2349" at every tenth of the way and at
-/// its end, until the stage reports its own `detail` lines.
+/// its end, unless the stage reports its own `detail` lines (started with `start_detailed`, or
+/// from its first such line).
 #[derive(Debug)]
 struct Tenths {
     what: String,
@@ -112,6 +113,18 @@ impl Progress for Bars {
         }
     }
 
+    fn start_detailed(&self, what: &str, total: u64) {
+        self.start(what, total);
+        if let Some(t) = self
+            .lines
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_mut()
+        {
+            t.own = true;
+        }
+    }
+
     fn advance(&self, n: u64) {
         self.with_bar(|b| b.inc(n));
         if !self.terminal {
@@ -200,7 +213,8 @@ mod tests {
         assert_eq!(lines[9], "features 46/46");
         // Fewer than ten units: a line for each.
         let mut t = Tenths::new("x", 3);
-        assert_eq!(t.advance(1).as_deref(), Some("x 1/3"));
+        let lines: Vec<String> = (0..3).filter_map(|_| t.advance(1)).collect();
+        assert_eq!(lines, ["x 1/3", "x 2/3", "x 3/3"]);
     }
 
     #[test]

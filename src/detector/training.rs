@@ -419,7 +419,7 @@ pub fn train(
     let repeats = t.repeat_threshold.map(|r| repeat_factors(&entries, r));
     let mut epochs = Epochs::new(entries.len(), repeats.as_deref(), t.seed, t.batch_size);
     let crop_keep = t.augment.as_ref().map_or(0.0, |a| a.crop_keep);
-    progress.start("training", (last - state.step) as u64);
+    progress.start_detailed("training", (last - state.step) as u64);
     let start = std::time::Instant::now();
     let seconds_before = state.seconds;
     let (mut sums, mut n_sum) = (state.window, state.window_steps);

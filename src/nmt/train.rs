@@ -500,7 +500,7 @@ pub fn train(
         let start = std::time::Instant::now();
         train_device.seed(t.seed.wrapping_add(epoch as u64));
         let batches = epoch_batches(&lengths, t.batch_size, t.seed, epoch);
-        progress.start(&format!("epoch {epoch}"), batches.len() as u64);
+        progress.start_detailed(&format!("epoch {epoch}"), batches.len() as u64);
         let (mut loss_sum, mut tokens_sum) = (0.0, 0usize);
         for (step, b) in batches.iter().enumerate() {
             let global_step = (epoch - 1) * batches.len() + step;
