@@ -80,6 +80,16 @@ impl Bars {
         }
     }
 
+    /// Runs `f` on the current stage's log lines, where stderr is not a terminal and a stage is
+    /// under way.
+    fn with_lines<T>(&self, f: impl FnOnce(&mut Tenths) -> T) -> Option<T> {
+        self.lines
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_mut()
+            .map(f)
+    }
+
     fn with_bar(&self, f: impl FnOnce(&ProgressBar)) {
         if let Some(bar) = self.bar.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
             f(bar);
@@ -115,28 +125,13 @@ impl Progress for Bars {
 
     fn start_detailed(&self, what: &str, total: u64) {
         self.start(what, total);
-        if let Some(t) = self
-            .lines
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .as_mut()
-        {
-            t.own = true;
-        }
+        self.with_lines(|t| t.own = true);
     }
 
     fn advance(&self, n: u64) {
         self.with_bar(|b| b.inc(n));
-        if !self.terminal {
-            let line = self
-                .lines
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .as_mut()
-                .and_then(|t| t.advance(n));
-            if let Some(line) = line {
-                eprintln!("{line}");
-            }
+        if let Some(line) = self.with_lines(|t| t.advance(n)).flatten() {
+            eprintln!("{line}");
         }
     }
 
@@ -162,14 +157,7 @@ impl Progress for Bars {
 
     fn detail(&self, line: &str) {
         if !self.terminal {
-            if let Some(t) = self
-                .lines
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .as_mut()
-            {
-                t.own = true;
-            }
+            self.with_lines(|t| t.own = true);
             self.info(line);
         }
     }
