@@ -43,6 +43,9 @@ pub struct WorldArgs {
     /// Longest ground-truth edge in metres.
     #[arg(long)]
     pub max_edge: Option<f32>,
+    /// The grid the viewpoints of a room are drawn around, in metres (2.25 by default).
+    #[arg(long)]
+    pub spacing: Option<f32>,
     /// Skip the annotated views (skyboxes and graph only).
     #[arg(long)]
     pub no_views: bool,
@@ -112,6 +115,9 @@ fn world_config(args: &WorldArgs) -> Result<WorldConfig> {
     }
     if let Some(v) = args.max_edge {
         config.max_edge = v;
+    }
+    if let Some(v) = args.spacing {
+        config.spacing = v;
     }
     if args.no_views {
         config.views = false;

@@ -54,6 +54,8 @@ pub struct WorldConfig {
     pub view_height: u32,
     /// Longest ground-truth edge (m).
     pub max_edge: f32,
+    /// The grid the viewpoints of a room are drawn around (m; jittered, plus one per doorway).
+    pub spacing: f32,
     /// JPEG quality of the views (the skybox faces' is drawn per panorama: `capture.jpeg_quality`).
     pub jpeg_quality: u8,
     /// Whether to write the 8 views per viewpoint and their COCO annotations.
@@ -75,6 +77,7 @@ impl Default for WorldConfig {
             view_width: 640,
             view_height: 480,
             max_edge: 3.5,
+            spacing: nav::SPACING,
             jpeg_quality: 90,
             views: true,
             min_area: 30,
@@ -101,6 +104,9 @@ impl WorldConfig {
         }
         if self.max_edge.is_nan() || self.max_edge <= 0.0 {
             return bad("max_edge must be positive");
+        }
+        if !(self.spacing >= 0.5 && self.spacing <= 10.0) {
+            return bad("spacing must be in 0.5..=10 m");
         }
         if !(1..=100).contains(&self.jpeg_quality) {
             return bad("jpeg_quality must be in 1..=100");
@@ -356,7 +362,7 @@ impl House {
         for (k, st) in storeys.iter().enumerate() {
             let blocked: Vec<Rect> = st.obstacles.iter().chain(&st.voids).copied().collect();
             let stream: &mut ChaCha8Rng = if k == 0 { &mut *rng } else { &mut *upper };
-            let mut p2 = nav::place_viewpoints(stream, &st.plan, &blocked);
+            let mut p2 = nav::place_viewpoints(stream, &st.plan, &blocked, config.spacing);
             // The stops at the foot and head of the flights on this storey, bridged to the rest
             // like any viewpoint.
             for s in &stairs {

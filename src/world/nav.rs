@@ -15,7 +15,8 @@ use super::stairs::Stair;
 
 /// Camera height above the floor (m), as Matterport's tripod.
 pub const CAMERA_HEIGHT: f32 = 1.5;
-/// Viewpoint spacing (m): Matterport's average distance between 2D locations.
+/// Viewpoint spacing (m), the default of `WorldConfig::spacing`: Matterport's average distance
+/// between 2D locations.
 pub const SPACING: f32 = 2.25;
 /// Clearance kept between a viewpoint and any obstacle (m).
 const STANDOFF: f32 = 0.3;
@@ -96,13 +97,18 @@ fn free(obstacles: &[Rect], p: [f32; 2], standoff: f32) -> bool {
     !obstacles.iter().any(|o| o.inflate(standoff).contains(p))
 }
 
-/// Places viewpoints: a jittered grid in each room and one in each doorway.
-pub fn place_viewpoints(rng: &mut impl Rng, plan: &Plan, obstacles: &[Rect]) -> Vec<[f32; 2]> {
+/// Places viewpoints: a grid about `spacing` apart in each room, jittered, and one in each doorway.
+pub fn place_viewpoints(
+    rng: &mut impl Rng,
+    plan: &Plan,
+    obstacles: &[Rect],
+    spacing: f32,
+) -> Vec<[f32; 2]> {
     let mut points = Vec::new();
     for room in &plan.rooms {
         let r = room.interior();
-        let nx = (r.width() / SPACING).round().max(1.0) as usize;
-        let ny = (r.depth() / SPACING).round().max(1.0) as usize;
+        let nx = (r.width() / spacing).round().max(1.0) as usize;
+        let ny = (r.depth() / spacing).round().max(1.0) as usize;
         for i in 0..nx {
             for j in 0..ny {
                 let cx = r.x0 + (i as f32 + 0.5) * r.width() / nx as f32;
@@ -283,6 +289,31 @@ pub fn components(adjacency: &[Vec<bool>]) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn viewpoints_stand_on_a_grid_of_the_spacing_plus_one_per_doorway() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let plan = super::super::plan::generate(&mut rng, 6);
+        for spacing in [2.25f32, 2.75, 4.0] {
+            // On a free floor every grid cell finds its point: round(side / spacing) cells a side,
+            // at least one.
+            let cells: usize = plan
+                .rooms
+                .iter()
+                .map(|room| {
+                    let r = room.interior();
+                    let n = |side: f32| (side / spacing).round().max(1.0) as usize;
+                    n(r.width()) * n(r.depth())
+                })
+                .sum();
+            let points = place_viewpoints(&mut rng, &plan, &[], spacing);
+            assert_eq!(points.len(), cells + plan.doors.len(), "spacing {spacing}");
+            for door in &plan.doors {
+                assert!(points.contains(&door.center));
+            }
+        }
+    }
 
     #[test]
     fn a_round_body_clears_a_corner_that_the_grown_rectangle_blocks() {

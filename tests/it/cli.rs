@@ -202,6 +202,15 @@ fn bad_world_settings_are_rejected() {
     ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("bad.json"), "{}", stderr(&o));
+    let o = wayfinder(&[
+        "world",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--spacing",
+        "0.1",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("spacing"), "{}", stderr(&o));
 }
 
 #[test]

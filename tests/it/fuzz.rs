@@ -169,7 +169,9 @@ fn no_mutation_of_a_file_we_read_panics() {
     for (k, config) in [
         "configs/mapper.json",
         "configs/mapper_ours.json",
+        "configs/mapper_ours_5m.json",
         "configs/world.json",
+        "configs/world_real_graphs.json",
         "configs/maskrcnn_r101_fpn.json",
         "configs/detector_demo.json",
         "configs/nmt_thesis.json",
@@ -181,10 +183,10 @@ fn no_mutation_of_a_file_we_read_panics() {
         let example = text(&root.join(config));
         let read = |p: &Path| -> bool {
             match config {
-                "configs/mapper.json" | "configs/mapper_ours.json" => {
-                    wayfinder::mapper::MapperConfig::read(p).is_ok()
-                }
-                "configs/world.json" => {
+                "configs/mapper.json"
+                | "configs/mapper_ours.json"
+                | "configs/mapper_ours_5m.json" => wayfinder::mapper::MapperConfig::read(p).is_ok(),
+                "configs/world.json" | "configs/world_real_graphs.json" => {
                     wayfinder::io::read_json::<wayfinder::world::WorldConfig>(p)
                         .is_ok_and(|c| c.validate().is_ok())
                 }

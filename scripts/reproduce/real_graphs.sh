@@ -1,0 +1,130 @@
+#!/usr/bin/env bash
+# Houses whose navigation graphs are shaped like the real scans' (issue 25): `max_edge` and
+# `spacing` chosen by the Kolmogorov-Smirnov distance of the edge lengths and of each viewpoint's
+# nearest other one to the 90 real Matterport3D graphs (../shared/data/connectivity), on 20
+# one-storey houses of seed 100 (graphs only: tiny skyboxes, no views); reported on 20 of seed 300
+# and on the two-storey houses below. Then those two-storey houses (configs/world_real_graphs.json,
+# real capture) mapped by our rule with the candidate distance following the world's longest edge
+# (configs/mapper_ours_5m.json) and, for the recall it loses, as shipped (3.5 m).
+#   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [SEEDS="100 300"] scripts/reproduce/real_graphs.sh
+# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md}; the worlds stay in
+# world-<seed>/.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+source scripts/reproduce/map_score.sh
+bin="${BIN:-target/release/wayfinder}"
+out="${OUT:-results/mapping/real_graphs}"
+real="${REAL:-../shared/data/connectivity}"
+seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500}"
+mkdir -p "$out/graphs"
+
+# The grid: graphs only, 20 one-storey houses of seed 100 (tuning) and of seed 300 (held out).
+for gseed in 100 300; do
+  for me in 3.5 4.5 5.0 5.5; do
+    for sp in 2.25 2.5 2.75 3.0; do
+      g="$out/graphs/s$gseed-$me-$sp"
+      [ -f "$g/scans.txt" ] || "$bin" world --out "$g" --seed "$gseed" --houses 20 --max-edge "$me" \
+        --spacing "$sp" --face-size 16 --no-views >/dev/null
+    done
+  done
+done
+python3 - "$real" "$out" <<'PY'
+import bisect, glob, json, math, sys
+real_dir, out = sys.argv[1:3]
+
+def shape(d):
+    """Horizontal lengths of the edges between included viewpoints, and each included
+    viewpoint's distance (3D) to its nearest other one, as `graph-stats` takes them."""
+    edges, nearest = [], []
+    for f in sorted(glob.glob(f"{d}/*_connectivity.json")):
+        t = json.load(open(f))
+        inc = [i for i, v in enumerate(t) if v["included"]]
+        p = {i: (t[i]["pose"][3], t[i]["pose"][7], t[i]["pose"][11]) for i in inc}
+        for i in inc:
+            nearest.append(min(math.dist(p[i], p[j]) for j in inc if j != i))
+            edges += [math.dist(p[i][:2], p[j][:2]) for j in inc if j > i and t[i]["unobstructed"][j]]
+    return sorted(edges), sorted(nearest)
+
+def ks(a, b):
+    return max(abs(bisect.bisect_right(a, x) / len(a) - bisect.bisect_right(b, x) / len(b))
+               for x in a + b)
+
+real = shape(real_dir)
+lines = ["| houses | max_edge | spacing | edges | KS edge length | KS nearest viewpoint |",
+         "|---|---|---|---|---|---|"]
+for gseed, what in [(100, "seed 100 (tuning)"), (300, "seed 300 (held out)")]:
+    for me in ["3.5", "4.5", "5.0", "5.5"]:
+        for sp in ["2.25", "2.5", "2.75", "3.0"]:
+            e, n = shape(f"{out}/graphs/s{gseed}-{me}-{sp}/connectivity")
+            lines.append(f"| {what} | {me} | {sp} | {len(e)} | {ks(real[0], e):.3f} | {ks(real[1], n):.3f} |")
+open(f"{out}/grid.md", "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))
+PY
+
+# Two-storey houses at the chosen settings, mapped at 5 m and at 3.5 m.
+cp configs/world_real_graphs.json "$out/world.config.json"
+cp configs/mapper_ours_5m.json "$out/ours_5m.config.json"
+cp configs/mapper_ours.json "$out/ours.config.json"
+for seed in $seeds; do
+  world="$out/world-$seed"
+  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses 5 --storeys 2 \
+    --config "$out/world.config.json"
+  for scan in $(head -n 5 "$world/scans.txt"); do
+    for rule in ours_5m ours; do
+      map_score "$world" "$scan" "$out/$rule.config.json" "$world/$scan.$rule.json" \
+        "$world/$scan.$rule.scores.json" --objects annotations --decisions "$world/$scan.$rule.pairs.json"
+    done
+  done
+done
+"$bin" graph-stats "$real" "$out/graphs/s300-3.5-2.25/connectivity" "$out/graphs/s300-5.0-2.75/connectivity" \
+  "$out/world-1500/connectivity" > "$out/stats.md"
+SEEDS="$seeds" python3 - "$out" <<'PY'
+import json, math, os, sys
+out = sys.argv[1]
+keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
+        "storey_paths", "storey_paths_traversable"]
+lines = ["| seed | rule | P | R | F1 (worst house) | routes | routes between storeys | houses at both route bars |",
+         "|---|---|---|---|---|---|---|---|"]
+bins = [0, 1, 2, 3, 3.5, 4, 4.5, 5.01]
+rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours"]}
+for seed in os.environ["SEEDS"].split():
+    world = f"{out}/world-{seed}"
+    scans = open(f"{world}/scans.txt").read().split()[:5]
+    for rule in ["ours_5m", "ours"]:
+        tot = {k: 0 for k in keys}
+        worst, bars = 1.0, 0
+        for s in scans:
+            sc = json.load(open(f"{world}/{s}.{rule}.scores.json"))
+            for k in keys:
+                tot[k] += sc[k]
+            worst = min(worst, sc["f1"])
+            bars += sc["paths_traversable"] >= 27 and sc["storey_paths_traversable"] >= 8
+            truth = json.load(open(f"{world}/connectivity/{s}_connectivity.json"))
+            pred = {v["image_id"]: v for v in json.load(open(f"{world}/{s}.{rule}.json"))}
+            idx = {v["image_id"]: i for i, v in enumerate(truth)}
+            for i, v in enumerate(truth):
+                for j in range(i + 1, len(truth)):
+                    w = truth[j]
+                    if not (v["included"] and w["included"] and v["unobstructed"][j]):
+                        continue
+                    d = math.dist((v["pose"][3], v["pose"][7]), (w["pose"][3], w["pose"][7]))
+                    b = next(k for k in range(len(bins) - 1) if d < bins[k + 1])
+                    rec[rule][b][0] += 1
+                    rec[rule][b][1] += pred[v["image_id"]]["unobstructed"][idx[w["image_id"]]]
+        p = tot["correct_edges"] / max(tot["predicted_edges"], 1)
+        r = tot["correct_edges"] / max(tot["true_edges"], 1)
+        f1 = 2 * p * r / (p + r) if p + r else 0.0
+        name = "ours, 5 m" if rule == "ours_5m" else "ours, 3.5 m"
+        lines.append(f"| {seed} | {name} | {p:.3f} | {r:.3f} | {f1:.3f} ({worst:.3f}) | "
+                     f"{tot['paths_traversable']} of {tot['paths']} | "
+                     f"{tot['storey_paths_traversable']} of {tot['storey_paths']} | {bars} of {len(scans)} |")
+open(f"{out}/table.md", "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))
+rl = ["| true edge length (m) | true edges | recall, 5 m | recall, 3.5 m |", "|---|---|---|---|"]
+for k in range(len(bins) - 1):
+    n5, h5 = rec["ours_5m"][k]
+    n3, h3 = rec["ours"][k]
+    rl.append(f"| {bins[k]:g} to {min(bins[k + 1], 5):g} | {n5} | {h5 / max(n5, 1):.3f} | {h3 / max(n3, 1):.3f} |")
+open(f"{out}/recall.md", "w").write("\n".join(rl) + "\n")
+print("\n".join(rl))
+PY
