@@ -5,9 +5,10 @@
 # one-storey houses of seed 100 (graphs only: tiny skyboxes, no views); reported on 20 of seed 300
 # and on the two-storey houses below. Then those two-storey houses (configs/world_real_graphs.json,
 # real capture) mapped by our rule with the candidate distance following the world's longest edge
-# (configs/mapper_ours_5m.json) and, for the recall it loses, as shipped (3.5 m).
+# (configs/mapper_ours_5m.json) and, for the recall it loses, as shipped (3.5 m); likewise the
+# one-storey houses of seeds 100 and 300. The recall by edge length pools the two-storey houses.
 #   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [SEEDS="100 300"] scripts/reproduce/real_graphs.sh
-# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md}; the worlds stay in
+# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md, near_obstacles.md}; the worlds stay in
 # world-<seed>/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -16,6 +17,8 @@ bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/real_graphs}"
 real="${REAL:-../shared/data/connectivity}"
 seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500}"
+# One-storey houses of the same settings, as README's mapping tables have them (world-1s-SEED).
+one_storey="${ONE_STOREY:-100 300}"
 mkdir -p "$out/graphs"
 
 # The grid: graphs only, 20 one-storey houses of seed 100 (tuning) and of seed 300 (held out).
@@ -61,13 +64,16 @@ open(f"{out}/grid.md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY
 
-# Two-storey houses at the chosen settings, mapped at 5 m and at 3.5 m.
+# Two-storey houses at the chosen settings (and one-storey ones), mapped at 5 m and at 3.5 m.
 cp configs/world_real_graphs.json "$out/world.config.json"
 cp configs/mapper_ours_5m.json "$out/ours_5m.config.json"
 cp configs/mapper_ours.json "$out/ours.config.json"
-for seed in $seeds; do
-  world="$out/world-$seed"
-  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses 5 --storeys 2 \
+for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
+  seed="${spec#1s-}"
+  storeys=2
+  [ "$spec" = "$seed" ] || storeys=1
+  world="$out/world-$spec"
+  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses 5 --storeys "$storeys" \
     --config "$out/world.config.json"
   for scan in $(head -n 5 "$world/scans.txt"); do
     for rule in ours_5m ours; do
@@ -78,7 +84,7 @@ for seed in $seeds; do
 done
 "$bin" graph-stats "$real" "$out/graphs/s300-3.5-2.25/connectivity" "$out/graphs/s300-5.0-2.75/connectivity" \
   "$out/world-1500/connectivity" > "$out/stats.md"
-SEEDS="$seeds" python3 - "$out" <<'PY'
+SEEDS="$seeds" ONE_STOREY="$one_storey" python3 - "$out" <<'PY'
 import json, math, os, sys
 out = sys.argv[1]
 keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
@@ -87,7 +93,8 @@ lines = ["| seed | rule | P | R | F1 (worst house) | routes | routes between sto
          "|---|---|---|---|---|---|---|---|"]
 bins = [0, 1, 2, 3, 3.5, 4, 4.5, 5.01]
 rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours"]}
-for seed in os.environ["SEEDS"].split():
+one = ["1s-" + s for s in os.environ["ONE_STOREY"].split()]
+for seed in os.environ["SEEDS"].split() + one:
     world = f"{out}/world-{seed}"
     scans = open(f"{world}/scans.txt").read().split()[:5]
     for rule in ["ours_5m", "ours"]:
@@ -98,7 +105,8 @@ for seed in os.environ["SEEDS"].split():
             for k in keys:
                 tot[k] += sc[k]
             worst = min(worst, sc["f1"])
-            bars += sc["paths_traversable"] >= 27 and sc["storey_paths_traversable"] >= 8
+            bars += sc["paths_traversable"] >= 27 and (
+                sc["storey_paths"] == 0 or sc["storey_paths_traversable"] >= 8)
             truth = json.load(open(f"{world}/connectivity/{s}_connectivity.json"))
             pred = {v["image_id"]: v for v in json.load(open(f"{world}/{s}.{rule}.json"))}
             idx = {v["image_id"]: i for i, v in enumerate(truth)}
@@ -109,15 +117,19 @@ for seed in os.environ["SEEDS"].split():
                         continue
                     d = math.dist((v["pose"][3], v["pose"][7]), (w["pose"][3], w["pose"][7]))
                     b = next(k for k in range(len(bins) - 1) if d < bins[k + 1])
-                    rec[rule][b][0] += 1
-                    rec[rule][b][1] += pred[v["image_id"]]["unobstructed"][idx[w["image_id"]]]
+                    if seed not in one:
+                        rec[rule][b][0] += 1
+                        rec[rule][b][1] += pred[v["image_id"]]["unobstructed"][idx[w["image_id"]]]
         p = tot["correct_edges"] / max(tot["predicted_edges"], 1)
         r = tot["correct_edges"] / max(tot["true_edges"], 1)
         f1 = 2 * p * r / (p + r) if p + r else 0.0
         name = "ours, 5 m" if rule == "ours_5m" else "ours, 3.5 m"
-        lines.append(f"| {seed} | {name} | {p:.3f} | {r:.3f} | {f1:.3f} ({worst:.3f}) | "
+        label = f"{seed[3:]}, one storey" if seed in one else seed
+        storey_routes = (f"{tot['storey_paths_traversable']} of {tot['storey_paths']}"
+                         if tot["storey_paths"] else "-")
+        lines.append(f"| {label} | {name} | {p:.3f} | {r:.3f} | {f1:.3f} ({worst:.3f}) | "
                      f"{tot['paths_traversable']} of {tot['paths']} | "
-                     f"{tot['storey_paths_traversable']} of {tot['storey_paths']} | {bars} of {len(scans)} |")
+                     f"{storey_routes} | {bars} of {len(scans)} |")
 open(f"{out}/table.md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 rl = ["| true edge length (m) | true edges | recall, 5 m | recall, 3.5 m |", "|---|---|---|---|"]
@@ -128,3 +140,5 @@ for k in range(len(bins) - 1):
 open(f"{out}/recall.md", "w").write("\n".join(rl) + "\n")
 print("\n".join(rl))
 PY
+# How near the long true walks pass an obstacle, and how many the 5 m rule keeps.
+python3 scripts/reproduce/near_obstacles.py "$out" ours_5m 3.5 | tee "$out/near_obstacles.md"

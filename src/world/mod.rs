@@ -52,8 +52,12 @@ pub struct WorldConfig {
     /// Size of the mapper's views written with the object ground truth.
     pub view_width: u32,
     pub view_height: u32,
-    /// Longest ground-truth edge (m).
+    /// Longest ground-truth edge (m, in 3D).
     pub max_edge: f32,
+    /// Most a ground-truth edge climbs (m; none by default). With 1.2, the mapper's
+    /// `stairs_max_climb`, an edge along a flight joins neighbouring stops (0.93 m apart), not
+    /// stops two apart, however long `max_edge`.
+    pub max_climb: Option<f32>,
     /// The grid the viewpoints of a room are drawn around (m; jittered, plus one per doorway).
     pub spacing: f32,
     /// JPEG quality of the views (the skybox faces' is drawn per panorama: `capture.jpeg_quality`).
@@ -77,6 +81,7 @@ impl Default for WorldConfig {
             view_width: 640,
             view_height: 480,
             max_edge: 3.5,
+            max_climb: None,
             spacing: nav::SPACING,
             jpeg_quality: 90,
             views: true,
@@ -87,6 +92,11 @@ impl Default for WorldConfig {
 }
 
 impl WorldConfig {
+    /// The ground truth's longest edge and largest climb (m).
+    pub fn edge_limits(&self) -> (f32, f32) {
+        (self.max_edge, self.max_climb.unwrap_or(f32::INFINITY))
+    }
+
     /// Checks the settings' ranges.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: &str| Err(Error::Invalid(m.into()));
@@ -104,6 +114,9 @@ impl WorldConfig {
         }
         if self.max_edge.is_nan() || self.max_edge <= 0.0 {
             return bad("max_edge must be positive");
+        }
+        if self.max_climb.is_some_and(|c| !(c > 0.0 && c.is_finite())) {
+            return bad("max_climb must be positive");
         }
         if !(self.spacing >= 0.5 && self.spacing <= 10.0) {
             return bad("spacing must be in 0.5..=10 m");
@@ -425,12 +438,12 @@ impl House {
                 &points,
                 &levels,
                 |a, b| house.segment_blocked(a, b),
-                config.max_edge,
+                config.edge_limits(),
                 nav::Body::Round,
             );
             (points, un, vis)
         } else {
-            keep_largest(points, &levels, &house, config.max_edge)
+            keep_largest(points, &levels, &house, config.edge_limits())
         };
         house.viewpoints = points
             .iter()
@@ -531,10 +544,10 @@ fn keep_largest(
     points: Vec<nav::NavPoint>,
     levels: &nav::Levels,
     house: &House,
-    max_edge: f32,
+    limits: (f32, f32),
 ) -> (Vec<nav::NavPoint>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
     let blocked = |a, b| house.segment_blocked(a, b);
-    let (un, _) = nav::ground_truth_levels(&points, levels, blocked, max_edge, nav::Body::Grown);
+    let (un, _) = nav::ground_truth_levels(&points, levels, blocked, limits, nav::Body::Grown);
     let comp = nav::components(&un);
     let (main, _) = largest_component(&comp);
     let kept: Vec<nav::NavPoint> = points
@@ -543,7 +556,7 @@ fn keep_largest(
         .filter(|(_, c)| **c == main)
         .map(|(p, _)| p)
         .collect();
-    let (un, vis) = nav::ground_truth_levels(&kept, levels, blocked, max_edge, nav::Body::Round);
+    let (un, vis) = nav::ground_truth_levels(&kept, levels, blocked, limits, nav::Body::Round);
     (kept, un, vis)
 }
 

@@ -254,13 +254,14 @@ impl Levels {
 }
 
 /// The graph over `points` of a house of storeys for `body` (the ground truth with
-/// [`Body::Round`]): `(unobstructed, visible)` as n x n symmetric flag matrices. `blocked` is the
-/// line-of-sight test between two camera positions.
+/// [`Body::Round`]): `(unobstructed, visible)` as n x n symmetric flag matrices. An edge is at
+/// most `max_edge` long (in 3D) and climbs at most `max_climb`. `blocked` is the line-of-sight
+/// test between two camera positions.
 pub fn ground_truth_levels(
     points: &[NavPoint],
     levels: &Levels,
     blocked: impl Fn([f32; 3], [f32; 3]) -> bool,
-    max_edge: f32,
+    (max_edge, max_climb): (f32, f32),
     body: Body,
 ) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
     pair_flags(points.len(), |i, j| {
@@ -268,7 +269,8 @@ pub fn ground_truth_levels(
         let d =
             ((a.p[0] - b.p[0]).powi(2) + (a.p[1] - b.p[1]).powi(2) + (a.floor - b.floor).powi(2))
                 .sqrt();
-        let walk = d <= max_edge && levels.walkable(a, b, body);
+        let walk =
+            d <= max_edge && (a.floor - b.floor).abs() <= max_climb && levels.walkable(a, b, body);
         let sight = walk
             || !blocked(
                 [a.p[0], a.p[1], a.floor + CAMERA_HEIGHT],

@@ -398,6 +398,45 @@ fn a_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor(
 }
 
 #[test]
+fn a_climb_limit_keeps_a_flights_edges_between_neighbouring_stops() {
+    // At 5 m the ground truth reaches stops two apart on a flight (1.67 to 1.86 m up); with
+    // `max_climb` 1.2 it joins only neighbouring ones (0.93 m), and the house stays one component.
+    let long = WorldConfig {
+        storeys: 2,
+        max_edge: 5.0,
+        ..tiny_world()
+    };
+    let limited = WorldConfig {
+        max_climb: Some(1.2),
+        ..long.clone()
+    };
+    let largest_climb = |house: &House| -> f64 {
+        let vps = &house.viewpoints;
+        let mut top = 0.0f64;
+        for (i, v) in vps.iter().enumerate() {
+            for (j, w) in vps.iter().enumerate() {
+                if v.unobstructed[j] && i != j {
+                    top = top.max((v.pose[11] - w.pose[11]).abs());
+                }
+            }
+        }
+        top
+    };
+    let mut over = 0;
+    for seed in 0..3 {
+        let house = House::generate(seed, 0, &long);
+        over += usize::from(largest_climb(&house) > 1.2);
+        let house = House::generate(seed, 0, &limited);
+        assert!(largest_climb(&house) <= 1.2, "seed {seed}");
+        check_storeys(&house, 2, seed);
+    }
+    assert!(
+        over > 0,
+        "no house climbs more than 1.2 m without the limit"
+    );
+}
+
+#[test]
 fn a_three_storey_house_reaches_every_storey_through_its_two_flights() {
     // Plans of up to 8 rooms: the most the world draws, whose rooms are the smallest.
     let config = WorldConfig {
