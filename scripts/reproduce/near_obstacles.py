@@ -5,7 +5,8 @@ judged (`map --decisions`), the distance from the straight walk to the nearest o
 storey in `layout.json` (`why_false.py`'s walls and footprints, the stairwell left out), and whether
 the walk was kept, failed the floor test (share or run), or failed otherwise (the witness under a
 tripod, a demotion). Walks within 0.3 m of a potted plant's pot, whose leaves spread 0.32 m, are
-counted apart. A diagnostic, not a measurement.
+counted apart. A true walk keeps the body's 0.1 m from every obstacle, so the nearest bucket starts
+there. A diagnostic, not a measurement.
 
     python3 scripts/reproduce/near_obstacles.py OUT [RULE] [MIN]
 reads OUT/world-*/{scans.txt, SCAN.RULE.pairs.json, connectivity, SCAN/layout.json}; RULE
@@ -74,7 +75,7 @@ def main():
                     continue
                 if not truth[idx[d["a_id"]]]["unobstructed"][idx[d["b_id"]]]:
                     continue
-                a, b = pos[d["a"]], pos[d["b"]]
+                a, b = pos[idx[d["a_id"]]], pos[idx[d["b_id"]]]
                 here = [(n, r) for n, r in obst.get(storey_of.get(d["a_id"], 0), []) if n != "stairwell"]
                 near = min((segment_rect(a, b, r) for _, r in here), default=9.0)
                 plant = min((segment_rect(a, b, r) for n, r in here if n == "potted plant"), default=9.0)

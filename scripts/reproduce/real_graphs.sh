@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
 # Houses whose navigation graphs are shaped like the real scans' (issue 25): `max_edge` and
 # `spacing` chosen by the Kolmogorov-Smirnov distance of the edge lengths and of each viewpoint's
-# nearest other one to the 90 real Matterport3D graphs (../shared/data/connectivity), on 20
-# one-storey houses of seed 100 (graphs only: tiny skyboxes, no views); reported on 20 of seed 300
-# and on the two-storey houses below. Then those two-storey houses (configs/world_real_graphs.json,
+# nearest other one to the 90 real Matterport3D graphs (../shared/data/connectivity), on 60
+# one-storey houses of seeds 100, 500 and 1100 (graphs only: tiny skyboxes, no views); reported
+# on 40 of seeds 300 and 1300 and on the two-storey houses below. Then those two-storey houses (configs/world_real_graphs.json,
 # real capture) mapped by our rule with the candidate distance following the world's longest edge
 # (configs/mapper_ours_5m.json) and, for the recall it loses, as shipped (3.5 m); likewise the
 # one-storey houses of seeds 100 and 300. The recall by edge length pools the two-storey houses.
-#   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [SEEDS="100 300"] scripts/reproduce/real_graphs.sh
-# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md, near_obstacles.md}; the worlds stay in
-# world-<seed>/.
+#   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [OUT=results/mapping/real_graphs]
+#     [SEEDS="100 300 ..."] [ONE_STOREY="100 300"] [STATS_SEED=1500] scripts/reproduce/real_graphs.sh
+# A world already in OUT is mapped again, not drawn again: remove it after changing the settings.
+# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md, near_obstacles.md};
+# the worlds stay in world-<seed>/ and graphs/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source scripts/reproduce/map_score.sh
@@ -21,8 +23,9 @@ seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500}"
 one_storey="${ONE_STOREY:-100 300}"
 mkdir -p "$out/graphs"
 
-# The grid: graphs only, 20 one-storey houses of seed 100 (tuning) and of seed 300 (held out).
-for gseed in 100 300; do
+# The grid: graphs only, 20 one-storey houses of each of seeds 100, 500 and 1100 (tuning) and of
+# 300 and 1300 (held out).
+for gseed in 100 500 1100 300 1300; do
   for me in 3.5 4.5 5.0 5.5; do
     for sp in 2.25 2.5 2.75 3.0; do
       g="$out/graphs/s$gseed-$me-$sp"
@@ -35,11 +38,11 @@ python3 - "$real" "$out" <<'PY'
 import bisect, glob, json, math, sys
 real_dir, out = sys.argv[1:3]
 
-def shape(d):
+def shape(*dirs):
     """Horizontal lengths of the edges between included viewpoints, and each included
     viewpoint's distance (3D) to its nearest other one, as `graph-stats` takes them."""
     edges, nearest = [], []
-    for f in sorted(glob.glob(f"{d}/*_connectivity.json")):
+    for f in sorted(f for d in dirs for f in glob.glob(f"{d}/*_connectivity.json")):
         t = json.load(open(f))
         inc = [i for i, v in enumerate(t) if v["included"]]
         p = {i: (t[i]["pose"][3], t[i]["pose"][7], t[i]["pose"][11]) for i in inc}
@@ -55,10 +58,11 @@ def ks(a, b):
 real = shape(real_dir)
 lines = ["| houses | max_edge | spacing | edges | KS edge length | KS nearest viewpoint |",
          "|---|---|---|---|---|---|"]
-for gseed, what in [(100, "seed 100 (tuning)"), (300, "seed 300 (held out)")]:
+for seeds, what in [((100, 500, 1100), "seeds 100, 500, 1100 (tuning)"),
+                    ((300, 1300), "seeds 300, 1300 (held out)")]:
     for me in ["3.5", "4.5", "5.0", "5.5"]:
         for sp in ["2.25", "2.5", "2.75", "3.0"]:
-            e, n = shape(f"{out}/graphs/s{gseed}-{me}-{sp}/connectivity")
+            e, n = shape(*(f"{out}/graphs/s{g}-{me}-{sp}/connectivity" for g in seeds))
             lines.append(f"| {what} | {me} | {sp} | {len(e)} | {ks(real[0], e):.3f} | {ks(real[1], n):.3f} |")
 open(f"{out}/grid.md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
@@ -82,8 +86,13 @@ for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
     done
   done
 done
+# The shapes side by side: seed 300 (graphs only) at the default and the chosen settings, and the
+# two-storey houses of STATS_SEED (one of SEEDS).
+stats_seed="${STATS_SEED:-1500}"
+stats_world=()
+[ -d "$out/world-$stats_seed/connectivity" ] && stats_world=("$out/world-$stats_seed/connectivity")
 "$bin" graph-stats "$real" "$out/graphs/s300-3.5-2.25/connectivity" "$out/graphs/s300-5.0-2.75/connectivity" \
-  "$out/world-1500/connectivity" > "$out/stats.md"
+  "${stats_world[@]}" > "$out/stats.md"
 SEEDS="$seeds" ONE_STOREY="$one_storey" python3 - "$out" <<'PY'
 import json, math, os, sys
 out = sys.argv[1]
@@ -91,7 +100,7 @@ keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traver
         "storey_paths", "storey_paths_traversable"]
 lines = ["| seed | rule | P | R | F1 (worst house) | routes | routes between storeys | houses at both route bars |",
          "|---|---|---|---|---|---|---|---|"]
-bins = [0, 1, 2, 3, 3.5, 4, 4.5, 5.01]
+bins = [0, 1, 2, 3, 3.5, 4, 4.5, math.inf]
 rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours"]}
 one = ["1s-" + s for s in os.environ["ONE_STOREY"].split()]
 for seed in os.environ["SEEDS"].split() + one:
@@ -136,7 +145,8 @@ rl = ["| true edge length (m) | true edges | recall, 5 m | recall, 3.5 m |", "|-
 for k in range(len(bins) - 1):
     n5, h5 = rec["ours_5m"][k]
     n3, h3 = rec["ours"][k]
-    rl.append(f"| {bins[k]:g} to {min(bins[k + 1], 5):g} | {n5} | {h5 / max(n5, 1):.3f} | {h3 / max(n3, 1):.3f} |")
+    upper = f"{bins[k + 1]:g}" if bins[k + 1] < math.inf else "the longest"
+    rl.append(f"| {bins[k]:g} to {upper} | {n5} | {h5 / max(n5, 1):.3f} | {h3 / max(n3, 1):.3f} |")
 open(f"{out}/recall.md", "w").write("\n".join(rl) + "\n")
 print("\n".join(rl))
 PY

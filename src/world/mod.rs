@@ -56,7 +56,8 @@ pub struct WorldConfig {
     pub max_edge: f32,
     /// Most a ground-truth edge climbs (m; none by default). With 1.2, the mapper's
     /// `stairs_max_climb`, an edge along a flight joins neighbouring stops (0.93 m apart), not
-    /// stops two apart, however long `max_edge`.
+    /// stops two apart, however long `max_edge`. Below a stop's 0.93 m no edge reaches an upper
+    /// storey, and the house keeps its largest storey alone.
     pub max_climb: Option<f32>,
     /// The grid the viewpoints of a room are drawn around (m; jittered, plus one per doorway).
     pub spacing: f32,
@@ -92,9 +93,12 @@ impl Default for WorldConfig {
 }
 
 impl WorldConfig {
-    /// The ground truth's longest edge and largest climb (m).
-    pub fn edge_limits(&self) -> (f32, f32) {
-        (self.max_edge, self.max_climb.unwrap_or(f32::INFINITY))
+    /// The ground truth's longest edge and largest climb.
+    fn edge_limits(&self) -> nav::EdgeLimits {
+        nav::EdgeLimits {
+            length: self.max_edge,
+            climb: self.max_climb.unwrap_or(f32::INFINITY),
+        }
     }
 
     /// Checks the settings' ranges.
@@ -116,7 +120,7 @@ impl WorldConfig {
             return bad("max_edge must be positive");
         }
         if self.max_climb.is_some_and(|c| !(c > 0.0 && c.is_finite())) {
-            return bad("max_climb must be positive");
+            return bad("max_climb must be positive and finite");
         }
         if !(self.spacing >= 0.5 && self.spacing <= 10.0) {
             return bad("spacing must be in 0.5..=10 m");
@@ -544,7 +548,7 @@ fn keep_largest(
     points: Vec<nav::NavPoint>,
     levels: &nav::Levels,
     house: &House,
-    limits: (f32, f32),
+    limits: nav::EdgeLimits,
 ) -> (Vec<nav::NavPoint>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
     let blocked = |a, b| house.segment_blocked(a, b);
     let (un, _) = nav::ground_truth_levels(&points, levels, blocked, limits, nav::Body::Grown);

@@ -253,15 +253,23 @@ impl Levels {
     }
 }
 
+/// How long a ground-truth edge may be and how much it may climb (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EdgeLimits {
+    /// In 3D, from floor to floor.
+    pub length: f32,
+    /// Between the two floors.
+    pub climb: f32,
+}
+
 /// The graph over `points` of a house of storeys for `body` (the ground truth with
-/// [`Body::Round`]): `(unobstructed, visible)` as n x n symmetric flag matrices. An edge is at
-/// most `max_edge` long (in 3D) and climbs at most `max_climb`. `blocked` is the line-of-sight
-/// test between two camera positions.
+/// [`Body::Round`]): `(unobstructed, visible)` as n x n symmetric flag matrices, every edge within
+/// `limits`. `blocked` is the line-of-sight test between two camera positions.
 pub fn ground_truth_levels(
     points: &[NavPoint],
     levels: &Levels,
     blocked: impl Fn([f32; 3], [f32; 3]) -> bool,
-    (max_edge, max_climb): (f32, f32),
+    limits: EdgeLimits,
     body: Body,
 ) -> (Vec<Vec<bool>>, Vec<Vec<bool>>) {
     pair_flags(points.len(), |i, j| {
@@ -269,8 +277,9 @@ pub fn ground_truth_levels(
         let d =
             ((a.p[0] - b.p[0]).powi(2) + (a.p[1] - b.p[1]).powi(2) + (a.floor - b.floor).powi(2))
                 .sqrt();
-        let walk =
-            d <= max_edge && (a.floor - b.floor).abs() <= max_climb && levels.walkable(a, b, body);
+        let walk = d <= limits.length
+            && (a.floor - b.floor).abs() <= limits.climb
+            && levels.walkable(a, b, body);
         let sight = walk
             || !blocked(
                 [a.p[0], a.p[1], a.floor + CAMERA_HEIGHT],
@@ -296,7 +305,7 @@ mod tests {
     #[test]
     fn viewpoints_stand_on_a_grid_of_the_spacing_plus_one_per_doorway() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let plan = super::super::plan::generate(&mut rng, 6);
+        let plan = crate::world::plan::generate(&mut rng, 6);
         for spacing in [2.25f32, 2.75, 4.0] {
             // On a free floor every grid cell finds its point: round(side / spacing) cells a side,
             // at least one.

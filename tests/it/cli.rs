@@ -210,7 +210,11 @@ fn bad_world_settings_are_rejected() {
         "0.1",
     ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("spacing"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("spacing must be in 0.5..=10"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]

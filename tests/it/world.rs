@@ -398,6 +398,63 @@ fn a_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor(
 }
 
 #[test]
+fn the_spacing_setting_draws_the_viewpoints_of_a_house() {
+    // The same plans with a wider grid: fewer viewpoints, the doorways' kept.
+    let dense = tiny_world();
+    let sparse = WorldConfig {
+        spacing: 4.0,
+        ..tiny_world()
+    };
+    for seed in 0..3 {
+        let (a, b) = (
+            House::generate(seed, 0, &dense),
+            House::generate(seed, 0, &sparse),
+        );
+        assert!(
+            b.viewpoints.len() < a.viewpoints.len(),
+            "seed {seed}: {} viewpoints at 4 m, {} at 2.25 m",
+            b.viewpoints.len(),
+            a.viewpoints.len()
+        );
+    }
+}
+
+#[test]
+fn bad_climb_and_spacing_limits_are_refused() {
+    for (config, what) in [
+        (
+            WorldConfig {
+                max_climb: Some(0.0),
+                ..WorldConfig::default()
+            },
+            "max_climb",
+        ),
+        (
+            WorldConfig {
+                max_climb: Some(f32::INFINITY),
+                ..WorldConfig::default()
+            },
+            "max_climb",
+        ),
+        (
+            WorldConfig {
+                spacing: f32::NAN,
+                ..WorldConfig::default()
+            },
+            "spacing",
+        ),
+    ] {
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains(what), "{e}");
+    }
+    let limited = WorldConfig {
+        max_climb: Some(1.2),
+        ..WorldConfig::default()
+    };
+    assert!(limited.validate().is_ok());
+}
+
+#[test]
 fn a_climb_limit_keeps_a_flights_edges_between_neighbouring_stops() {
     // At 5 m the ground truth reaches stops two apart on a flight (1.67 to 1.86 m up); with
     // `max_climb` 1.2 it joins only neighbouring ones (0.93 m), and the house stays one component.
