@@ -6,7 +6,8 @@ storey in `layout.json` (`why_false.py`'s walls and footprints, the stairwell le
 the walk was kept, failed the floor test (share or run), or failed otherwise (the witness under a
 tripod, a demotion). Walks within 0.3 m of a potted plant's pot, whose leaves spread 0.32 m, are
 counted apart. A true walk keeps the body's 0.1 m from every obstacle, so the nearest bucket starts
-there. A diagnostic, not a measurement.
+there. A second table takes the walks of 1 m or more with nothing within 0.25 m by their length,
+half a metre at a time. A diagnostic, not a measurement.
 
     python3 scripts/reproduce/near_obstacles.py OUT [RULE] [MIN]
 reads OUT/world-*/{scans.txt, SCAN.RULE.pairs.json, connectivity, SCAN/layout.json}; RULE
@@ -59,6 +60,7 @@ def main():
     rule = sys.argv[2] if len(sys.argv) > 2 else "ours_5m"
     least = float(sys.argv[3]) if len(sys.argv) > 3 else 3.5
     count = collections.Counter()
+    clear = collections.defaultdict(lambda: (0, 0))
     for world in sorted(glob.glob(f"{out}/world-*")):
         for scan in open(f"{world}/scans.txt").read().split()[:5]:
             pairs = f"{world}/{scan}.{rule}.pairs.json"
@@ -71,7 +73,7 @@ def main():
             idx = {v["image_id"]: i for i, v in enumerate(truth)}
             pos = [(v["pose"][3], v["pose"][7]) for v in truth]
             for d in json.load(open(pairs)):
-                if d["climb"] > 0.25 or d["distance"] < least:
+                if d["climb"] > 0.25 or d["distance"] < 1.0:
                     continue
                 if not truth[idx[d["a_id"]]]["unobstructed"][idx[d["b_id"]]]:
                     continue
@@ -81,13 +83,23 @@ def main():
                 plant = min((segment_rect(a, b, r) for n, r in here if n == "potted plant"), default=9.0)
                 floor_failed = d["floor"] is not None and (d["floor"] > 0.03 or d["floor_run"] > 3)
                 state = "kept" if d["navigable"] else ("floor" if floor_failed else "other")
-                count[(kind(near, plant), state)] += 1
+                if near >= 0.25 and plant >= 0.3:
+                    band = math.floor(d["distance"] * 2) / 2
+                    clear[band] = (clear[band][0] + 1, clear[band][1] + d["navigable"])
+                if d["distance"] >= least:
+                    count[(kind(near, plant), state)] += 1
     print(f"| true level walks of {least:g} m or more ({rule}) | walks | kept | failed the floor test | failed otherwise |")
     print("|---|---|---|---|---|")
     for k in ["nothing within 0.25 m", "an obstacle 0.15 to 0.25 m off", "an obstacle 0.10 to 0.15 m off",
               "within 0.3 m of a plant's pot"]:
         n = sum(count[(k, s)] for s in ["kept", "floor", "other"])
         print(f"| {k} | {n} | {count[(k, 'kept')]} | {count[(k, 'floor')]} | {count[(k, 'other')]} |")
+    print()
+    print(f"| true level walks with nothing within 0.25 m ({rule}), length (m) | walks | kept |")
+    print("|---|---|---|")
+    for band in sorted(clear):
+        n, kept = clear[band]
+        print(f"| {band:g} to {band + 0.5:g} | {n} | {kept} ({kept / n:.0%}) |")
 
 
 if __name__ == "__main__":
