@@ -399,7 +399,7 @@ fn a_two_storey_house_is_one_component_through_its_stairs_never_through_a_floor(
 
 #[test]
 fn the_spacing_setting_draws_the_viewpoints_of_a_house() {
-    // The same plans with a wider grid: fewer viewpoints, the doorways' kept.
+    // The same plans with a wider grid: fewer viewpoints.
     let dense = tiny_world();
     let sparse = WorldConfig {
         spacing: 4.0,
