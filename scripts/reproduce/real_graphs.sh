@@ -10,7 +10,8 @@
 #   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [OUT=results/mapping/real_graphs]
 #     [SEEDS="100 300 ..."] [ONE_STOREY="100 300"] [STATS_SEED=1500] scripts/reproduce/real_graphs.sh
 # A world already in OUT is mapped again, not drawn again: remove it after changing the settings.
-# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md, near_obstacles.md};
+# Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md, near_obstacles.md,
+# failures.txt};
 # the worlds stay in world-<seed>/ and graphs/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -152,3 +153,5 @@ print("\n".join(rl))
 PY
 # How near the long true walks pass an obstacle, and how many the 5 m rule keeps.
 python3 scripts/reproduce/near_obstacles.py "$out" ours_5m 3.5 | tee "$out/near_obstacles.md"
+# Which false edges spoil the routes of the houses that miss a route bar.
+RULE=ours_5m python3 scripts/reproduce/storeys_failures.py "$out" > "$out/failures.txt"

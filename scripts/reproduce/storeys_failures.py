@@ -9,9 +9,10 @@ carrying at least 5% are listed with their floor test (`map --decisions`), what 
 meets in `layout.json` (`why_false.py`) and, for a join (`connect_components`), the true candidate
 pairs between the two pieces it joined, least mismatched first. A diagnostic, not a measurement.
 
-    python3 scripts/reproduce/storeys_failures.py OUT [SEED ...]
-reads OUT/world-SEED/{scans.txt, SCAN.ours.json, SCAN.ours.pairs.json, SCAN.ours.scores.json,
-connectivity, SCAN/layout.json} as `storeys.sh` leaves them (every world-* folder without SEEDs).
+    [RULE=ours] python3 scripts/reproduce/storeys_failures.py OUT [SEED ...]
+reads OUT/world-SEED/{scans.txt, SCAN.RULE.json, SCAN.RULE.pairs.json, SCAN.RULE.scores.json,
+connectivity, SCAN/layout.json} as `storeys.sh` leaves them (every world-* folder without SEEDs;
+RULE=ours_5m for `real_graphs.sh`'s).
 """
 import collections
 import json
@@ -22,6 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import why_false  # noqa: E402
 
 ROUTES, STOREY_ROUTES, CARRY = 27, 8, 0.05
+RULE = os.environ.get("RULE", "ours")
 
 
 def fewest_edge_paths(pa, cand):
@@ -54,12 +56,13 @@ def pieces_of(n, decisions):
 
 
 def house(world, scan):
-    scores = json.load(open(f"{world}/{scan}.ours.scores.json"))
-    if scores["paths_traversable"] >= ROUTES and scores["storey_paths_traversable"] >= STOREY_ROUTES:
+    scores = json.load(open(f"{world}/{scan}.{RULE}.scores.json"))
+    storeys_met = scores["storey_paths"] == 0 or scores["storey_paths_traversable"] >= STOREY_ROUTES
+    if scores["paths_traversable"] >= ROUTES and storeys_met:
         return None
     truth = json.load(open(f"{world}/connectivity/{scan}_connectivity.json"))
-    pred = json.load(open(f"{world}/{scan}.ours.json"))
-    decisions = json.load(open(f"{world}/{scan}.ours.pairs.json"))
+    pred = json.load(open(f"{world}/{scan}.{RULE}.json"))
+    decisions = json.load(open(f"{world}/{scan}.{RULE}.pairs.json"))
     layout = json.load(open(f"{world}/{scan}/layout.json"))
     n = len(truth)
     pa = [[j for j, u in enumerate(v["unobstructed"]) if u] for v in pred]
@@ -115,12 +118,12 @@ def house(world, scan):
 def main():
     out = sys.argv[1]
     seeds = sys.argv[2:] or sorted((f[len("world-"):] for f in os.listdir(out) if f.startswith("world-")),
-                                   key=int)
+                                   key=lambda s: (s.startswith("1s-"), int(s.removeprefix("1s-"))))
     missing = 0
     for seed in seeds:
         world = f"{out}/world-{seed}"
         for scan in open(f"{world}/scans.txt").read().split():
-            if not os.path.exists(f"{world}/{scan}.ours.scores.json"):
+            if not os.path.exists(f"{world}/{scan}.{RULE}.scores.json"):
                 continue
             lines = house(world, scan)
             if lines:
