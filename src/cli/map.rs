@@ -329,6 +329,16 @@ pub fn floor_pair(args: &FloorPairArgs) -> Result<()> {
         if t.clear { "passes:" } else { "fails:" },
         100.0 * config.floor_max_mismatch
     );
+    match t.pair_deviation {
+        Some(d) => println!(
+            "the walk's own colour transfer strays {d:.3} (log units) from the pair's (limit {})",
+            config.floor_pair_limit
+        ),
+        None if config.floor().photometric.is_some() => {
+            println!("no pair's transfer: fewer than 40 points of floor around both cameras")
+        }
+        None => {}
+    }
     crate::io::write_image(&args.out, &t.picture)?;
     println!("picture -> {}", args.out.display());
     Ok(())

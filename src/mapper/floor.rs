@@ -586,7 +586,7 @@ pub fn pair_transfer(
 /// How far the walk's own transfer carries its points' colours from where `pair` carries them:
 /// the median over the points seen on both maps and unclipped of the largest channel's
 /// difference (log units); `None` without such points.
-fn transfer_deviation(
+pub fn transfer_deviation(
     ma: &FloorMap,
     mb: &FloorMap,
     walk: &WalkTest,

@@ -188,6 +188,11 @@ fn the_free_floor_rule_drops_the_blocked_pairs_of_the_distance_rule() {
         text.contains("% differ (pass") || text.contains("% differ (fail"),
         "{text}"
     );
+    // Our rule compares colours photometrically: the pair's transfer is reported either way.
+    assert!(
+        text.contains("from the pair's (limit 0.4)") || text.contains("no pair's transfer"),
+        "{text}"
+    );
     assert!(image::open(&png).is_ok());
     // An unknown viewpoint is named.
     let o = wayfinder(&[
