@@ -3,9 +3,11 @@
 # `spacing` chosen by the Kolmogorov-Smirnov distance of the edge lengths and of each viewpoint's
 # nearest other one to the 90 real Matterport3D graphs (../shared/data/connectivity), on 60
 # one-storey houses of seeds 100, 500 and 1100 (graphs only: tiny skyboxes, no views); reported
-# on 40 of seeds 300 and 1300 and on the two-storey houses below. Then those two-storey houses (configs/world_real_graphs.json,
-# real capture) mapped by our rule with the candidate distance following the world's longest edge
-# (configs/mapper_ours_5m.json) and, for the recall it loses, as shipped (3.5 m); likewise the
+# on 40 of seeds 300 and 1300 and on the two-storey houses below. Then those two-storey houses
+# (configs/world_real_graphs.json, real capture) mapped by our rule with the candidate distance
+# following the world's longest edge
+# (configs/mapper_ours_5m.json), for the recall it loses as shipped (3.5 m), and by the thesis's
+# rule (configs/mapper.json: 2.25 m, objects from the annotations, SIFT); likewise the
 # one-storey houses of seeds 100 and 300. The recall by edge length pools the two-storey houses.
 #   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [OUT=results/mapping/real_graphs]
 #     [SEEDS="100 300 ..."] [ONE_STOREY="100 300"] [STATS_SEED=1500] scripts/reproduce/real_graphs.sh
@@ -73,6 +75,7 @@ PY
 cp configs/world_real_graphs.json "$out/world.config.json"
 cp configs/mapper_ours_5m.json "$out/ours_5m.config.json"
 cp configs/mapper_ours.json "$out/ours.config.json"
+cp configs/mapper.json "$out/thesis.config.json"
 for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
   seed="${spec#1s-}"
   storeys=2
@@ -81,7 +84,7 @@ for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
   [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses 5 --storeys "$storeys" \
     --config "$out/world.config.json"
   for scan in $(head -n 5 "$world/scans.txt"); do
-    for rule in ours_5m ours; do
+    for rule in ours_5m ours thesis; do
       map_score "$world" "$scan" "$out/$rule.config.json" "$world/$scan.$rule.json" \
         "$world/$scan.$rule.scores.json" --objects annotations --decisions "$world/$scan.$rule.pairs.json"
     done
@@ -102,12 +105,12 @@ keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traver
 lines = ["| seed | rule | P | R | F1 (worst house) | routes | routes between storeys | houses at both route bars |",
          "|---|---|---|---|---|---|---|---|"]
 bins = [0, 1, 2, 3, 3.5, 4, 4.5, math.inf]
-rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours"]}
+rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours", "thesis"]}
 one = ["1s-" + s for s in os.environ["ONE_STOREY"].split()]
 for seed in os.environ["SEEDS"].split() + one:
     world = f"{out}/world-{seed}"
     scans = open(f"{world}/scans.txt").read().split()[:5]
-    for rule in ["ours_5m", "ours"]:
+    for rule in ["ours_5m", "ours", "thesis"]:
         tot = {k: 0 for k in keys}
         worst, bars = 1.0, 0
         for s in scans:
@@ -133,7 +136,7 @@ for seed in os.environ["SEEDS"].split() + one:
         p = tot["correct_edges"] / max(tot["predicted_edges"], 1)
         r = tot["correct_edges"] / max(tot["true_edges"], 1)
         f1 = 2 * p * r / (p + r) if p + r else 0.0
-        name = "ours, 5 m" if rule == "ours_5m" else "ours, 3.5 m"
+        name = {"ours_5m": "ours, 5 m", "ours": "ours, 3.5 m", "thesis": "thesis"}[rule]
         label = f"{seed[3:]}, one storey" if seed in one else seed
         storey_routes = (f"{tot['storey_paths_traversable']} of {tot['storey_paths']}"
                          if tot["storey_paths"] else "-")
