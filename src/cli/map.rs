@@ -335,7 +335,10 @@ pub fn floor_pair(args: &FloorPairArgs) -> Result<()> {
             config.floor_pair_limit
         ),
         None if config.floor().photometric.is_some() => {
-            println!("no pair's transfer: fewer than 40 points of floor around both cameras")
+            println!(
+                "no pair's transfer: fewer than {} points of floor around both cameras",
+                crate::mapper::floor::PAIR_MIN_POINTS
+            )
         }
         None => {}
     }

@@ -530,13 +530,26 @@ pub fn test_walk(
     let mut walk = test_points(ma, mb, a, b, walk_points(a, b, s), s);
     judge_texture(&mut walk, ma, mb, s);
     if s.pair_limit > 0.0
-        && let Some(limits) = &s.photometric
-        && let Some(pair) = pair_transfer(ma, mb, a, b, s, limits)
-        && transfer_deviation(ma, mb, &walk, &pair, s).is_some_and(|d| d > s.pair_limit)
+        && pair_deviation(ma, mb, a, b, &walk, s).is_some_and(|d| d > s.pair_limit)
     {
         walk.penalty = PAIR_PENALTY;
     }
     walk
+}
+
+/// How far `walk`'s own colour transfer strays from the pair's ([`pair_transfer`],
+/// [`transfer_deviation`]), which `pair_limit` bounds; `None` where the comparison is not
+/// photometric or the pair has no transfer.
+pub fn pair_deviation(
+    ma: &FloorMap,
+    mb: &FloorMap,
+    a: [f64; 2],
+    b: [f64; 2],
+    walk: &WalkTest,
+    s: &FloorSettings,
+) -> Option<f64> {
+    let pair = pair_transfer(ma, mb, a, b, s, s.photometric.as_ref()?)?;
+    transfer_deviation(ma, mb, walk, &pair, s)
 }
 
 /// With `pair_limit`, a walk whose own transfer strays from the pair's counts as if this share
@@ -550,7 +563,7 @@ const PAIR_STEP: f64 = 0.1;
 /// How far from either camera [`pair_transfer`]'s points lie at most (m).
 const PAIR_REACH: f64 = 2.5;
 /// The fewest points [`pair_transfer`] fits on.
-const PAIR_MIN_POINTS: usize = 40;
+pub const PAIR_MIN_POINTS: usize = 40;
 
 /// The transfer from `ma`'s colours to `mb`'s fitted as [`Transfer::fit`] fits a walk's, on the
 /// points every `PAIR_STEP` within `PAIR_REACH` of both cameras (at `a` and `b`) and beyond the
@@ -586,7 +599,7 @@ pub fn pair_transfer(
 /// How far the walk's own transfer carries its points' colours from where `pair` carries them:
 /// the median over the points seen on both maps and unclipped of the largest channel's
 /// difference (log units); `None` without such points.
-pub fn transfer_deviation(
+fn transfer_deviation(
     ma: &FloorMap,
     mb: &FloorMap,
     walk: &WalkTest,

@@ -417,9 +417,10 @@ pub struct PairTest {
     pub mismatch: f64,
     /// `floor_pair_limit`'s penalty in that share (the walk's own transfer strays from the pair's).
     pub penalty: f64,
-    /// How far the walk's own colour transfer strays from the pair's ([`floor::transfer_deviation`],
+    /// How far the walk's own colour transfer strays from the pair's ([`floor::pair_deviation`],
     /// log units), which `floor_pair_limit` bounds; `None` where the pair has no transfer (fewer
-    /// than 40 points of floor around both cameras) or the test is not photometric.
+    /// than [`floor::PAIR_MIN_POINTS`] points of floor around both cameras) or the test is not
+    /// photometric.
     pub pair_deviation: Option<f64>,
     /// The most differing points in a row along one lane.
     pub run: usize,
@@ -471,11 +472,7 @@ pub fn floor_pair(
     let settings = config.floor();
     let same_floor = same_floor(va, vb, config);
     let walk = floor::test_walk(&ma, &mb, a, b, &settings);
-    let pair_deviation = settings
-        .photometric
-        .as_ref()
-        .and_then(|limits| floor::pair_transfer(&ma, &mb, a, b, &settings, limits))
-        .and_then(|pair| floor::transfer_deviation(&ma, &mb, &walk, &pair, &settings));
+    let pair_deviation = floor::pair_deviation(&ma, &mb, a, b, &walk, &settings);
     let (mismatch, run, clear) = if same_floor {
         (
             walk.mismatch(),
