@@ -78,9 +78,10 @@ def main():
                 if not truth[idx[d["a_id"]]]["unobstructed"][idx[d["b_id"]]]:
                     continue
                 a, b = pos[idx[d["a_id"]]], pos[idx[d["b_id"]]]
-                here = [(n, r) for n, r in obst.get(storey_of.get(d["a_id"], 0), []) if n != "stairwell"]
-                near = min((segment_rect(a, b, r) for _, r in here), default=9.0)
-                plant = min((segment_rect(a, b, r) for n, r in here if n == "potted plant"), default=9.0)
+                here = [(n, segment_rect(a, b, r))
+                        for n, r in obst.get(storey_of.get(d["a_id"], 0), []) if n != "stairwell"]
+                near = min((x for _, x in here), default=9.0)
+                plant = min((x for n, x in here if n == "potted plant"), default=9.0)
                 floor_failed = d["floor"] is not None and (d["floor"] > 0.03 or d["floor_run"] > 3)
                 state = "kept" if d["navigable"] else ("floor" if floor_failed else "other")
                 if near >= 0.25 and plant >= 0.3:

@@ -97,32 +97,25 @@ stats_world=()
 [ -d "$out/world-$stats_seed/connectivity" ] && stats_world=("$out/world-$stats_seed/connectivity")
 "$bin" graph-stats "$real" "$out/graphs/s300-3.5-2.25/connectivity" "$out/graphs/s300-5.0-2.75/connectivity" \
   "${stats_world[@]}" > "$out/stats.md"
-SEEDS="$seeds" ONE_STOREY="$one_storey" python3 - "$out" <<'PY'
+SEEDS="$seeds" ONE_STOREY="$one_storey" PYTHONPATH=scripts/reproduce python3 - "$out" <<'PY'
 import json, math, os, sys
+from pooled import pooled, prf
 out = sys.argv[1]
-keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
-        "storey_paths", "storey_paths_traversable"]
 lines = ["| seed | rule | P | R | F1 (worst house) | routes | routes between storeys | houses at both route bars |",
          "|---|---|---|---|---|---|---|---|"]
 bins = [0, 1, 2, 3, 3.5, 4, 4.5, math.inf]
-rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours", "thesis"]}
+# The recall by length of our rule at 5 m and at 3.5 m (the table's two columns).
+rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours"]}
 one = ["1s-" + s for s in os.environ["ONE_STOREY"].split()]
 for seed in os.environ["SEEDS"].split() + one:
     world = f"{out}/world-{seed}"
     scans = open(f"{world}/scans.txt").read().split()[:5]
-    for rule in ["ours_5m", "ours", "thesis"]:
-        tot = {k: 0 for k in keys}
-        worst, bars = 1.0, 0
+    if seed not in one:
         for s in scans:
-            sc = json.load(open(f"{world}/{s}.{rule}.scores.json"))
-            for k in keys:
-                tot[k] += sc[k]
-            worst = min(worst, sc["f1"])
-            bars += sc["paths_traversable"] >= 27 and (
-                sc["storey_paths"] == 0 or sc["storey_paths_traversable"] >= 8)
             truth = json.load(open(f"{world}/connectivity/{s}_connectivity.json"))
-            pred = {v["image_id"]: v for v in json.load(open(f"{world}/{s}.{rule}.json"))}
             idx = {v["image_id"]: i for i, v in enumerate(truth)}
+            preds = {which: {v["image_id"]: v for v in json.load(open(f"{world}/{s}.{which}.json"))}
+                     for which in rec}
             for i, v in enumerate(truth):
                 for j in range(i + 1, len(truth)):
                     w = truth[j]
@@ -130,12 +123,14 @@ for seed in os.environ["SEEDS"].split() + one:
                         continue
                     d = math.dist((v["pose"][3], v["pose"][7]), (w["pose"][3], w["pose"][7]))
                     b = next(k for k in range(len(bins) - 1) if d < bins[k + 1])
-                    if seed not in one:
-                        rec[rule][b][0] += 1
-                        rec[rule][b][1] += pred[v["image_id"]]["unobstructed"][idx[w["image_id"]]]
-        p = tot["correct_edges"] / max(tot["predicted_edges"], 1)
-        r = tot["correct_edges"] / max(tot["true_edges"], 1)
-        f1 = 2 * p * r / (p + r) if p + r else 0.0
+                    for which, pred in preds.items():
+                        rec[which][b][0] += 1
+                        rec[which][b][1] += pred[v["image_id"]]["unobstructed"][idx[w["image_id"]]]
+    for rule in ["ours_5m", "ours", "thesis"]:
+        tot, worst, scores = pooled(f"{world}/{s}.{rule}.scores.json" for s in scans)
+        bars = sum(sc["paths_traversable"] >= 27 and (
+            sc["storey_paths"] == 0 or sc["storey_paths_traversable"] >= 8) for sc in scores)
+        p, r, f1 = prf(tot)
         name = {"ours_5m": "ours, 5 m", "ours": "ours, 3.5 m", "thesis": "thesis"}[rule]
         label = f"{seed[3:]}, one storey" if seed in one else seed
         storey_routes = (f"{tot['storey_paths_traversable']} of {tot['storey_paths']}"

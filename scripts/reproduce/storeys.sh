@@ -43,11 +43,10 @@ for seed in $seeds; do
     done
   done
 done
-SEEDS="$seeds" python3 - "$out" "$houses" $rules <<'PY'
+SEEDS="$seeds" PYTHONPATH=scripts/reproduce python3 - "$out" "$houses" $rules <<'PY'
 import json, os, sys
+from pooled import pooled, prf
 out, houses, rules = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
-keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
-        "storey_paths", "storey_paths_traversable"]
 lines = ["| seed | rule | houses | P | R | F1 (worst house) | routes | routes between storeys |",
          "|---|---|---|---|---|---|---|---|"]
 cands = ["seed,scan,climb,distance,mismatch,run,standing,true"]
@@ -58,16 +57,8 @@ for seed in os.environ["SEEDS"].split():
         files = [os.path.join(world, f"{s}.{rule}.scores.json") for s in scans]
         if not all(os.path.exists(f) for f in files):
             continue
-        tot = {k: 0 for k in keys}
-        worst = 1.0
-        for f in files:
-            sc = json.load(open(f))
-            for k in keys:
-                tot[k] += sc[k]
-            worst = min(worst, sc["f1"])
-        p = tot["correct_edges"] / max(tot["predicted_edges"], 1)
-        r = tot["correct_edges"] / max(tot["true_edges"], 1)
-        f1 = 2 * p * r / (p + r) if p + r else 0.0
+        tot, worst, _ = pooled(files)
+        p, r, f1 = prf(tot)
         lines.append(f"| {seed} | {rule} | {len(scans)} | {p:.3f} | {r:.3f} | {f1:.3f} ({worst:.3f}) | "
                      f"{tot['paths_traversable']} of {tot['paths']} | "
                      f"{tot['storey_paths_traversable']} of {tot['storey_paths']} |")
