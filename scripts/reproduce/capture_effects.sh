@@ -7,10 +7,16 @@
 # and `real` on those too, to compare row by row).
 #   BIN=target/release/wayfinder HOUSES=5 EFFECT_HOUSES=3 [SEED=300] scripts/reproduce/capture_effects.sh
 # Writes results/mapping/capture/{table.md, rules.csv}; the worlds stay in world-<effect>/.
+# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
+# (configs/mapper_ours_3_5m.json); WORLD_CONFIG=configs/world.json OURS=configs/mapper_ours.json
+# runs it on the default world.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
+world_config="${WORLD_CONFIG:-configs/world_short_edges.json}"
+ours="${OURS:-configs/mapper_ours_3_5m.json}"
 out="${OUT:-results/mapping/capture}"
 houses="${HOUSES:-5}"
 effect_houses="${EFFECT_HOUSES:-3}"
@@ -20,7 +26,7 @@ effects="${EFFECTS:-clean exposure white_balance tone vignetting noise jpeg trip
 rules="${RULES:-ours thesis distance}"
 mkdir -p "$out"
 printf '{"max_distance": 2.25, "use_objects": false, "use_sift": false}\n' > "$out/distance.config.json"
-cp configs/mapper_ours.json "$out/ours.config.json"
+cp "$ours" "$out/ours.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
 for e in $effects; do
   world="$out/world-$e"
@@ -29,7 +35,7 @@ for e in $effects; do
       clean|real) capture=(--capture "$e"); n="$houses" ;;
       *) capture=(--capture-only "$e"); n="$effect_houses" ;;
     esac
-    "$bin" world --out "$world" --seed "$seed" --houses "$n" "${capture[@]}"
+    "$bin" world --out "$world" --seed "$seed" --houses "$n" --config "$world_config" "${capture[@]}"
   fi
   case "$e" in clean|real) n="$houses" ;; *) n="$effect_houses" ;; esac
   for scan in $(head -n "$n" "$world/scans.txt"); do

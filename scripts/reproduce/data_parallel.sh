@@ -36,7 +36,7 @@ json.dump(c, open(sys.argv[2], "w"), indent=2)
 PY
 
 # The demo detector's configuration at batch 4, 12 steps, on two generated houses.
-"$bin" world --out "$work/world" --seed 11 --houses 2 >/dev/null
+"$bin" world --out "$work/world" --seed 11 --houses 2 --config configs/world_short_edges.json >/dev/null
 scan=$(head -1 "$work/world/scans.txt")
 python3 - configs/detector_demo.json "$work/detector.json" <<'PY'
 import json, sys

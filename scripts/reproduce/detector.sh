@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The demo detector's COCO box and mask AP, with a row per class, on the views of 3 houses it never
-# saw (seeds 2000..) rendered as the world renders them by default (`real` capture, 640x480 views),
+# saw (seeds 2000..) rendered as the world renders them by default (`real` capture, 640x480 views; the viewpoints of
+# configs/world_short_edges.json, as the training houses'),
 # as they are and degraded further (`eval-detector --degrade`: exposure x0.8-1.2, noise, JPEG 85),
 # and a picture of its detections on one view. TRAIN=1 first retrains it from nothing
 # (scripts/train/train_demo_detector.sh, about 11 hours on 2 cores); otherwise the shipped
@@ -17,7 +18,8 @@ mkdir -p "$out"
 if [ -n "${TRAIN:-}" ]; then
   BIN="$bin" DATA="$data" scripts/train/train_demo_detector.sh
 fi
-[ -f "$data/test/scans.txt" ] || "$bin" world --out "$data/test" --seed 2000 --houses 3
+[ -f "$data/test/scans.txt" ] || "$bin" world --out "$data/test" --seed 2000 --houses 3 \
+  --config configs/world_short_edges.json
 # One COCO file over the three test houses (as scripts/train/train_demo_detector.sh writes it).
 [ -f "$data/test/coco.json" ] || python3 scripts/train/merge_coco.py "$data/test"
 for kind in plain degraded; do

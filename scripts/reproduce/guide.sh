@@ -6,6 +6,8 @@
 # on the graphs mapped with the thesis's rule and ours. Then the demo's three routes.
 #   BIN=target/release/wayfinder scripts/reproduce/guide.sh
 # Needs results/mapping from mapping_5_1.sh (run first with SOURCES="annotations detector").
+# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json),
+# whose houses mapping_5_1.sh draws.
 # Writes results/guide/{eval.csv, table.md, eval.<objects>.<map>.json, demo.txt,
 # tqu3DYY6qxt_route_{1,2,3}.{png,json}}.
 set -euo pipefail
@@ -50,9 +52,11 @@ for objects in ["annotations", "detector"]:
 open(os.path.join(out, "table.md"), "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 PY
-# The demo's three routes (the default house, the shipped detector, our rule).
+# The demo's three routes (the demo's house, the shipped detector, our rule), on the short-edge
+# world as the houses above (configs/world_short_edges.json, our rule at 3.5 m).
 demo="$(mktemp -d)"
-"$bin" demo --routes 3 --out "$demo" 2>/dev/null | tee "$out/demo.txt"
+"$bin" demo --routes 3 --out "$demo" --world-config configs/world_short_edges.json \
+  --map-config configs/mapper_ours_3_5m.json 2>/dev/null | tee "$out/demo.txt"
 scan=$(cat "$demo/scans.txt")
 cp "$demo/${scan}"_route_*.png "$demo/${scan}"_route_*.json "$demo/${scan}_map.png" "$out/"
 rm -rf "$demo"

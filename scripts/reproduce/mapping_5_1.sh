@@ -5,10 +5,16 @@
 #   BIN=target/release/wayfinder HOUSES=5 [SOURCES="annotations detector"] [SEED=100] scripts/reproduce/mapping_5_1.sh
 # Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.<objects>.json, and pictures of the
 # thesis's, the tuned thesis's and our rule's maps}.
+# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
+# (configs/mapper_ours_3_5m.json); WORLD_CONFIG=configs/world.json OURS=configs/mapper_ours.json
+# runs it on the default world.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
+world_config="${WORLD_CONFIG:-configs/world_short_edges.json}"
+ours="${OURS:-configs/mapper_ours_3_5m.json}"
 out="${OUT:-results/mapping}"
 houses="${HOUSES:-5}"
 # Seed 100: the houses our rule was tuned on (tune_mapper.sh); OUT=results/mapping/heldout SEED=300
@@ -16,7 +22,7 @@ houses="${HOUSES:-5}"
 seed="${SEED:-100}"
 mkdir -p "$out"
 if [ ! -f "$out/world/scans.txt" ]; then
-  "$bin" world --out "$out/world" --seed "$seed" --houses "$houses"
+  "$bin" world --out "$out/world" --seed "$seed" --houses "$houses" --config "$world_config"
 fi
 rule() { # name max_distance use_objects use_sift [extra settings]
   printf '{"max_distance": %s, "use_objects": %s, "use_sift": %s%s}\n' "$2" "$3" "$4" "${5:+, $5}" > "$out/$1.config.json"
@@ -27,7 +33,7 @@ rule distance+sift 2.25 false true
 rule thesis 2.25 true true
 # Our free-floor test (src/mapper/floor.rs, with configs/mapper_ours.json's floor settings) alone
 # beside the distance, and added to the thesis's rule.
-floor=$(python3 -c 'import json; c = json.load(open("configs/mapper_ours.json")); print(", ".join("\"%s\": %s" % (k, json.dumps(v)) for k, v in c.items() if k.startswith("floor_") or k == "use_floor"))')
+floor=$(python3 -c 'import json; c = json.load(open("'"$ours"'")); print(", ".join("\"%s\": %s" % (k, json.dumps(v)) for k, v in c.items() if k.startswith("floor_") or k == "use_floor"))')
 rule distance+floor 2.25 false false "$floor"
 rule thesis+floor 2.25 true true "$floor"
 # The thesis's conditions with their thresholds tuned (our rule before the free-floor test): 2.75 m,
@@ -36,7 +42,7 @@ rule thesis-tuned 2.75 true true '"object_threshold": 0.34, "object_directions":
 rule distance-3.5m 3.5 false false
 # Ours (configs/mapper_ours.json), chosen by scripts/reproduce/tune_mapper.sh on other houses (seed
 # 100 tuned, seed 300 held out): 3.5 m and the free-floor test; no object or SIFT condition.
-cp configs/mapper_ours.json "$out/ours.config.json"
+cp "$ours" "$out/ours.config.json"
 rules="distance distance+objects distance+sift thesis distance+floor thesis+floor thesis-tuned distance-3.5m ours"
 sources="annotations"
 [ -f models/detector/model.bpk ] && sources="annotations detector"

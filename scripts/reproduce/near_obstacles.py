@@ -11,7 +11,7 @@ half a metre at a time. A diagnostic, not a measurement.
 
     python3 scripts/reproduce/near_obstacles.py OUT [RULE] [MIN]
 reads OUT/world-*/{scans.txt, SCAN.RULE.pairs.json, connectivity, SCAN/layout.json}; RULE
-defaults to `ours_5m`, MIN to 3.5.
+defaults to `ours`, MIN to 3.5.
 """
 import collections
 import glob
@@ -57,7 +57,7 @@ def kind(near, plant):
 
 def main():
     out = sys.argv[1]
-    rule = sys.argv[2] if len(sys.argv) > 2 else "ours_5m"
+    rule = sys.argv[2] if len(sys.argv) > 2 else "ours"
     least = float(sys.argv[3]) if len(sys.argv) > 3 else 3.5
     count = collections.Counter()
     clear = collections.defaultdict(lambda: (0, 0))

@@ -3,17 +3,21 @@
 # `spacing` chosen by the Kolmogorov-Smirnov distance of the edge lengths and of each viewpoint's
 # nearest other one to the 90 real Matterport3D graphs (../shared/data/connectivity), on 60
 # one-storey houses of seeds 100, 500 and 1100 (graphs only: tiny skyboxes, no views); reported
-# on 40 of seeds 300 and 1300 and on the two-storey houses below. Then those two-storey houses
-# (configs/world_real_graphs.json, real capture) mapped by our rule with the candidate distance
-# following the world's longest edge
-# (configs/mapper_ours_5m.json), for the recall it loses as shipped (3.5 m), and by the thesis's
-# rule (configs/mapper.json: 2.25 m, objects from the annotations, SIFT); likewise the
-# one-storey houses of seeds 100 and 300. The recall by edge length pools the two-storey houses.
+# on 40 of seeds 300 and 1300 and on the two-storey houses below. Those settings are the world's
+# defaults (configs/world.json, since 2026-12-25). Then those two-storey houses (real capture)
+# mapped by our rule, whose candidate distance follows the world's longest edge
+# (configs/mapper_ours.json, 5 m), by the same rule at the 3.5 m it was tuned at
+# (configs/mapper_ours_3_5m.json), for the recall the long edges cost, and by the thesis's rule
+# (configs/mapper.json: 2.25 m, objects from the annotations, SIFT); likewise the one-storey
+# houses of seeds 100 and 300. The recall by edge length pools the two-storey houses. Last, the
+# first house of seed 300: our map, and a route from its first viewpoint downstairs to the
+# farthest one upstairs, guided over the map (map.png, route_climb.png, route_climb.txt).
+# WORLD_CONFIG names other world settings for the houses (not the grid).
 #   BIN=target/release/wayfinder [REAL=../shared/data/connectivity] [OUT=results/mapping/real_graphs]
 #     [SEEDS="100 300 ..."] [ONE_STOREY="100 300"] [STATS_SEED=1500] scripts/reproduce/real_graphs.sh
 # A world already in OUT is mapped again, not drawn again: remove it after changing the settings.
 # Writes results/mapping/real_graphs/{grid.md, stats.md, table.md, recall.md, near_obstacles.md,
-# failures.txt};
+# failures.txt, map.png, route_climb.png, route_climb.txt};
 # the worlds stay in world-<seed>/ and graphs/.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -21,6 +25,7 @@ source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
 out="${OUT:-results/mapping/real_graphs}"
 real="${REAL:-../shared/data/connectivity}"
+world_config="${WORLD_CONFIG:-configs/world.json}"
 seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500}"
 # One-storey houses of the same settings, as README's mapping tables have them (world-1s-SEED).
 one_storey="${ONE_STOREY:-100 300}"
@@ -72,9 +77,9 @@ print("\n".join(lines))
 PY
 
 # Two-storey houses at the chosen settings (and one-storey ones), mapped at 5 m and at 3.5 m.
-cp configs/world_real_graphs.json "$out/world.config.json"
-cp configs/mapper_ours_5m.json "$out/ours_5m.config.json"
+cp "$world_config" "$out/world.config.json"
 cp configs/mapper_ours.json "$out/ours.config.json"
+cp configs/mapper_ours_3_5m.json "$out/ours_3_5m.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
 for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
   seed="${spec#1s-}"
@@ -84,7 +89,7 @@ for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
   [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses 5 --storeys "$storeys" \
     --config "$out/world.config.json"
   for scan in $(head -n 5 "$world/scans.txt"); do
-    for rule in ours_5m ours thesis; do
+    for rule in ours ours_3_5m thesis; do
       map_score "$world" "$scan" "$out/$rule.config.json" "$world/$scan.$rule.json" \
         "$world/$scan.$rule.scores.json" --objects annotations --decisions "$world/$scan.$rule.pairs.json"
     done
@@ -105,7 +110,7 @@ lines = ["| seed | rule | P | R | F1 (worst house) | routes | routes between sto
          "|---|---|---|---|---|---|---|---|"]
 bins = [0, 1, 2, 3, 3.5, 4, 4.5, math.inf]
 # The recall by length of our rule at 5 m and at 3.5 m (the table's two columns).
-rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours_5m", "ours"]}
+rec = {r: [[0, 0] for _ in bins[1:]] for r in ["ours", "ours_3_5m"]}
 one = ["1s-" + s for s in os.environ["ONE_STOREY"].split()]
 for seed in os.environ["SEEDS"].split() + one:
     world = f"{out}/world-{seed}"
@@ -126,12 +131,12 @@ for seed in os.environ["SEEDS"].split() + one:
                     for which, pred in preds.items():
                         rec[which][b][0] += 1
                         rec[which][b][1] += pred[v["image_id"]]["unobstructed"][idx[w["image_id"]]]
-    for rule in ["ours_5m", "ours", "thesis"]:
+    for rule in ["ours", "ours_3_5m", "thesis"]:
         tot, worst, scores = pooled(f"{world}/{s}.{rule}.scores.json" for s in scans)
         bars = sum(sc["paths_traversable"] >= 27 and (
             sc["storey_paths"] == 0 or sc["storey_paths_traversable"] >= 8) for sc in scores)
         p, r, f1 = prf(tot)
-        name = {"ours_5m": "ours, 5 m", "ours": "ours, 3.5 m", "thesis": "thesis"}[rule]
+        name = {"ours": "ours, 5 m", "ours_3_5m": "ours, 3.5 m", "thesis": "thesis"}[rule]
         label = f"{seed[3:]}, one storey" if seed in one else seed
         storey_routes = (f"{tot['storey_paths_traversable']} of {tot['storey_paths']}"
                          if tot["storey_paths"] else "-")
@@ -142,14 +147,35 @@ open(f"{out}/table.md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 rl = ["| true edge length (m) | true edges | recall, 5 m | recall, 3.5 m |", "|---|---|---|---|"]
 for k in range(len(bins) - 1):
-    n5, h5 = rec["ours_5m"][k]
-    n3, h3 = rec["ours"][k]
+    n5, h5 = rec["ours"][k]
+    n3, h3 = rec["ours_3_5m"][k]
     upper = f"{bins[k + 1]:g}" if bins[k + 1] < math.inf else "the longest"
     rl.append(f"| {bins[k]:g} to {upper} | {n5} | {h5 / max(n5, 1):.3f} | {h3 / max(n3, 1):.3f} |")
 open(f"{out}/recall.md", "w").write("\n".join(rl) + "\n")
 print("\n".join(rl))
 PY
 # How near the long true walks pass an obstacle, and how many the 5 m rule keeps.
-python3 scripts/reproduce/near_obstacles.py "$out" ours_5m 3.5 | tee "$out/near_obstacles.md"
+python3 scripts/reproduce/near_obstacles.py "$out" ours 3.5 | tee "$out/near_obstacles.md"
 # Which false edges spoil the routes of the houses that miss a route bar.
-RULE=ours_5m python3 scripts/reproduce/storeys_failures.py "$out" > "$out/failures.txt"
+python3 scripts/reproduce/storeys_failures.py "$out" > "$out/failures.txt"
+# The first house of seed 300 (when SEEDS has it): our map, and a route up its stairs over it:
+# from its first viewpoint on the lowest floor to the viewpoint of the highest floor farthest from
+# it.
+world="$out/world-300"
+case " $seeds " in *" 300 "*) ;; *) exit 0 ;; esac
+scan=$(head -n 1 "$world/scans.txt")
+"$bin" map --scans "$world" --scan "$scan" --config "$out/ours.config.json" --objects annotations \
+  --out "$world/$scan.ours.json" --png "$out/map.png" >/dev/null
+ids=($(python3 - "$world/connectivity/${scan}_connectivity.json" <<'PY'
+import json, math, sys
+t = [v for v in json.load(open(sys.argv[1])) if v["included"]]
+floor = lambda v: v["pose"][11] - v["height"]
+low, high = min(map(floor, t)), max(map(floor, t))
+start = next(v for v in t if floor(v) - low < 0.25)
+xy = lambda v: (v["pose"][3], v["pose"][7])
+goal = max((v for v in t if high - floor(v) < 0.25), key=lambda v: math.dist(xy(v), xy(start)))
+print(start["image_id"], goal["image_id"])
+PY
+))
+"$bin" guide --scans "$world" --scan "$scan" --map "$world/$scan.ours.json" --from "${ids[0]}" --to "${ids[1]}" \
+  --png "$out/route_climb.png" | tee "$out/route_climb.txt"

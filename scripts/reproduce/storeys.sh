@@ -10,10 +10,16 @@
 # Writes results/mapping/storeys/{table.md, stairs_candidates.csv}, and for the first held-out house
 # map.png (our rule's map) and route_climb.png (the guide from its viewpoint 9 on the ground floor
 # to 35 upstairs, over our map); the worlds stay in world-<seed>/.
+# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
+# (configs/mapper_ours_3_5m.json); WORLD_CONFIG=configs/world.json OURS=configs/mapper_ours.json
+# runs it on the default world.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source scripts/reproduce/map_score.sh
 bin="${BIN:-target/release/wayfinder}"
+world_config="${WORLD_CONFIG:-configs/world_short_edges.json}"
+ours="${OURS:-configs/mapper_ours_3_5m.json}"
 out="${OUT:-results/mapping/storeys}"
 houses="${HOUSES:-3}"
 rules="${RULES:-ours thesis}"
@@ -30,11 +36,12 @@ storeys="${STOREYS:-2}"
 # drawn in the seventeenth (which changed no setting), scored before they were looked into.
 seeds="${SEEDS:-100 300 700 900 1500 2100 2700 3900 4500 5100 5700 6300 6900 7500}"
 mkdir -p "$out"
-cp configs/mapper_ours.json "$out/ours.config.json"
+cp "$ours" "$out/ours.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
 for seed in $seeds; do
   world="$out/world-$seed"
-  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys "$storeys"
+  [ -f "$world/scans.txt" ] || "$bin" world --out "$world" --seed "$seed" --houses "$houses" --storeys "$storeys" \
+    --config "$world_config"
   for scan in $(head -n "$houses" "$world/scans.txt"); do
     for rule in $rules; do
       [ "$rule" = thesis ] && [ "$seed" = 100 ] && continue

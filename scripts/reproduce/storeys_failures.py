@@ -12,7 +12,7 @@ pairs between the two pieces it joined, least mismatched first. A diagnostic, no
     [RULE=ours] python3 scripts/reproduce/storeys_failures.py OUT [SEED ...]
 reads OUT/world-SEED/{scans.txt, SCAN.RULE.json, SCAN.RULE.pairs.json, SCAN.RULE.scores.json,
 connectivity, SCAN/layout.json} as `storeys.sh` leaves them (every world-* folder without SEEDs;
-RULE=ours_5m for `real_graphs.sh`'s).
+the same for `real_graphs.sh`'s, whose 3.5 m rule is RULE=ours_3_5m).
 """
 import collections
 import json

@@ -13,6 +13,9 @@
 #   OUT=results/mapping/heldout SEED=300 SOURCES=annotations scripts/reproduce/mapping_5_1.sh
 # then:
 #   BIN=target/release/wayfinder scripts/reproduce/texture_grid.sh
+# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
+# (configs/mapper_ours_3_5m.json).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source scripts/reproduce/map_score.sh
@@ -34,7 +37,7 @@ score() { # score LABEL STD NCC WORLD...: one table row for our rule with the te
   n=$((n + 1))
   local run="$tmp/$n" cfg="$tmp/$n.config.json" k=0
   mkdir -p "$run"
-  python3 -c "import json, sys; c = json.load(open('configs/mapper_ours.json')); c.update(floor_texture_std=float(sys.argv[1]), floor_texture_ncc=float(sys.argv[2])); json.dump(c, open(sys.argv[3], 'w'))" "$std" "$ncc" "$cfg"
+  python3 -c "import json, sys; c = json.load(open('configs/mapper_ours_3_5m.json')); c.update(floor_texture_std=float(sys.argv[1]), floor_texture_ncc=float(sys.argv[2])); json.dump(c, open(sys.argv[3], 'w'))" "$std" "$ncc" "$cfg"
   for world in "$@"; do
     k=$((k + 1))
     mkdir -p "$run/$k"

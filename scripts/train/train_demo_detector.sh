@@ -2,7 +2,8 @@
 # Trains the demo detector from nothing (a small ResNet-FPN Mask R-CNN at 360x480, photometric,
 # scale and crop augmentation, repeat-factor sampling) on the views of 48 one-storey and 12
 # two-storey houses rendered as the world renders them by default (`real` capture, 512-pixel faces,
-# 640x480 views; seeds 1000.. and 1100..) and copies it to models/detector/. It also renders the 3
+# 640x480 views; seeds 1000.. and 1100..), with the viewpoints of the short-edge world it was
+# trained on (configs/world_short_edges.json, the default until 2026-12-25) and copies it to models/detector/. It also renders the 3
 # houses it never sees (seeds 2000..) that scripts/reproduce/detector.sh scores it on
 # (`TRAIN=1 scripts/reproduce/detector.sh` does both), and 3 more (seeds 3000..) that each phase
 # and inference setting was chosen on before the test houses saw it.
@@ -36,7 +37,8 @@ run="${RUN:-runs/detector_real}"
 np="${NP:-1}"
 [ -x "$bin" ] || cargo build --release --quiet
 world() { # folder seed houses storeys
-  [ -f "$1/scans.txt" ] || "$bin" world --out "$1" --seed "$2" --houses "$3" --storeys "$4"
+  [ -f "$1/scans.txt" ] || "$bin" world --out "$1" --seed "$2" --houses "$3" --storeys "$4" \
+    --config configs/world_short_edges.json
 }
 world "$data/train/one" 1000 "${HOUSES:-48}" 1
 world "$data/train/two" 1100 "${TWO_STOREY:-12}" 2

@@ -251,7 +251,9 @@ impl Default for MapperConfig {
 }
 
 impl MapperConfig {
-    /// Our rule (`configs/mapper_ours.json`): within 3.5 m and the free-floor test passed with the
+    /// Our rule (`configs/mapper_ours.json`): within 5 m (the world's longest edge, as the real
+    /// graphs'; `configs/mapper_ours_3_5m.json` keeps the 3.5 m the rule was tuned at, the
+    /// world's until 2026-12-25) and the free-floor test passed with the
     /// photometric comparison (each panorama exposed on its own; glossy highlights judged apart, a
     /// camera's own highlight within 0.8 m of it more loosely; the tripod's 0.45 m left untested at
     /// each end; no three differing points in a row on a lane), without the object and SIFT
@@ -275,7 +277,7 @@ impl MapperConfig {
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
     pub fn ours() -> Self {
         Self {
-            max_distance: 3.5,
+            max_distance: 5.0,
             use_objects: false,
             use_sift: false,
             use_floor: true,

@@ -52,14 +52,15 @@ pub struct WorldConfig {
     /// Size of the mapper's views written with the object ground truth.
     pub view_width: u32,
     pub view_height: u32,
-    /// Longest ground-truth edge (m, in 3D).
+    /// Longest ground-truth edge (m, in 3D; 5.0 by default, [`nav::MAX_EDGE`]).
     pub max_edge: f32,
-    /// Most a ground-truth edge climbs (m; none by default). With 1.2, the mapper's
-    /// `stairs_max_climb`, an edge along a flight joins neighbouring stops (0.93 m apart), not
-    /// stops two apart, however long `max_edge`. Below a stop's 0.93 m no edge reaches an upper
-    /// storey, and the house keeps its largest storey alone.
+    /// Most a ground-truth edge climbs (m; 1.2 by default, the mapper's `stairs_max_climb`;
+    /// `null` for no limit). With it an edge along a flight joins neighbouring stops (0.93 m
+    /// apart), not stops two apart, however long `max_edge`. Below a stop's 0.93 m no edge
+    /// reaches an upper storey, and the house keeps its largest storey alone.
     pub max_climb: Option<f32>,
-    /// The grid the viewpoints of a room are drawn around (m; jittered, plus one per doorway).
+    /// The grid the viewpoints of a room are drawn around (m; jittered, plus one per doorway;
+    /// 2.75 by default, [`nav::SPACING`]).
     pub spacing: f32,
     /// JPEG quality of the views (the skybox faces' is drawn per panorama: `capture.jpeg_quality`).
     pub jpeg_quality: u8,
@@ -81,8 +82,8 @@ impl Default for WorldConfig {
             face_size: 512,
             view_width: 640,
             view_height: 480,
-            max_edge: 3.5,
-            max_climb: None,
+            max_edge: nav::MAX_EDGE,
+            max_climb: Some(nav::MAX_CLIMB),
             spacing: nav::SPACING,
             jpeg_quality: 90,
             views: true,

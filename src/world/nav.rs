@@ -15,9 +15,16 @@ use super::stairs::Stair;
 
 /// Camera height above the floor (m), as Matterport's tripod.
 pub const CAMERA_HEIGHT: f32 = 1.5;
-/// Viewpoint spacing (m), the default of `WorldConfig::spacing`: Matterport's average distance
-/// between 2D locations.
-pub const SPACING: f32 = 2.25;
+/// Viewpoint spacing (m), the default of `WorldConfig::spacing`: the grid a room's viewpoints are
+/// drawn around, chosen so that the distance from each viewpoint to its nearest other one is
+/// distributed as in the 90 real Matterport3D graphs (`scripts/reproduce/real_graphs.sh`).
+pub const SPACING: f32 = 2.75;
+/// The default of `WorldConfig::max_edge` (m): the real graphs' edge lengths, chosen with
+/// [`SPACING`].
+pub const MAX_EDGE: f32 = 5.0;
+/// The default of `WorldConfig::max_climb` (m): the mapper's `stairs_max_climb`, so that an edge
+/// along a flight joins neighbouring stops, as the real graphs' do.
+pub const MAX_CLIMB: f32 = 1.2;
 /// Clearance kept between a viewpoint and any obstacle (m).
 const STANDOFF: f32 = 0.3;
 /// Half-width of a walking body (m).

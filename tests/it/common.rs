@@ -24,6 +24,18 @@ pub fn tiny_world() -> WorldConfig {
     }
 }
 
+/// The house generator's settings of the short-edge world, the default until 2026-12-25
+/// (`configs/world_short_edges.json`: edges up to 3.5 m, viewpoints 2.25 m apart, no climb
+/// limit): the tests whose houses were chosen to show a case draw them so.
+pub fn short_edges(config: WorldConfig) -> WorldConfig {
+    WorldConfig {
+        max_edge: 3.5,
+        spacing: 2.25,
+        max_climb: None,
+        ..config
+    }
+}
+
 /// Owned arguments as the `&str`s [`wayfinder`] takes.
 pub fn strs(args: &[String]) -> Vec<&str> {
     args.iter().map(String::as_str).collect()

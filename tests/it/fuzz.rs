@@ -169,9 +169,9 @@ fn no_mutation_of_a_file_we_read_panics() {
     for (k, config) in [
         "configs/mapper.json",
         "configs/mapper_ours.json",
-        "configs/mapper_ours_5m.json",
+        "configs/mapper_ours_3_5m.json",
         "configs/world.json",
-        "configs/world_real_graphs.json",
+        "configs/world_short_edges.json",
         "configs/maskrcnn_r101_fpn.json",
         "configs/detector_demo.json",
         "configs/nmt_thesis.json",
@@ -185,8 +185,10 @@ fn no_mutation_of_a_file_we_read_panics() {
             match config {
                 "configs/mapper.json"
                 | "configs/mapper_ours.json"
-                | "configs/mapper_ours_5m.json" => wayfinder::mapper::MapperConfig::read(p).is_ok(),
-                "configs/world.json" | "configs/world_real_graphs.json" => {
+                | "configs/mapper_ours_3_5m.json" => {
+                    wayfinder::mapper::MapperConfig::read(p).is_ok()
+                }
+                "configs/world.json" | "configs/world_short_edges.json" => {
                     wayfinder::io::read_json::<wayfinder::world::WorldConfig>(p)
                         .is_ok_and(|c| c.validate().is_ok())
                 }

@@ -275,10 +275,13 @@ fn guide_writes_a_path_keywords_an_instruction_and_a_route_picture() {
 fn demo_runs_the_whole_chain_on_a_tiny_house() {
     let dir = tempfile::tempdir().unwrap();
     let (_, model) = setup(&dir.path().join("model_house"));
+    // The short-edge world's house (configs/world_short_edges.json), whose routes' keywords the
+    // tiny model's vocabulary holds.
     let world = dir.path().join("world.json");
     std::fs::write(
         &world,
-        r#"{"min_rooms": 3, "max_rooms": 3, "face_size": 64, "view_width": 96, "view_height": 72}"#,
+        r#"{"min_rooms": 3, "max_rooms": 3, "face_size": 64, "view_width": 96, "view_height": 72,
+            "max_edge": 3.5, "spacing": 2.25, "max_climb": null}"#,
     )
     .unwrap();
     let mapper = dir.path().join("mapper.json");

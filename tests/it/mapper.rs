@@ -14,13 +14,18 @@ use wayfinder::world::generate::generate_world;
 use crate::common::wayfinder;
 
 fn tiny_house(dir: &Path) -> String {
+    tiny_house_of(dir, WorldConfig::default())
+}
+
+/// [`tiny_house`] drawn from other settings than the default's.
+fn tiny_house_of(dir: &Path, base: WorldConfig) -> String {
     let config = WorldConfig {
         min_rooms: 3,
         max_rooms: 3,
         face_size: 64,
         view_width: 96,
         view_height: 72,
-        ..WorldConfig::default()
+        ..base
     };
     let houses = generate_world(dir, 2, 1, &config, &Silent).unwrap();
     houses[0].scan.clone()
@@ -109,8 +114,13 @@ fn thesis_rule_keeps_a_subset_of_the_distance_rule_and_caches_sift() {
 
 #[test]
 fn the_free_floor_rule_drops_the_blocked_pairs_of_the_distance_rule() {
+    // The short-edge world's house, whose 24 true edges make the shares telling (the default
+    // world's three rooms have 7), mapped by our rule at its 3.5 m.
     let dir = tempfile::tempdir().unwrap();
-    let scan = tiny_house(dir.path());
+    let scan = tiny_house_of(
+        dir.path(),
+        crate::common::short_edges(WorldConfig::default()),
+    );
     let write = |name: &str, json: &str| {
         let path = dir.path().join(name);
         std::fs::write(&path, json).unwrap();
@@ -121,8 +131,11 @@ fn the_free_floor_rule_drops_the_blocked_pairs_of_the_distance_rule() {
         r#"{"max_distance": 3.5, "use_objects": false, "use_sift": false}"#,
     );
     // Our rule, and the same with the absolute colour comparison it had before real capture.
-    let ours = "configs/mapper_ours.json".to_string();
-    let mut absolute = MapperConfig::ours();
+    let ours = "configs/mapper_ours_3_5m.json".to_string();
+    let mut absolute = MapperConfig {
+        max_distance: 3.5,
+        ..MapperConfig::ours()
+    };
     absolute.floor_compare = wayfinder::mapper::FloorCompare::Absolute;
     let absolute = write("absolute.json", &serde_json::to_string(&absolute).unwrap());
     let (a, b) = (
@@ -506,11 +519,12 @@ fn a_walk_from_the_floor_before_a_flight_onto_its_first_stop_is_judged_along_flo
     // the flight (0.3 of its run up): the walk goes over the floor and then up the treads. The
     // straight ramp between the two floors floats above the floor and cuts through the steps;
     // the floor-then-flight surface (`stairs_flight_slope`) lies on them. Walked the other way
-    // (down from the stop), the flight is at the walk's start.
-    let config = WorldConfig {
+    // (down from the stop), the flight is at the walk's start. The houses are the short-edge
+    // world's, where the case was found.
+    let config = crate::common::short_edges(WorldConfig {
         storeys: 2,
         ..WorldConfig::default()
-    };
+    });
     let ours = MapperConfig::ours();
     assert!(ours.stairs_flight_slope > 0.0);
     let ramp = MapperConfig {
@@ -556,11 +570,12 @@ fn a_walk_over_the_stairwell_railing_is_stood_across_and_one_down_the_flight_is_
     // down to the second stop on the flight, both cameras see alike at the walk's points (the
     // railing's faces, the floor the walk dips through), so the surface comparison passes it; but
     // they see alike at every height above those points too: something stands across the walk.
-    // Down the flight from its head they see through those heights to different things.
-    let config = WorldConfig {
+    // Down the flight from its head they see through those heights to different things. The
+    // house is the short-edge world's, where the case was found.
+    let config = crate::common::short_edges(WorldConfig {
         storeys: 2,
         ..WorldConfig::default()
-    };
+    });
     let ours = MapperConfig::ours();
     let settings = ours.floor();
     let house = wayfinder::world::House::generate(0, 0, &config);

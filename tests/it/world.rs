@@ -461,6 +461,7 @@ fn a_climb_limit_keeps_a_flights_edges_between_neighbouring_stops() {
     let long = WorldConfig {
         storeys: 2,
         max_edge: 5.0,
+        max_climb: None,
         ..tiny_world()
     };
     let limited = WorldConfig {
@@ -538,4 +539,99 @@ fn one_storey_houses_are_unchanged_by_the_storeys_setting_and_upper_storeys_are_
     );
     let v = &c.viewpoints[c.viewpoints.len() - 1];
     assert_eq!(c.render_viewpoint(v, 16).ids, d.render_viewpoint(v, 16).ids);
+}
+
+/// The Kolmogorov-Smirnov distance between the sample `xs` and the distribution whose
+/// percentiles 0, 1, ..., 100 are `q` (its CDF linear between them).
+fn ks_to_percentiles(xs: &mut [f64], q: &[f64]) -> f64 {
+    let cdf = |x: f64| -> f64 {
+        if x <= q[0] {
+            return 0.0;
+        }
+        match q.windows(2).position(|w| x < w[1]) {
+            Some(k) => {
+                let span = q[k + 1] - q[k];
+                let t = if span > 0.0 { (x - q[k]) / span } else { 1.0 };
+                (k as f64 + t) / 100.0
+            }
+            None => 1.0,
+        }
+    };
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len() as f64;
+    xs.iter()
+        .enumerate()
+        .map(|(i, &x)| {
+            let f = cdf(x);
+            (f - i as f64 / n).abs().max(((i + 1) as f64 / n - f).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_default_world_draws_edge_lengths_and_spacing_like_the_real_graphs() {
+    // 100 one-storey houses of the default settings (graphs only; the 20 of each seed of
+    // scripts/reproduce/real_graphs.sh's grid) against the percentiles of the 90 real Matterport3D
+    // graphs (tests/fixtures/real_graph_shape.json): the horizontal lengths of the edges and each
+    // viewpoint's 3D distance to its nearest other one, by their Kolmogorov-Smirnov distance. The
+    // defaults are 0.05 and 0.05 off; the short-edge world (3.5 m, 2.25 m apart) 0.15 and 0.10. One
+    // seed's 20 houses alone vary: the nearest distances of seed 300's are 0.125 off.
+    let real: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(crate::common::fixture("real_graph_shape.json")).unwrap(),
+    )
+    .unwrap();
+    let percentiles = |key: &str| -> Vec<f64> {
+        real[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    let shape = |config: &WorldConfig| -> (f64, f64) {
+        let (mut lengths, mut nearest) = (Vec::new(), Vec::new());
+        for (seed, index) in [100, 300, 500, 1100, 1300]
+            .into_iter()
+            .flat_map(|seed| (0..20).map(move |index| (seed, index)))
+        {
+            let house = House::generate(seed, index, config);
+            let vps: Vec<_> = house.viewpoints.iter().filter(|v| v.included).collect();
+            let pos: Vec<[f64; 3]> = vps.iter().map(|v| v.position()).collect();
+            let ids: HashMap<&str, usize> = house
+                .viewpoints
+                .iter()
+                .enumerate()
+                .map(|(i, v)| (v.image_id.as_str(), i))
+                .collect();
+            for (i, v) in vps.iter().enumerate() {
+                let d = |j: usize| -> f64 {
+                    let (a, b) = (pos[i], pos[j]);
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+                };
+                nearest.push(
+                    (0..vps.len())
+                        .filter(|&j| j != i)
+                        .map(d)
+                        .fold(f64::INFINITY, f64::min),
+                );
+                for (j, w) in vps.iter().enumerate().skip(i + 1) {
+                    if v.unobstructed[ids[w.image_id.as_str()]] {
+                        lengths.push((pos[i][0] - pos[j][0]).hypot(pos[i][1] - pos[j][1]));
+                    }
+                }
+            }
+        }
+        (
+            ks_to_percentiles(&mut lengths, &percentiles("edge_length_percentiles")),
+            ks_to_percentiles(&mut nearest, &percentiles("nearest_viewpoint_percentiles")),
+        )
+    };
+    let config = WorldConfig {
+        views: false,
+        face_size: 16,
+        ..WorldConfig::default()
+    };
+    let (edges, spacing) = shape(&config);
+    assert!(edges < 0.09, "edge lengths: KS {edges:.3}");
+    assert!(spacing < 0.09, "nearest viewpoints: KS {spacing:.3}");
 }
