@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Real capture, effect by effect: five houses held out from the mapper's tuning (seed 300) rendered
 # `clean`, with each effect of the `real` preset alone (`world --capture-only`), and `real` (all of
-# them), each mapped by our rule (configs/mapper_ours.json), the thesis's rule (configs/mapper.json,
+# them), each mapped by our rule ($ours, below), the thesis's rule (configs/mapper.json,
 # objects from the views' annotations) and the distance rule alone (2.25 m). `clean` and `real` are
 # scored on HOUSES houses, each effect alone on the first EFFECT_HOUSES of them (the table has `clean`
 # and `real` on those too, to compare row by row).
 #   BIN=target/release/wayfinder HOUSES=5 EFFECT_HOUSES=3 [SEED=300] scripts/reproduce/capture_effects.sh
 # Writes results/mapping/capture/{table.md, rules.csv}; the worlds stay in world-<effect>/.
-# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# Measured on the short-edge world (configs/world_short_edges.json, the default until 2026-12-25:
 # edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
 # (configs/mapper_ours_3_5m.json); WORLD_CONFIG=configs/world.json OURS=configs/mapper_ours.json
 # runs it on the default world.

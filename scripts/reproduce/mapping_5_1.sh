@@ -5,7 +5,7 @@
 #   BIN=target/release/wayfinder HOUSES=5 [SOURCES="annotations detector"] [SEED=100] scripts/reproduce/mapping_5_1.sh
 # Writes results/mapping/{rules.csv, table.md, <scan>.<rule>.<objects>.json, and pictures of the
 # thesis's, the tuned thesis's and our rule's maps}.
-# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# Measured on the short-edge world (configs/world_short_edges.json, the default until 2026-12-25:
 # edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
 # (configs/mapper_ours_3_5m.json); WORLD_CONFIG=configs/world.json OURS=configs/mapper_ours.json
 # runs it on the default world.
@@ -31,7 +31,7 @@ rule distance 2.25 false false
 rule distance+objects 2.25 true false
 rule distance+sift 2.25 false true
 rule thesis 2.25 true true
-# Our free-floor test (src/mapper/floor.rs, with configs/mapper_ours.json's floor settings) alone
+# Our free-floor test (src/mapper/floor.rs, with $ours's floor settings) alone
 # beside the distance, and added to the thesis's rule.
 floor=$(python3 -c 'import json; c = json.load(open("'"$ours"'")); print(", ".join("\"%s\": %s" % (k, json.dumps(v)) for k, v in c.items() if k.startswith("floor_") or k == "use_floor"))')
 rule distance+floor 2.25 false false "$floor"
@@ -40,7 +40,7 @@ rule thesis+floor 2.25 true true "$floor"
 # in either direction more than 10 SIFT matches and an object similarity of at least 0.34.
 rule thesis-tuned 2.75 true true '"object_threshold": 0.34, "object_directions": "either", "sift_min_matches": 10, "sift_directions": "either"'
 rule distance-3.5m 3.5 false false
-# Ours (configs/mapper_ours.json), chosen by scripts/reproduce/tune_mapper.sh on other houses (seed
+# Ours ($ours: configs/mapper_ours_3_5m.json unless OURS names another), chosen by scripts/reproduce/tune_mapper.sh on other houses (seed
 # 100 tuned, seed 300 held out): 3.5 m and the free-floor test; no object or SIFT condition.
 cp "$ours" "$out/ours.config.json"
 rules="distance distance+objects distance+sift thesis distance+floor thesis+floor thesis-tuned distance-3.5m ours"

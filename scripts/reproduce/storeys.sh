@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Two-storey houses: HOUSES houses of each seed of SEEDS (tuning 100; held out 300, 700, 900, 1500, 2100, 2700, 3900, 4500, 5100, 5700, 6300, 6900, 7500), each
-# `world --storeys 2` (real capture), mapped by our rule (configs/mapper_ours.json) and the thesis's
+# `world --storeys 2` (real capture), mapped by our rule ($ours, below) and the thesis's
 # (configs/mapper.json), objects from the views' annotations, and scored by eval-map (30 random
 # routes, and 10 between storeys); the stairs test's candidate pairs (floors 0.25 to 1.2 m apart)
 # are listed against the truth for tuning its limits.
@@ -10,10 +10,11 @@
 # Writes results/mapping/storeys/{table.md, stairs_candidates.csv}, and for the first held-out house
 # map.png (our rule's map) and route_climb.png (the guide from its viewpoint 9 on the ground floor
 # to 35 upstairs, over our map); the worlds stay in world-<seed>/.
-# Measured on the short-edge world, the default until 2026-12-25 (configs/world_short_edges.json:
+# Measured on the short-edge world (configs/world_short_edges.json, the default until 2026-12-25:
 # edges up to 3.5 m, viewpoints 2.25 m apart), with our rule at 3.5 m as it was then
 # (configs/mapper_ours_3_5m.json); WORLD_CONFIG=configs/world.json OURS=configs/mapper_ours.json
-# runs it on the default world.
+# runs it on the default world (whose route up the stairs real_graphs.sh draws: viewpoints 9 and
+# 35 are the short-edge seed-300 house's).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source scripts/reproduce/map_score.sh

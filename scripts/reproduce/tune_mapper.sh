@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Chooses the mapper's own rule (configs/mapper_ours.json) on generated houses and scores it on
+# Chooses the mapper's own rule (configs/mapper_ours.json, here at 3.5 m) on generated houses and scores it on
 # houses it was not chosen on: seed 100 (the houses of mapping_5_1.sh) tunes, seed 300 tests.
 # Every candidate pair up to 3.5 m is decided once with its features kept (`map --decisions`), then
 # scripts/reproduce/tune_mapper_rule.py searches the rule family and prints the best rules on both sets.

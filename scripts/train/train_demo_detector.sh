@@ -2,8 +2,8 @@
 # Trains the demo detector from nothing (a small ResNet-FPN Mask R-CNN at 360x480, photometric,
 # scale and crop augmentation, repeat-factor sampling) on the views of 48 one-storey and 12
 # two-storey houses rendered as the world renders them by default (`real` capture, 512-pixel faces,
-# 640x480 views; seeds 1000.. and 1100..), with the viewpoints of the short-edge world it was
-# trained on (configs/world_short_edges.json, the default until 2026-12-25) and copies it to models/detector/. It also renders the 3
+# 640x480 views; seeds 1000.. and 1100..), drawn with configs/world_short_edges.json (the shipped
+# detector's training houses) and copies it to models/detector/. It also renders the 3
 # houses it never sees (seeds 2000..) that scripts/reproduce/detector.sh scores it on
 # (`TRAIN=1 scripts/reproduce/detector.sh` does both), and 3 more (seeds 3000..) that each phase
 # and inference setting was chosen on before the test houses saw it.

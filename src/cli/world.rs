@@ -43,7 +43,7 @@ pub struct WorldArgs {
     /// Longest ground-truth edge in metres.
     #[arg(long)]
     pub max_edge: Option<f32>,
-    /// The grid the viewpoints of a room are drawn around, in metres (2.25 by default).
+    /// The grid the viewpoints of a room are drawn around, in metres (2.75 by default).
     #[arg(long)]
     pub spacing: Option<f32>,
     /// Skip the annotated views (skyboxes and graph only).

@@ -1,4 +1,4 @@
-//! Viewpoints and the ground-truth navigation graph: viewpoints on free floor about 2.25 m apart
+//! Viewpoints and the ground-truth navigation graph: viewpoints on free floor about [`SPACING`] apart
 //! (jittered) plus one in every doorway; `unobstructed` when the straight walk between two keeps a
 //! round body ([`Body::Round`]) clear of walls, furniture and missing floor and is not longer than
 //! the maximum edge length; `visible` by line of sight at camera height. In a house of several
