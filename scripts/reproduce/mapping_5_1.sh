@@ -69,7 +69,8 @@ done
 if [ "$seed" = 100 ]; then
   for pic in pass:OgfSg4uVwha:9:17 wall:OgfSg4uVwha:0:2 chair:S4EldXsCNW8:3:4 plant:rewHQomxsWz:19:26; do
     IFS=: read -r name scan a b <<< "$pic"
-    "$bin" floor-pair --scans "$out/world" --scan "$scan" "$a" "$b" --out "$out/floor_$name.png"
+    "$bin" floor-pair --scans "$out/world" --scan "$scan" "$a" "$b" --config "$ours" \
+      --out "$out/floor_$name.png"
   done
 fi
 python3 - "$out" "${runs[@]}" <<'PY'
