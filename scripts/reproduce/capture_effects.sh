@@ -45,11 +45,11 @@ for e in $effects; do
     done
   done
 done
-python3 - "$out" "$houses" "$effect_houses" $effects <<'PY'
-import json, os, sys
+PYTHONPATH=scripts/reproduce python3 - "$out" "$houses" "$effect_houses" $effects <<'PY'
+import os, sys
+from pooled import pooled, prf
 out, houses, effect_houses, effects = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4:]
 rules = ["ours", "thesis", "distance"]
-keys = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable"]
 rows = []
 runs = [(e, effect_houses) for e in effects]
 runs += [(e, houses) for e in effects if e in ("clean", "real") and houses != effect_houses]
@@ -58,20 +58,12 @@ for e, n in runs:
     scans = open(os.path.join(world, "scans.txt")).read().split()[:n]
     row = [e, len(scans)]
     for r in rules:
-        s = {k: 0 for k in keys}
-        worst = 1.0
         files = [os.path.join(world, f"{scan}.{r}.scores.json") for scan in scans]
         if not all(os.path.exists(f) for f in files):
             row.append(None)
             continue
-        for f in files:
-            d = json.load(open(f))
-            for k in keys:
-                s[k] += d[k]
-            worst = min(worst, d["f1"])
-        p = s["correct_edges"] / max(s["predicted_edges"], 1)
-        rc = s["correct_edges"] / max(s["true_edges"], 1)
-        f1 = 2 * p * rc / (p + rc) if p + rc else 0.0
+        s, worst, _ = pooled(files)
+        p, rc, f1 = prf(s)
         row.append((p, rc, f1, worst, s["paths_traversable"], s["paths"]))
     rows.append(row)
 with open(os.path.join(out, "rules.csv"), "w") as f:

@@ -73,22 +73,17 @@ if [ "$seed" = 100 ]; then
       --out "$out/floor_$name.png"
   done
 fi
-python3 - "$out" "${runs[@]}" <<'PY'
-import json, sys, glob, os
+PYTHONPATH=scripts/reproduce python3 - "$out" "${runs[@]}" <<'PY'
+import os, sys
+from pooled import pooled, prf
 out, runs = sys.argv[1], sys.argv[2:]
 scans = open(os.path.join(out, "world/scans.txt")).read().split()
 rows = []
 for run in runs:
     r, src = run.split("/")
     name = f"{r}.{'none' if src == '-' else src}"
-    s = {k: 0 for k in ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable", "connected_pairs", "connected_pairs_both"]}
-    for scan in scans:
-        d = json.load(open(os.path.join(out, f"{scan}.{name}.scores.json")))
-        for k in s:
-            s[k] += d[k]
-    p = s["correct_edges"] / max(s["predicted_edges"], 1)
-    rc = s["correct_edges"] / max(s["true_edges"], 1)
-    f1 = 2 * p * rc / (p + rc) if p + rc else 0.0
+    s, _, _ = pooled(os.path.join(out, f"{scan}.{name}.scores.json") for scan in scans)
+    p, rc, f1 = prf(s)
     rows.append((r, src, p, rc, f1, s["connected_pairs_both"] / max(s["connected_pairs"], 1), s["paths_traversable"], s["paths"]))
 with open(os.path.join(out, "rules.csv"), "w") as f:
     f.write("rule,objects,precision,recall,f1,connected_pairs_kept,paths_traversable,paths\n")

@@ -1,9 +1,10 @@
 """Pools `eval-map --json` scores over houses, for the mapping scripts' tables (storeys.sh,
-real_graphs.sh): the counts summed, the worst house's F1, and precision, recall and F1 of the sums."""
+real_graphs.sh, mapping_5_1.sh, capture_effects.sh): the counts summed, the worst house's F1, and
+precision, recall and F1 of the sums."""
 import json
 
 KEYS = ["true_edges", "predicted_edges", "correct_edges", "paths", "paths_traversable",
-        "storey_paths", "storey_paths_traversable"]
+        "storey_paths", "storey_paths_traversable", "connected_pairs", "connected_pairs_both"]
 
 
 def pooled(files):
