@@ -6,8 +6,8 @@
 # on 40 of seeds 300 and 1300 and on the two-storey houses below. Those settings are the world's
 # defaults (configs/world.json, since 2026-12-25). Then those two-storey houses (real capture)
 # mapped by our rule, whose candidate distance follows the world's longest edge
-# (configs/mapper_ours.json, 5 m), by the same rule at the 3.5 m it was tuned at
-# (configs/mapper_ours_3_5m.json), for the recall the long edges cost, and by the thesis's rule
+# (configs/mapper_ours.json, 5 m), by the same rule at 3.5 m, the candidate distance its settings
+# were first chosen at, for the recall the long edges cost, and by the thesis's rule
 # (configs/mapper.json: 2.25 m, objects from the annotations, SIFT); likewise the one-storey
 # houses of seeds 100 and 300. The recall by edge length pools the two-storey houses. Last, the
 # first house of seed 300: our map, and a route from its first viewpoint downstairs to the
@@ -79,7 +79,10 @@ PY
 # Two-storey houses at the chosen settings (and one-storey ones), mapped at 5 m and at 3.5 m.
 cp "$world_config" "$out/world.config.json"
 cp configs/mapper_ours.json "$out/ours.config.json"
-cp configs/mapper_ours_3_5m.json "$out/ours_3_5m.config.json"
+# The same rule at 3.5 m (configs/mapper_ours_3_5m.json is the rule as it was chosen there, before
+# `floor_plain_std`).
+python3 -c 'import json, sys; c = json.load(open("configs/mapper_ours.json")); c["max_distance"] = 3.5; json.dump(c, open(sys.argv[1], "w"), indent=2)' \
+  "$out/ours_3_5m.config.json"
 cp configs/mapper.json "$out/thesis.config.json"
 for spec in $seeds $(for s in $one_storey; do echo "1s-$s"; done); do
   seed="${spec#1s-}"

@@ -100,6 +100,13 @@ pub struct FloorSettings {
     /// correlate less than `texture_ncc` (normalised cross-correlation, -1 to 1).
     pub texture_std: f64,
     pub texture_ncc: f64,
+    /// With `texture_std`, when positive: a point also differs where both maps resolve the floor
+    /// to a cell, one shows texture (above `texture_std`) and the other is plainer than this
+    /// (the grey level's standard deviation over the same square). At a cell's resolution one
+    /// floor shows its texture to both cameras alike; a plain patch where the other camera sees
+    /// texture is another surface, such as a door's leaf standing open against a wall, seen
+    /// close up, where the other camera sees the planks of the floor.
+    pub plain_std: f64,
     /// Photometric only, when positive: a point's colour channel whose mean reaches this level (of
     /// 255) clipped in that capture, and is a lower bound of its colour ([`unclip`]).
     pub clip_level: f64,
@@ -682,6 +689,10 @@ fn texture_differs(ma: &FloorMap, mb: &FloorMap, p: [f64; 2], s: &FloorSettings)
         sxy += (u - mx) * (v - my);
     }
     let min_var = s.texture_std * s.texture_std * n;
+    let plain_var = s.plain_std * s.plain_std * n;
+    if s.plain_std > 0.0 && (sxx > min_var && syy < plain_var || syy > min_var && sxx < plain_var) {
+        return true;
+    }
     sxx > min_var && syy > min_var && sxy < s.texture_ncc * (sxx * syy).sqrt()
 }
 
@@ -1167,6 +1178,7 @@ mod tests {
             highlight_tolerance: 0.2,
             texture_std: 0.0,
             texture_ncc: 0.0,
+            plain_std: 0.0,
             clip_level: 0.0,
             pair_limit: 0.0,
             flight_slope: 0.0,
@@ -1397,6 +1409,48 @@ mod tests {
         let ncc = |texture_ncc| FloorSettings { texture_ncc, ..s };
         assert!(texture_differs(&floor, &shifted, p, &ncc(-0.40)));
         assert!(!texture_differs(&floor, &shifted, p, &ncc(-0.42)));
+    }
+
+    #[test]
+    fn a_plain_patch_where_the_other_map_shows_texture_differs() {
+        let p = [0.6, 0.6];
+        let floor = planks(false);
+        // A patch of two greys 3 apart, 112 and 115 by column (2 and 3 of its 5 columns): its
+        // standard deviation is 3 x sqrt(0.4 x 0.6) = 1.470 by hand, plainer than 1.5, against
+        // the planks' 32.
+        let smooth = planks_of(|x, _| x % 2 == 0, 0);
+        let smooth = FloorMap {
+            rgb: RgbImage::from_fn(30, 30, |x, _| {
+                image::Rgb(if smooth.rgb.get_pixel(x, 0).0[0] == 0 {
+                    [112; 3]
+                } else {
+                    [115; 3]
+                })
+            }),
+            ..smooth
+        };
+        let s = FloorSettings {
+            plain_std: 1.5,
+            ..textured()
+        };
+        assert!(texture_differs(&floor, &smooth, p, &s));
+        assert!(texture_differs(&smooth, &floor, p, &s));
+        // Just under its standard deviation it is textured enough, and without the setting a
+        // plain patch is no evidence.
+        assert!(!texture_differs(
+            &floor,
+            &smooth,
+            p,
+            &FloorSettings {
+                plain_std: 1.46,
+                ..s
+            }
+        ));
+        assert!(!texture_differs(&floor, &smooth, p, &textured()));
+        // Two plain patches, or a faint one (standard deviation 4) against the planks: none.
+        assert!(!texture_differs(&smooth, &smooth.clone(), p, &s));
+        let faint = planks_of(|x, _| x % 3 == 0, 130);
+        assert!(!texture_differs(&faint, &floor, p, &s));
     }
 
     #[test]

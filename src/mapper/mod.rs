@@ -101,6 +101,10 @@ pub struct MapperConfig {
     /// `floor_texture_ncc` (-1 to 1; `mapper::floor::FloorSettings`).
     pub floor_texture_std: f64,
     pub floor_texture_ncc: f64,
+    /// With the texture test, when positive: a point also differs where both maps resolve the
+    /// floor to a cell, one shows texture and the other's grey standard deviation over the same
+    /// square is below this (`mapper::floor::FloorSettings::plain_std`).
+    pub floor_plain_std: f64,
     /// A floor point's colour channel whose mean reaches this level (of 255) clipped in that
     /// capture (0: none judged so; `mapper::floor::FloorSettings::clip_level`).
     pub floor_clip_level: f64,
@@ -221,6 +225,7 @@ impl Default for MapperConfig {
             floor_highlight_tolerance: 0.2,
             floor_texture_std: 0.0,
             floor_texture_ncc: 0.0,
+            floor_plain_std: 0.0,
             floor_clip_level: 0.0,
             floor_pair_limit: 0.0,
             floor_half_width: 0.12,
@@ -269,7 +274,9 @@ impl MapperConfig {
     /// judged by a witness (`floor_witness` 2.5 m, `floor_witness_max_run` 4, chosen on the
     /// seed-100 two-storey houses), and a level walk's points also judged by their texture
     /// (`floor_texture_std` 10, `floor_texture_ncc` 0.2, chosen on seeds 100 to 900 of
-    /// `storeys.sh` and the one-storey seed 100), a colour channel whose mean reaches 250 taken as
+    /// `storeys.sh` and the one-storey seed 100; a plain patch where the other map shows texture
+    /// differing too, `floor_plain_std` 1.5, chosen on the default world's seeds 100 to 900 of
+    /// `real_graphs.sh`), a colour channel whose mean reaches 250 taken as
     /// clipped (`floor_clip_level`, chosen on the same houses), and a level walk whose own
     /// transfer strays from the pair's failing (`floor_pair_limit` 0.4, on the same houses). The
     /// floor settings were tuned on the seed-100
@@ -304,6 +311,7 @@ impl MapperConfig {
             floor_witness_max_run: 4,
             floor_texture_std: 10.0,
             floor_texture_ncc: 0.2,
+            floor_plain_std: 1.5,
             floor_clip_level: 250.0,
             floor_pair_limit: 0.4,
             ..Self::default()
@@ -343,6 +351,7 @@ impl MapperConfig {
             ("floor_highlight_reach", self.floor_highlight_reach),
             ("floor_highlight_tolerance", self.floor_highlight_tolerance),
             ("floor_texture_std", self.floor_texture_std),
+            ("floor_plain_std", self.floor_plain_std),
             ("floor_clip_level", self.floor_clip_level),
             ("floor_pair_limit", self.floor_pair_limit),
             ("floor_witness", self.floor_witness),
@@ -427,6 +436,7 @@ impl MapperConfig {
             highlight_tolerance: self.floor_highlight_tolerance,
             texture_std: self.floor_texture_std,
             texture_ncc: self.floor_texture_ncc,
+            plain_std: self.floor_plain_std,
             clip_level: self.floor_clip_level,
             pair_limit: self.floor_pair_limit,
             flight_slope: self.stairs_flight_slope,
