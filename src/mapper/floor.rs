@@ -32,9 +32,11 @@
 //! floor, so where both show texture (tile joints, plank edges) around a point, the two patches
 //! correlate; an obstacle puts a different surface at that place in each map (each camera's view
 //! of it falls onto the floor plane along its own rays), whose patterns do not. Light added by a
-//! highlight or taken by a shadow leaves the correlation alone. A plain patch is no evidence, and
-//! neither is one that a panorama resolves more coarsely than a cell ([`FloorMap::footprint`]):
-//! there each camera's own blur decorrelates the patches (`texture_std`, `texture_ncc`). Only level
+//! highlight or taken by a shadow leaves the correlation alone. Two plain patches are no evidence
+//! (with `plain_std`, a plain patch beside a textured one differs: one floor shows its texture to
+//! both cameras alike), and neither is a patch that a panorama resolves more coarsely than a cell
+//! ([`FloorMap::footprint`]): there each camera's own blur decorrelates the patches
+//! (`texture_std`, `texture_ncc`). Only level
 //! walks are judged so ([`test_walk`]), not sloped ones nor the witness under the tripod.
 //!
 //! A bright floor under a camera exposed brighter clips: a yellow rug seen at (252, 250, 118) by
@@ -670,7 +672,8 @@ fn grey_patch(m: &FloorMap, p: [f64; 2]) -> Option<Vec<f64>> {
 }
 
 /// The texture test at `p` (see [`FloorSettings::texture_std`]): true when both maps resolve
-/// the floor there to a cell ([`FloorMap::footprint`]) and show texture that does not correlate.
+/// the floor there to a cell ([`FloorMap::footprint`]) and show texture that does not correlate,
+/// or, with [`FloorSettings::plain_std`], one shows texture and the other is plainer than that.
 fn texture_differs(ma: &FloorMap, mb: &FloorMap, p: [f64; 2], s: &FloorSettings) -> bool {
     // Only where both panoramas resolve the floor to a cell: coarser, the patch shows each
     // camera's own blur, which correlates no better than two different surfaces.
@@ -1355,7 +1358,7 @@ mod tests {
         }
     }
 
-    /// The texture test as our rule sets it, on 0.04 m cells.
+    /// The texture test as our rule sets it, on 0.04 m cells, without `plain_std`.
     fn textured() -> FloorSettings {
         FloorSettings {
             cell: 0.04,
@@ -1379,7 +1382,7 @@ mod tests {
         assert!(!texture_differs(&floor, &lit, p, &s));
         // Joints across instead of along: the 5 x 5 patches' correlation is exactly 0.
         assert!(texture_differs(&floor, &planks(true), p, &s));
-        // A plain patch on either side is no evidence.
+        // Without `plain_std`, a plain patch on either side is no evidence.
         let plain = FloorMap {
             rgb: RgbImage::from_pixel(30, 30, image::Rgb([113; 3])),
             ..floor.clone()

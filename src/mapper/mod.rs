@@ -257,8 +257,8 @@ impl Default for MapperConfig {
 
 impl MapperConfig {
     /// Our rule (`configs/mapper_ours.json`): within 5 m (the world's longest edge, as the real
-    /// graphs'; `configs/mapper_ours_3_5m.json` keeps the 3.5 m the rule was tuned at, the
-    /// world's until 2026-12-25) and the free-floor test passed with the
+    /// graphs'; `configs/mapper_ours_3_5m.json` keeps the rule at the 3.5 m it was tuned at, the
+    /// world's until 2026-12-25, without `floor_plain_std`) and the free-floor test passed with the
     /// photometric comparison (each panorama exposed on its own; glossy highlights judged apart, a
     /// camera's own highlight within 0.8 m of it more loosely; the tripod's 0.45 m left untested at
     /// each end; no three differing points in a row on a lane), without the object and SIFT
@@ -276,9 +276,10 @@ impl MapperConfig {
     /// (`floor_texture_std` 10, `floor_texture_ncc` 0.2, chosen on seeds 100 to 900 of
     /// `storeys.sh` and the one-storey seed 100; a plain patch where the other map shows texture
     /// differing too, `floor_plain_std` 1.5, chosen on the default world's seeds 100 to 900 of
-    /// `real_graphs.sh`), a colour channel whose mean reaches 250 taken as
-    /// clipped (`floor_clip_level`, chosen on the same houses), and a level walk whose own
-    /// transfer strays from the pair's failing (`floor_pair_limit` 0.4, on the same houses). The
+    /// `real_graphs.sh` and its one-storey seed 100), a colour channel whose mean reaches 250
+    /// taken as clipped (`floor_clip_level`, chosen on `storeys.sh`'s seeds 100 to 900 and the
+    /// one-storey seed 100), and a level walk whose own transfer strays from the pair's failing
+    /// (`floor_pair_limit` 0.4, on those houses). The
     /// floor settings were tuned on the seed-100
     /// `real` houses and scored on five held out (seed 300), `real` and `clean`
     /// (`scripts/reproduce/tune_mapper.sh`). `map` and the demo map with it.
