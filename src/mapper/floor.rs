@@ -1421,16 +1421,11 @@ mod tests {
         // A patch of two greys 3 apart, 112 and 115 by column (2 and 3 of its 5 columns): its
         // standard deviation is 3 x sqrt(0.4 x 0.6) = 1.470 by hand, plainer than 1.5, against
         // the planks' 32.
-        let smooth = planks_of(|x, _| x % 2 == 0, 0);
         let smooth = FloorMap {
             rgb: RgbImage::from_fn(30, 30, |x, _| {
-                image::Rgb(if smooth.rgb.get_pixel(x, 0).0[0] == 0 {
-                    [112; 3]
-                } else {
-                    [115; 3]
-                })
+                image::Rgb([if x % 2 == 0 { 112 } else { 115 }; 3])
             }),
-            ..smooth
+            ..floor.clone()
         };
         let s = FloorSettings {
             plain_std: 1.5,
