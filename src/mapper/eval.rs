@@ -302,6 +302,16 @@ impl GraphShape {
         }
     }
 
+    /// The horizontal lengths of the edges added so far (m), in the order added.
+    pub fn edge_lengths(&self) -> &[f64] {
+        &self.lengths
+    }
+
+    /// Each included viewpoint's distance (3D, m) to its nearest other one, in the order added.
+    pub fn nearest_spacings(&self) -> &[f64] {
+        &self.spacing
+    }
+
     pub fn summary(&self) -> ShapeSummary {
         let climbing = self.climbs.iter().filter(|&&c| c > CLIMB).count();
         ShapeSummary {

@@ -588,42 +588,24 @@ fn the_default_world_draws_edge_lengths_and_spacing_like_the_real_graphs() {
             .map(|v| v.as_f64().unwrap())
             .collect()
     };
+    // The measures of `graph-stats` (`GraphShape`), which the fixture's script takes alike.
     let shape = |config: &WorldConfig| -> (f64, f64) {
-        let (mut lengths, mut nearest) = (Vec::new(), Vec::new());
+        let mut graphs = wayfinder::mapper::eval::GraphShape::default();
         for (seed, index) in [100, 300, 500, 1100, 1300]
             .into_iter()
             .flat_map(|seed| (0..20).map(move |index| (seed, index)))
         {
-            let house = House::generate(seed, index, config);
-            let vps: Vec<_> = house.viewpoints.iter().filter(|v| v.included).collect();
-            let pos: Vec<[f64; 3]> = vps.iter().map(|v| v.position()).collect();
-            let ids: HashMap<&str, usize> = house
-                .viewpoints
-                .iter()
-                .enumerate()
-                .map(|(i, v)| (v.image_id.as_str(), i))
-                .collect();
-            for (i, v) in vps.iter().enumerate() {
-                let d = |j: usize| -> f64 {
-                    let (a, b) = (pos[i], pos[j]);
-                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-                };
-                nearest.push(
-                    (0..vps.len())
-                        .filter(|&j| j != i)
-                        .map(d)
-                        .fold(f64::INFINITY, f64::min),
-                );
-                for (j, w) in vps.iter().enumerate().skip(i + 1) {
-                    if v.unobstructed[ids[w.image_id.as_str()]] {
-                        lengths.push((pos[i][0] - pos[j][0]).hypot(pos[i][1] - pos[j][1]));
-                    }
-                }
-            }
+            graphs.add(&House::generate(seed, index, config).viewpoints);
         }
         (
-            ks_to_percentiles(&mut lengths, &percentiles("edge_length_percentiles")),
-            ks_to_percentiles(&mut nearest, &percentiles("nearest_viewpoint_percentiles")),
+            ks_to_percentiles(
+                &mut graphs.edge_lengths().to_vec(),
+                &percentiles("edge_length_percentiles"),
+            ),
+            ks_to_percentiles(
+                &mut graphs.nearest_spacings().to_vec(),
+                &percentiles("nearest_viewpoint_percentiles"),
+            ),
         )
     };
     let config = WorldConfig {
