@@ -42,35 +42,23 @@ for gseed in 100 500 1100 300 1300; do
     done
   done
 done
-python3 - "$real" "$out" <<'PY'
-import bisect, glob, json, math, sys
+PYTHONPATH=scripts/reproduce python3 - "$real" "$out" <<'PY'
+import bisect, sys
+from graph_shape import shape
 real_dir, out = sys.argv[1:3]
-
-def shape(*dirs):
-    """Horizontal lengths of the edges between included viewpoints, and each included
-    viewpoint's distance (3D) to its nearest other one, as `graph-stats` takes them."""
-    edges, nearest = [], []
-    for f in sorted(f for d in dirs for f in glob.glob(f"{d}/*_connectivity.json")):
-        t = json.load(open(f))
-        inc = [i for i, v in enumerate(t) if v["included"]]
-        p = {i: (t[i]["pose"][3], t[i]["pose"][7], t[i]["pose"][11]) for i in inc}
-        for i in inc:
-            nearest.append(min(math.dist(p[i], p[j]) for j in inc if j != i))
-            edges += [math.dist(p[i][:2], p[j][:2]) for j in inc if j > i and t[i]["unobstructed"][j]]
-    return sorted(edges), sorted(nearest)
 
 def ks(a, b):
     return max(abs(bisect.bisect_right(a, x) / len(a) - bisect.bisect_right(b, x) / len(b))
                for x in a + b)
 
-real = shape(real_dir)
+real = shape(real_dir)[:2]
 lines = ["| houses | max_edge | spacing | edges | KS edge length | KS nearest viewpoint |",
          "|---|---|---|---|---|---|"]
 for seeds, what in [((100, 500, 1100), "seeds 100, 500, 1100 (tuning)"),
                     ((300, 1300), "seeds 300, 1300 (held out)")]:
     for me in ["3.5", "4.5", "5.0", "5.5"]:
         for sp in ["2.25", "2.5", "2.75", "3.0"]:
-            e, n = shape(*(f"{out}/graphs/s{g}-{me}-{sp}/connectivity" for g in seeds))
+            e, n, _ = shape(*(f"{out}/graphs/s{g}-{me}-{sp}/connectivity" for g in seeds))
             lines.append(f"| {what} | {me} | {sp} | {len(e)} | {ks(real[0], e):.3f} | {ks(real[1], n):.3f} |")
 open(f"{out}/grid.md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
